@@ -1,0 +1,122 @@
+//! Exact symbolic differentiation (forward mode, memoised per expression and variable).
+
+use super::{Arena, ExprId, Func, Node, Sym};
+
+impl Arena {
+    /// `∂e/∂s`, in canonical form.
+    pub fn diff(&mut self, e: ExprId, s: Sym) -> ExprId {
+        if let Some(&d) = self.diff_memo.get(&(e, s)) {
+            return d;
+        }
+        let d = self.diff_uncached(e, s);
+        self.diff_memo.insert((e, s), d);
+        d
+    }
+
+    fn diff_uncached(&mut self, e: ExprId, s: Sym) -> ExprId {
+        match self.node(e).clone() {
+            Node::Num(_) => self.zero(),
+            Node::Sym(t) => self.num(if t == s { 1.0 } else { 0.0 }),
+            Node::Add(ts) => {
+                let ds: Vec<ExprId> = ts.iter().map(|&t| self.diff(t, s)).collect();
+                self.add(&ds)
+            }
+            Node::Mul(fs) => {
+                let mut terms = Vec::new();
+                for i in 0..fs.len() {
+                    let di = self.diff(fs[i], s);
+                    if self.is_zero(di) {
+                        continue;
+                    }
+                    let mut prod: Vec<ExprId> = fs.to_vec();
+                    prod[i] = di;
+                    terms.push(self.mul(&prod));
+                }
+                self.add(&terms)
+            }
+            Node::Pow(b, x) => {
+                let db = self.diff(b, s);
+                let dx = self.diff(x, s);
+                let one = self.one();
+                if self.is_zero(dx) {
+                    // d(b^x) = x * b^(x-1) * db
+                    let xm1 = self.sub(x, one);
+                    let p = self.pow(b, xm1);
+                    self.mul(&[x, p, db])
+                } else {
+                    // d(b^x) = b^x * (dx*log(b) + x*db/b)
+                    let lb = self.call1(Func::Log, b);
+                    let t1 = self.mul(&[dx, lb]);
+                    let q = self.div(db, b);
+                    let t2 = self.mul(&[x, q]);
+                    let inner = self.add(&[t1, t2]);
+                    self.mul(&[e, inner])
+                }
+            }
+            Node::Call(f, args) => self.diff_call(f, &args, s),
+        }
+    }
+
+    /// The chain rule for each function: `d f(a) = f'(a) * da`.
+    #[rustfmt::skip]
+    fn diff_call(&mut self, f: Func, args: &[ExprId], s: Sym) -> ExprId {
+        let a = args[0];
+        let da = self.diff(a, s);
+        if f.arity() == 1 && self.is_zero(da) {
+            return self.zero();
+        }
+        let outer = match f {
+            Func::Sin   => self.call1(Func::Cos, a),                                    // cos(a)
+            Func::Cos   => { let s = self.call1(Func::Sin, a); self.neg(s) }           // -sin(a)
+            Func::Tan   => { let c = self.call1(Func::Cos, a); self.powi(c, -2) }       // 1/cos(a)^2
+            Func::Asin  => { let r = self.one_minus_sq(a); let q = self.sqrt(r); self.powi(q, -1) }
+            Func::Acos  => { let r = self.one_minus_sq(a); let q = self.sqrt(r); let i = self.powi(q, -1); self.neg(i) }
+            Func::Atan  => { let one = self.one(); let a2 = self.powi(a, 2); let d = self.add(&[one, a2]); self.powi(d, -1) }
+            Func::Sinh  => self.call1(Func::Cosh, a),                                   // cosh(a)
+            Func::Cosh  => self.call1(Func::Sinh, a),                                   // sinh(a)
+            Func::Tanh  => { let c = self.call1(Func::Cosh, a); self.powi(c, -2) }      // 1/cosh(a)^2
+            Func::Exp   => self.call1(Func::Exp, a),                                    // exp(a)
+            Func::Log   => self.powi(a, -1),                                            // 1/a
+            Func::Abs   => self.call1(Func::Sign, a),                                   // sign(a)
+            Func::Sign  => return self.zero(),                                          // 0 (a.e.)
+            Func::Atan2 | Func::Min | Func::Max => return self.diff_binary(f, args, s),
+        };
+        self.mul(&[outer, da])
+    }
+
+    fn one_minus_sq(&mut self, a: ExprId) -> ExprId {
+        let one = self.one();
+        let a2 = self.powi(a, 2);
+        self.sub(one, a2)
+    }
+
+    fn diff_binary(&mut self, f: Func, args: &[ExprId], s: Sym) -> ExprId {
+        let (a, b) = (args[0], args[1]);
+        let (da, db) = (self.diff(a, s), self.diff(b, s));
+        let half = self.num(0.5);
+        match f {
+            // d atan2(y, x) = (x*dy - y*dx) / (x^2 + y^2)
+            Func::Atan2 => {
+                let t1 = self.mul(&[b, da]);
+                let t2 = self.mul(&[a, db]);
+                let num = self.sub(t1, t2);
+                let a2 = self.powi(a, 2);
+                let b2 = self.powi(b, 2);
+                let den = self.add(&[a2, b2]);
+                self.div(num, den)
+            }
+            // min(a,b) = (a + b - |a - b|)/2, max(a,b) = (a + b + |a - b|)/2
+            _ => {
+                let sum = self.add(&[da, db]);
+                let mean = self.mul(&[half, sum]);
+                let dif = self.sub(da, db);
+                let amb = self.sub(a, b);
+                let sg = self.call1(Func::Sign, amb);
+                let sign = if f == Func::Max { 0.5 } else { -0.5 };
+                let c = self.num(sign);
+                let jump = self.mul(&[c, sg, dif]);
+                self.add(&[mean, jump])
+            }
+        }
+    }
+}
