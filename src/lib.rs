@@ -1,1 +1,3 @@
+pub mod diagnostic;
 pub mod symbolic;
+pub mod syntax;

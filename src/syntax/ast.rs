@@ -1,0 +1,82 @@
+//! The abstract syntax tree: statements and expressions with their spans.
+
+use crate::diagnostic::Span;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ident {
+    pub name: String,
+    pub span: Span,
+}
+
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum BinOp {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Pow,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum ExprKind {
+    Num(f64),
+    Name(String),
+    /// `f(a, b)`; also `x(tf)` (a state at a time) and `integral(g)`.
+    Call(Ident, Vec<Expr>),
+    Neg(Box<Expr>),
+    Binary(BinOp, Box<Expr>, Box<Expr>),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Expr {
+    pub kind: ExprKind,
+    pub span: Span,
+}
+
+/// `name = value` (constants, guesses).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Def {
+    pub name: Ident,
+    pub value: Expr,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Interval {
+    pub lo: Expr,
+    pub hi: Expr,
+    pub span: Span,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlDecl {
+    pub name: Ident,
+    pub bounds: Option<Interval>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Equation {
+    pub lhs: Expr,
+    pub rhs: Expr,
+    pub span: Span,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum StmtKind {
+    Problem(Ident),
+    Constant(Vec<Def>),
+    Time { var: Ident, interval: Interval },
+    State(Vec<Ident>),
+    Control(Vec<ControlDecl>),
+    Variable(Vec<Ident>),
+    Objective { maximize: bool, keyword: Span, expr: Expr },
+    SubjectTo(Vec<Equation>),
+    Guess(Vec<Def>),
+    Dynamics { state: Ident, rhs: Expr },
+    Equations(Vec<Equation>),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stmt {
+    pub kind: StmtKind,
+    pub span: Span,
+}

@@ -1,0 +1,451 @@
+//! pest pairs → AST, with syntax errors turned into diagnostics.
+
+use super::ast::*;
+use crate::diagnostic::{Diagnostic, Span};
+use pest::Parser;
+use pest::iterators::Pair;
+use pest::pratt_parser::{Assoc, Op, PrattParser};
+use std::sync::LazyLock;
+
+#[derive(pest_derive::Parser)]
+#[grammar = "grammar/ocp.pest"]
+struct OcpParser;
+
+/// Reserved words of the language.
+pub const KEYWORDS: [&str; 13] = [
+    "problem", "constant", "time", "in", "state", "control", "variable", "minimize", "maximize",
+    "integral", "subject", "to", "guess",
+];
+
+/// Brackets may nest this deep; deeper input is rejected before parsing.
+pub const MAX_NESTING: usize = 64;
+/// Expression trees may be this deep (long chains of operators count too).
+const MAX_DEPTH: usize = 2000;
+const MAX_SOURCE: usize = 1 << 20;
+
+static PRATT: LazyLock<PrattParser<Rule>> = LazyLock::new(|| {
+    PrattParser::new()
+        .op(Op::infix(Rule::add, Assoc::Left) | Op::infix(Rule::sub, Assoc::Left))
+        .op(Op::infix(Rule::mul, Assoc::Left) | Op::infix(Rule::div, Assoc::Left))
+        .op(Op::prefix(Rule::neg) | Op::prefix(Rule::pos))
+        .op(Op::infix(Rule::pow, Assoc::Right))
+});
+
+fn span_of(p: &Pair<Rule>) -> Span {
+    Span::new(p.as_span().start(), p.as_span().end())
+}
+
+/// Rejects input that would make the parser recurse too deeply, and oversized input.
+fn precheck(src: &str) -> Result<(), Diagnostic> {
+    if src.len() > MAX_SOURCE {
+        return Err(Diagnostic::error(Span::new(0, 0), "the file is too large (more than 1 MiB)"));
+    }
+    let mut depth = 0usize;
+    let mut sign_run = 0usize;
+    let mut powers = 0usize;
+    let mut in_comment = false;
+    for (i, c) in src.char_indices() {
+        if in_comment {
+            in_comment = c != '\n';
+            continue;
+        }
+        match c {
+            '#' => in_comment = true,
+            '(' | '[' => {
+                depth += 1;
+                if depth > MAX_NESTING {
+                    return Err(Diagnostic::error(Span::new(i, i + 1), "brackets are nested too deeply")
+                        .with_label(format!("more than {MAX_NESTING} levels of brackets"))
+                        .with_hint("split the expression with a `constant` or simplify it"));
+                }
+            }
+            ')' | ']' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+        // Runs of signs (`- - - x`) and chains of powers (`a^b^c^…`) recurse in the Pratt
+        // parser too; sums and products do not.
+        match c {
+            '-' | '+' => {
+                sign_run += 1;
+                if sign_run > MAX_NESTING {
+                    return Err(too_deep(i, "signs in a row"));
+                }
+            }
+            '^' => {
+                powers += 1;
+                if powers > MAX_NESTING {
+                    return Err(too_deep(i, "powers in one line"));
+                }
+            }
+            '\n' => {
+                sign_run = 0;
+                powers = 0;
+            }
+            c if c.is_whitespace() => {}
+            _ => sign_run = 0,
+        }
+    }
+    Ok(())
+}
+
+fn too_deep(at: usize, what: &str) -> Diagnostic {
+    Diagnostic::error(Span::new(at, at + 1), "operators are nested too deeply")
+        .with_label(format!("more than {MAX_NESTING} {what}"))
+}
+
+/// Parses a whole `.ocp` file.
+pub fn parse_file(src: &str) -> Result<Vec<Stmt>, Diagnostic> {
+    precheck(src)?;
+    pest::set_error_detail(true);
+    let mut pairs = OcpParser::parse(Rule::file, src).map_err(|e| syntax_error(src, e))?;
+    let file = pairs.next().ok_or_else(|| Diagnostic::error(Span::default(), "empty parse"))?;
+    let mut b = Builder { depth: 0 };
+    let mut out = Vec::new();
+    for p in file.into_inner() {
+        if p.as_rule() == Rule::EOI {
+            continue;
+        }
+        out.push(b.stmt(p)?);
+    }
+    Ok(out)
+}
+
+/// Parses a single expression (the REPL calculator, tests).
+pub fn parse_expr(src: &str) -> Result<Expr, Diagnostic> {
+    precheck(src)?;
+    pest::set_error_detail(true);
+    let mut pairs = OcpParser::parse(Rule::expr_only, src).map_err(|e| syntax_error(src, e))?;
+    let top = pairs.next().ok_or_else(|| Diagnostic::error(Span::default(), "empty parse"))?;
+    let inner = top.into_inner().find(|p| p.as_rule() == Rule::bexpr);
+    let inner = inner.ok_or_else(|| Diagnostic::error(Span::default(), "expected an expression"))?;
+    Builder { depth: 0 }.expr(inner)
+}
+
+struct Builder {
+    depth: usize,
+}
+
+impl Builder {
+    fn ident(&self, p: Pair<Rule>) -> Ident {
+        Ident { name: p.as_str().to_string(), span: span_of(&p) }
+    }
+
+    fn stmt(&mut self, p: Pair<Rule>) -> Result<Stmt, Diagnostic> {
+        let span = span_of(&p);
+        let rule = p.as_rule();
+        let mut it = p.into_inner().filter(|q| !is_keyword_rule(q.as_rule()) || is_objective(q.as_rule()));
+        let kind = match rule {
+            Rule::problem => StmtKind::Problem(self.ident(next(&mut it, span)?)),
+            Rule::constant => StmtKind::Constant(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
+            Rule::guess => StmtKind::Guess(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
+            Rule::time => {
+                let var = self.ident(next(&mut it, span)?);
+                let interval = self.interval(next(&mut it, span)?)?;
+                StmtKind::Time { var, interval }
+            }
+            Rule::state => StmtKind::State(it.map(|q| self.ident(q)).collect()),
+            Rule::variable => StmtKind::Variable(it.map(|q| self.ident(q)).collect()),
+            Rule::control => {
+                let mut decls = Vec::new();
+                for d in it {
+                    let mut parts = d.into_inner().filter(|q| q.as_rule() != Rule::kw_in);
+                    let name = self.ident(next(&mut parts, span)?);
+                    let bounds = match parts.next() {
+                        Some(iv) => Some(self.interval(iv)?),
+                        None => None,
+                    };
+                    decls.push(ControlDecl { name, bounds });
+                }
+                StmtKind::Control(decls)
+            }
+            Rule::objective => {
+                let kw = next(&mut it, span)?;
+                let maximize = kw.as_rule() == Rule::kw_maximize;
+                let keyword = span_of(&kw);
+                let expr = self.expr(next(&mut it, span)?)?;
+                StmtKind::Objective { maximize, keyword, expr }
+            }
+            Rule::subject_to => {
+                StmtKind::SubjectTo(it.map(|q| self.equation(q)).collect::<Result<_, _>>()?)
+            }
+            Rule::dynamics => {
+                let state = self.ident(next(&mut it, span)?);
+                let _prime = next(&mut it, span)?;
+                let rhs = self.expr(next(&mut it, span)?)?;
+                StmtKind::Dynamics { state, rhs }
+            }
+            Rule::equations => {
+                StmtKind::Equations(it.map(|q| self.equation(q)).collect::<Result<_, _>>()?)
+            }
+            _ => return Err(Diagnostic::error(span, "unexpected statement")),
+        };
+        Ok(Stmt { kind, span })
+    }
+
+    fn def(&mut self, p: Pair<Rule>) -> Result<Def, Diagnostic> {
+        let span = span_of(&p);
+        let mut it = p.into_inner();
+        let name = self.ident(next(&mut it, span)?);
+        let value = self.expr(next(&mut it, span)?)?;
+        Ok(Def { name, value })
+    }
+
+    fn interval(&mut self, p: Pair<Rule>) -> Result<Interval, Diagnostic> {
+        let span = span_of(&p);
+        let mut it = p.into_inner();
+        let lo = self.expr(next(&mut it, span)?)?;
+        let hi = self.expr(next(&mut it, span)?)?;
+        Ok(Interval { lo, hi, span })
+    }
+
+    fn equation(&mut self, p: Pair<Rule>) -> Result<Equation, Diagnostic> {
+        let span = span_of(&p);
+        let mut it = p.into_inner();
+        let lhs = self.expr(next(&mut it, span)?)?;
+        let rhs = self.expr(next(&mut it, span)?)?;
+        Ok(Equation { lhs, rhs, span })
+    }
+
+    fn expr(&mut self, p: Pair<Rule>) -> Result<Expr, Diagnostic> {
+        self.depth += 1;
+        let span = span_of(&p);
+        if self.depth > MAX_DEPTH {
+            return Err(Diagnostic::error(span, "expression is nested too deeply"));
+        }
+        let r = self.pratt(p);
+        self.depth -= 1;
+        r
+    }
+
+    fn pratt(&mut self, p: Pair<Rule>) -> Result<Expr, Diagnostic> {
+        let depth = std::cell::Cell::new(self.depth);
+        let this = std::cell::RefCell::new(self);
+        PRATT
+            .map_primary(|q| this.borrow_mut().primary(q))
+            .map_prefix(|op, rhs| {
+                let rhs = rhs?;
+                let span = span_of(&op).to(rhs.span);
+                Ok(match op.as_rule() {
+                    Rule::neg => Expr { kind: ExprKind::Neg(Box::new(rhs)), span },
+                    _ => Expr { kind: rhs.kind, span },
+                })
+            })
+            .map_infix(|lhs, op, rhs| {
+                let (lhs, rhs) = (lhs?, rhs?);
+                let d = depth.get() + 1;
+                depth.set(d);
+                if d > MAX_DEPTH {
+                    return Err(Diagnostic::error(span_of(&op), "expression is nested too deeply"));
+                }
+                let bin = match op.as_rule() {
+                    Rule::add => BinOp::Add,
+                    Rule::sub => BinOp::Sub,
+                    Rule::mul => BinOp::Mul,
+                    Rule::div => BinOp::Div,
+                    _ => BinOp::Pow,
+                };
+                let span = lhs.span.to(rhs.span);
+                Ok(Expr { kind: ExprKind::Binary(bin, Box::new(lhs), Box::new(rhs)), span })
+            })
+            .parse(p.into_inner())
+    }
+
+    fn primary(&mut self, p: Pair<Rule>) -> Result<Expr, Diagnostic> {
+        let span = span_of(&p);
+        match p.as_rule() {
+            Rule::number => {
+                let v: f64 = p.as_str().parse().map_err(|_| Diagnostic::error(span, "invalid number"))?;
+                Ok(Expr { kind: ExprKind::Num(v), span })
+            }
+            Rule::name => Ok(Expr { kind: ExprKind::Name(p.as_str().to_string()), span }),
+            Rule::call => {
+                let mut it = p.into_inner();
+                let name = self.ident(next(&mut it, span)?);
+                let args = it.map(|a| self.expr(a)).collect::<Result<Vec<_>, _>>()?;
+                Ok(Expr { kind: ExprKind::Call(name, args), span })
+            }
+            Rule::bexpr | Rule::expr => self.expr(p),
+            _ => Err(Diagnostic::error(span, "unexpected token")),
+        }
+    }
+}
+
+fn next<'a>(it: &mut impl Iterator<Item = Pair<'a, Rule>>, span: Span) -> Result<Pair<'a, Rule>, Diagnostic> {
+    it.next().ok_or_else(|| Diagnostic::error(span, "incomplete statement"))
+}
+
+fn is_keyword_rule(r: Rule) -> bool {
+    matches!(
+        r,
+        Rule::kw_problem
+            | Rule::kw_constant
+            | Rule::kw_time
+            | Rule::kw_in
+            | Rule::kw_state
+            | Rule::kw_control
+            | Rule::kw_variable
+            | Rule::kw_minimize
+            | Rule::kw_maximize
+            | Rule::kw_subject
+            | Rule::kw_to
+            | Rule::kw_guess
+    )
+}
+
+fn is_objective(r: Rule) -> bool {
+    matches!(r, Rule::kw_minimize | Rule::kw_maximize)
+}
+
+fn describe(rule: Rule) -> Option<&'static str> {
+    Some(match rule {
+        Rule::expr | Rule::bexpr | Rule::primary | Rule::prefix => "an expression",
+        Rule::name => "a name",
+        Rule::number => "a number",
+        Rule::call => "a function call",
+        Rule::infix | Rule::add | Rule::sub | Rule::mul | Rule::div | Rule::pow => "an operator",
+        Rule::prime => "`'`",
+        Rule::interval => "an interval `[lo, hi]`",
+        Rule::kw_in => "`in`",
+        Rule::kw_to => "`to`",
+        Rule::EOI => "the end of the file",
+        Rule::statement
+        | Rule::problem
+        | Rule::constant
+        | Rule::time
+        | Rule::state
+        | Rule::control
+        | Rule::variable
+        | Rule::objective
+        | Rule::subject_to
+        | Rule::guess
+        | Rule::dynamics
+        | Rule::equations
+        | Rule::equation => "a statement",
+        _ => return None,
+    })
+}
+
+fn found_at(src: &str, pos: usize) -> String {
+    match src[pos.min(src.len())..].chars().next() {
+        None => "the end of the file".into(),
+        Some('\n') | Some('\r') => "the end of the line".into(),
+        Some(c) => {
+            let word: String = src[pos..].chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+            if word.is_empty() { format!("`{c}`") } else { format!("`{word}`") }
+        }
+    }
+}
+
+fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
+    use pest::error::{ErrorVariant, InputLocation};
+    let pos = match e.location {
+        InputLocation::Pos(p) => p,
+        InputLocation::Span((s, _)) => s,
+    };
+    let mut expected: Vec<String> = Vec::new();
+    let mut push = |s: String| {
+        if !expected.contains(&s) {
+            expected.push(s);
+        }
+    };
+    if let Some(att) = e.parse_attempts() {
+        for t in att.expected_tokens() {
+            let token = t.to_string();
+            let skip = ["BUILTIN_RULE", "\u{FEFF}", "#"];
+            if token.trim().is_empty() || skip.contains(&token.as_str()) || token.contains("..") {
+                continue;
+            }
+            push(format!("`{token}`"));
+        }
+    }
+    if let ErrorVariant::ParsingError { positives, .. } = &e.variant {
+        for r in positives {
+            if let Some(d) = describe(*r) {
+                push(d.to_string());
+            }
+        }
+    }
+    // Operators are listed once as "an operator", not token by token.
+    if expected.iter().any(|s| s == "an operator") {
+        expected.retain(|s| !matches!(s.as_str(), "`+`" | "`-`" | "`*`" | "`/`" | "`^`"));
+    }
+    let found = found_at(src, pos);
+    let message = if expected.is_empty() {
+        format!("syntax error: unexpected {found}")
+    } else {
+        format!("syntax error: expected {}, found {found}", join_or(&expected))
+    };
+    let end = src[pos.min(src.len())..].chars().next().map_or(pos, |c| pos + c.len_utf8());
+    let label = if expected.is_empty() { "unexpected here".to_string() } else { format!("expected {}", join_or(&expected)) };
+    let mut d = Diagnostic::error(Span::new(pos, end), message).with_label(label);
+    if found == "the end of the line" && expected.iter().any(|s| s == "an expression") {
+        d = d.with_hint("a statement may continue on the next line only after an operator or a comma, or inside brackets");
+    }
+    d
+}
+
+fn join_or(items: &[String]) -> String {
+    match items.len() {
+        0 => String::new(),
+        1 => items[0].clone(),
+        n => format!("{} or {}", items[..n - 1].join(", "), items[n - 1]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sexpr(e: &Expr) -> String {
+        match &e.kind {
+            ExprKind::Num(v) => format!("{v}"),
+            ExprKind::Name(n) => n.clone(),
+            ExprKind::Call(f, a) => {
+                format!("({} {})", f.name, a.iter().map(sexpr).collect::<Vec<_>>().join(" "))
+            }
+            ExprKind::Neg(x) => format!("(neg {})", sexpr(x)),
+            ExprKind::Binary(op, a, b) => format!("({op:?} {} {})", sexpr(a), sexpr(b)),
+        }
+    }
+
+    fn check(src: &str, expect: &str) {
+        assert_eq!(sexpr(&parse_expr(src).unwrap()), expect, "{src}");
+    }
+
+    #[test]
+    fn precedence() {
+        check("-x^2", "(neg (Pow x 2))");
+        check("a^b^c", "(Pow a (Pow b c))");
+        check("a - b - c", "(Sub (Sub a b) c)");
+        check("a + b*c/d", "(Add a (Div (Mul b c) d))");
+        check("-a*b", "(Mul (neg a) b)");
+        check("atan2(y, x)", "(atan2 y x)");
+        check(".5e1", "5");
+    }
+
+    #[test]
+    fn statements_and_continuations() {
+        let src = "state x1, x2\nx1' = x2 +\n  1\nx2' = (u\n  + 1)\nx1(0) = 10, x2(0) = 0 # c\n";
+        let s = parse_file(src).unwrap();
+        assert_eq!(s.len(), 4);
+        assert!(matches!(s[3].kind, StmtKind::Equations(ref e) if e.len() == 2));
+    }
+
+    #[test]
+    fn deep_nesting_is_an_error_not_a_crash() {
+        let deep = format!("{}x{}", "(".repeat(100_000), ")".repeat(100_000));
+        assert!(parse_expr(&deep).unwrap_err().message.contains("nested too deeply"));
+        let minus = format!("{}x", "-".repeat(100_000));
+        assert!(parse_expr(&minus).is_err());
+        let long = vec!["x"; 50_000].join(" + ");
+        assert!(parse_expr(&long).is_err());
+    }
+
+    #[test]
+    fn syntax_error_says_what_was_expected() {
+        let e = parse_file("state x\nx' = 1 +\n").unwrap_err();
+        assert!(e.message.starts_with("syntax error: expected"), "{}", e.message);
+        let e = parse_file("state x y").unwrap_err();
+        assert!(e.message.contains("found `y`"), "{}", e.message);
+    }
+}
