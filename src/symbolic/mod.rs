@@ -10,6 +10,7 @@
 
 mod diff;
 mod eval;
+mod expand;
 mod order;
 pub mod print;
 mod subs;

@@ -1,0 +1,164 @@
+//! The two-point boundary value problem handed to the solver, with exact Jacobians.
+
+use super::{BoundaryCondition, ControlInfo};
+use crate::diagnostic::Diagnostic;
+use crate::model::{FinalTime, Ocp};
+use crate::symbolic::{Arena, ExprId, Sym};
+use rustc_hash::FxHashMap;
+
+/// Exact derivatives of the BVP functions (dense; zeros show the sparsity).
+#[derive(Clone, Debug)]
+pub struct BvpJacobians {
+    /// `d rhs_i / d z_j` (rows: differential unknowns; columns: all unknowns).
+    pub rhs_z: Vec<Vec<ExprId>>,
+    /// `d rhs_i / d q_k`.
+    pub rhs_q: Vec<Vec<ExprId>>,
+    /// `d g_i / d z_j` for the algebraic equations.
+    pub alg_z: Vec<Vec<ExprId>>,
+    pub alg_q: Vec<Vec<ExprId>>,
+    /// `d r_i / d z_j(a)`, `d r_i / d z_j(b)`, `d r_i / d q_k` for the boundary residuals.
+    pub bc_za: Vec<Vec<ExprId>>,
+    pub bc_zb: Vec<Vec<ExprId>>,
+    pub bc_q: Vec<Vec<ExprId>>,
+}
+
+/// `z' = F(s, z, q)` for the differential unknowns and `0 = g(s, z, q)` for the algebraic
+/// ones on `[a, b]`, with residuals `r(z(a), z(b), q) = 0`.
+#[derive(Clone, Debug)]
+pub struct Bvp {
+    /// The independent variable: `tau` when the final time is free, else the time.
+    pub time: Sym,
+    pub rescaled: bool,
+    pub interval: (ExprId, ExprId),
+    pub interval_values: (f64, Option<f64>),
+    pub unknowns: Vec<Sym>,
+    pub n_differential: usize,
+    pub params: Vec<Sym>,
+    pub rhs: Vec<ExprId>,
+    pub algebraic: Vec<ExprId>,
+    /// Boundary-value symbols of each unknown at `a` and at `b`.
+    pub left: Vec<Sym>,
+    pub right: Vec<Sym>,
+    pub residuals: Vec<ExprId>,
+    pub constants: Vec<(Sym, f64)>,
+    pub jacobians: BvpJacobians,
+    /// The lecture's form of a free final time: the dummy state `r = tf`, `r' = 0`, and
+    /// the right-hand sides written with `r`.
+    pub dummy: Option<(Sym, Vec<ExprId>)>,
+    /// Whether the right-hand side has kinks or jumps (clamped or bang-bang controls).
+    pub nonsmooth: bool,
+}
+
+fn jacobian(arena: &mut Arena, fs: &[ExprId], vars: &[Sym]) -> Vec<Vec<ExprId>> {
+    fs.iter().map(|&f| vars.iter().map(|&v| arena.diff(f, v)).collect()).collect()
+}
+
+pub fn build(
+    p: &Ocp,
+    costate_equations: &[ExprId],
+    controls: &[ControlInfo],
+    nus: &[Sym],
+    bcs: &[BoundaryCondition],
+    values: &FxHashMap<Sym, f64>,
+    arena: &mut Arena,
+) -> Result<Bvp, Vec<Diagnostic>> {
+    let laws: FxHashMap<Sym, ExprId> = controls.iter().filter_map(|c| c.law.map(|l| (c.sym, l))).collect();
+    let algebraic_controls: Vec<&ControlInfo> = controls.iter().filter(|c| c.law.is_none()).collect();
+    let mut unknowns: Vec<Sym> = p.states.iter().map(|s| s.sym).collect();
+    unknowns.extend(p.states.iter().map(|s| s.costate));
+    let n_differential = unknowns.len();
+    unknowns.extend(algebraic_controls.iter().map(|c| c.sym));
+
+    let mut rhs: Vec<ExprId> = p.dynamics.iter().chain(costate_equations).map(|&f| arena.subs(f, &laws)).collect();
+    let mut algebraic: Vec<ExprId> = algebraic_controls.iter().map(|c| arena.subs(c.dh_du, &laws)).collect();
+
+    let mut params = Vec::new();
+    let (time, rescaled, interval, interval_values) = match &p.tf {
+        FinalTime::Free { sym, .. } => {
+            params.push(*sym);
+            let tau_name = arena.fresh_name("tau");
+            let tau = arena.symbol(&tau_name);
+            let tf = arena.var(*sym);
+            let scale = arena.sub(tf, p.t0);
+            // t = t0 + tau*(tf - t0), dt = (tf - t0) dtau
+            let tv = arena.var(tau);
+            let st = arena.mul2(tv, scale);
+            let t_of_tau = arena.add2(p.t0, st);
+            for f in rhs.iter_mut() {
+                let g = arena.subs_one(*f, p.time, t_of_tau);
+                *f = arena.mul2(scale, g);
+            }
+            for g in algebraic.iter_mut() {
+                *g = arena.subs_one(*g, p.time, t_of_tau);
+            }
+            let (zero, one) = (arena.zero(), arena.one());
+            (tau, true, (zero, one), (0.0, Some(1.0)))
+        }
+        FinalTime::Fixed { value, expr, .. } => (p.time, false, (p.t0, *expr), (p.t0_value, Some(*value))),
+    };
+    params.extend(nus.iter().copied());
+
+    let mut left: Vec<Sym> = p.states.iter().map(|s| s.at_t0).collect();
+    left.extend(p.states.iter().map(|s| s.costate_at_t0));
+    let mut right: Vec<Sym> = p.states.iter().map(|s| s.at_tf).collect();
+    right.extend(p.states.iter().map(|s| s.costate_at_tf));
+    for c in &algebraic_controls {
+        let name = format!("{}({})", c.name, p.t0_label);
+        left.push(arena.symbol(&name));
+        let at_tf = p.controls.iter().find(|k| k.sym == c.sym).map_or(c.sym, |k| k.at_tf);
+        right.push(at_tf);
+    }
+    let residuals: Vec<ExprId> = bcs.iter().map(|b| b.residual).collect();
+    if residuals.len() != n_differential + params.len() {
+        let d = Diagnostic::error(
+            p.objective_span,
+            format!(
+                "the boundary value problem has {} conditions for {} differential unknowns and {} parameters",
+                residuals.len(),
+                n_differential,
+                params.len()
+            ),
+        );
+        return Err(vec![d]);
+    }
+    let jacobians = BvpJacobians {
+        rhs_z: jacobian(arena, &rhs, &unknowns),
+        rhs_q: jacobian(arena, &rhs, &params),
+        alg_z: jacobian(arena, &algebraic, &unknowns),
+        alg_q: jacobian(arena, &algebraic, &params),
+        bc_za: jacobian(arena, &residuals, &left),
+        bc_zb: jacobian(arena, &residuals, &right),
+        bc_q: jacobian(arena, &residuals, &params),
+    };
+    let dummy = match &p.tf {
+        FinalTime::Free { sym, .. } => {
+            let r_name = arena.fresh_name("r");
+            let r = arena.symbol(&r_name);
+            let rv = arena.var(r);
+            let with_r = rhs.iter().map(|&f| arena.subs_one(f, *sym, rv)).collect();
+            Some((r, with_r))
+        }
+        FinalTime::Fixed { .. } => None,
+    };
+    let nonsmooth = rhs.iter().chain(&algebraic).any(|&f| arena.is_nonsmooth(f));
+    let mut constants: Vec<(Sym, f64)> = values.iter().map(|(s, v)| (*s, *v)).collect();
+    constants.sort_by_key(|(s, _)| *s);
+    Ok(Bvp {
+        time,
+        rescaled,
+        interval,
+        interval_values,
+        unknowns,
+        n_differential,
+        params,
+        rhs,
+        algebraic,
+        left,
+        right,
+        residuals,
+        constants,
+        jacobians,
+        dummy,
+        nonsmooth,
+    })
+}

@@ -1,0 +1,305 @@
+//! Symbolic derivation of the necessary conditions (indirect method, lecture 3.3.3) and of
+//! the two-point boundary value problem they define; Lagrange conditions for static problems.
+//!
+//! Architecture invariant: the derivation only sees the checked [`Problem`] and the arena;
+//! its only diagnostics are about the Hamiltonian (no minimiser in a control), and they
+//! point at control declarations.
+
+mod bvp;
+mod control;
+mod linear;
+
+pub use bvp::{Bvp, BvpJacobians};
+pub use control::{ControlInfo, LawKind};
+
+use crate::diagnostic::Diagnostic;
+use crate::model::{FinalTime, Ocp, Problem, StaticProblem};
+use crate::symbolic::{Arena, ExprId, Sym};
+use rustc_hash::FxHashMap;
+use serde::Serialize;
+
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FinalTimeCase {
+    Fixed,
+    Free,
+}
+
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FinalStateCase {
+    Fixed,
+    Free,
+    Partial,
+    Manifold,
+}
+
+/// The textbook transversality case.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct Case {
+    pub final_time: FinalTimeCase,
+    pub final_state: FinalStateCase,
+}
+
+impl Case {
+    pub fn describe(&self) -> String {
+        let t = match self.final_time {
+            FinalTimeCase::Fixed => "final time fixed",
+            FinalTimeCase::Free => "final time free",
+        };
+        let x = match self.final_state {
+            FinalStateCase::Fixed => "final state fixed",
+            FinalStateCase::Free => "final state free",
+            FinalStateCase::Partial => "final state partly fixed",
+            FinalStateCase::Manifold => "final state on a terminal manifold",
+        };
+        format!("{t}, {x}")
+    }
+}
+
+/// Where a boundary condition comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BcKind {
+    /// `x_i(t0) = c`.
+    Initial(usize),
+    /// Free initial state: `p_i(t0) = -dh/dx_i(t0)`.
+    InitialFree(usize),
+    /// `x_i(tf) = c`.
+    Final(usize),
+    /// Free final component: `p_i(tf) = d(h + nu^T psi)/dx_i(tf)`.
+    Transversality(usize),
+    /// `psi_k = 0`.
+    Manifold(usize),
+    /// Free final time: `H(tf) + d(h + nu^T psi)/dtf = 0`.
+    FreeTime,
+}
+
+/// One boundary condition `lhs = rhs`; the BVP uses `residual = lhs - rhs`.
+#[derive(Clone, Debug)]
+pub struct BoundaryCondition {
+    pub kind: BcKind,
+    pub lhs: ExprId,
+    pub rhs: ExprId,
+    pub residual: ExprId,
+}
+
+/// Everything `ocp compile` shows for an optimal control problem.
+#[derive(Clone, Debug)]
+pub struct Derivation {
+    pub hamiltonian: ExprId,
+    /// `p_i' = -dH/dx_i`, in state order (controls not yet eliminated).
+    pub costate_equations: Vec<ExprId>,
+    pub controls: Vec<ControlInfo>,
+    pub case: Case,
+    /// Multipliers `nu_k` of the terminal manifolds.
+    pub multipliers: Vec<Sym>,
+    pub boundary_conditions: Vec<BoundaryCondition>,
+    pub bvp: Bvp,
+}
+
+/// The Lagrange conditions of a static problem.
+#[derive(Clone, Debug)]
+pub struct StaticDerivation {
+    pub lagrangian: ExprId,
+    pub multipliers: Vec<Sym>,
+    /// `dL/dx_j = 0` for each variable, then `h_i = 0` for each constraint.
+    pub conditions: Vec<ExprId>,
+    /// The unknowns of the system: variables, then multipliers.
+    pub unknowns: Vec<Sym>,
+    /// Its Jacobian (rows: conditions; columns: unknowns), for the solver.
+    pub jacobian: Vec<Vec<ExprId>>,
+}
+
+#[derive(Clone, Debug)]
+pub enum Derived {
+    Ocp(Derivation),
+    Static(StaticDerivation),
+}
+
+pub fn derive(problem: &Problem, arena: &mut Arena) -> Result<Derived, Vec<Diagnostic>> {
+    match problem {
+        Problem::Ocp(p) => derive_ocp(p, arena).map(Derived::Ocp),
+        Problem::Static(p) => Ok(Derived::Static(derive_static(p, arena))),
+    }
+}
+
+fn constant_values(p: &Ocp, arena: &mut Arena) -> FxHashMap<Sym, f64> {
+    let mut values: FxHashMap<Sym, f64> = p.constants.iter().map(|c| (c.sym, c.value)).collect();
+    values.insert(arena.symbol("pi"), std::f64::consts::PI);
+    values
+}
+
+pub fn derive_ocp(p: &Ocp, arena: &mut Arena) -> Result<Derivation, Vec<Diagnostic>> {
+    // H = g + p^T f
+    let mut terms = vec![p.running];
+    for (st, &f) in p.states.iter().zip(&p.dynamics) {
+        let ps = arena.var(st.costate);
+        terms.push(arena.mul2(ps, f));
+    }
+    let hamiltonian = arena.add(&terms);
+    let costate_equations: Vec<ExprId> = p
+        .states
+        .iter()
+        .map(|st| {
+            let d = arena.diff(hamiltonian, st.sym);
+            arena.neg(d)
+        })
+        .collect();
+    let values = constant_values(p, arena);
+    let controls = control::control_laws(p, hamiltonian, &values, arena)?;
+
+    let n_manifolds = p.manifolds.len();
+    let multipliers: Vec<Sym> = (1..=n_manifolds)
+        .map(|k| {
+            let name = arena.fresh_name(&format!("nu{k}"));
+            arena.symbol(&name)
+        })
+        .collect();
+    let case = Case {
+        final_time: if p.tf.is_free() { FinalTimeCase::Free } else { FinalTimeCase::Fixed },
+        final_state: if n_manifolds > 0 {
+            FinalStateCase::Manifold
+        } else {
+            let fixed = p.final_fixed.iter().filter(|c| c.is_some()).count();
+            if fixed == p.states.len() {
+                FinalStateCase::Fixed
+            } else if fixed == 0 {
+                FinalStateCase::Free
+            } else {
+                FinalStateCase::Partial
+            }
+        },
+    };
+    let boundary_conditions = boundary_conditions(p, hamiltonian, &controls, &multipliers, arena);
+    let bvp = bvp::build(p, &costate_equations, &controls, &multipliers, &boundary_conditions, &values, arena)?;
+    Ok(Derivation { hamiltonian, costate_equations, controls, case, multipliers, boundary_conditions, bvp })
+}
+
+/// The fixed boundary values, to substitute into the other conditions (as the textbook does).
+fn fixed_values(p: &Ocp) -> FxHashMap<Sym, ExprId> {
+    let mut m = FxHashMap::default();
+    for (k, st) in p.states.iter().enumerate() {
+        if let Some(c) = &p.initial[k] {
+            m.insert(st.at_t0, c.value);
+        }
+        if let Some(c) = &p.final_fixed[k] {
+            m.insert(st.at_tf, c.value);
+        }
+    }
+    m
+}
+
+/// Maps each time-domain symbol (states, costates, controls, time) to its value at tf.
+pub(crate) fn at_final_time(p: &Ocp, arena: &mut Arena) -> FxHashMap<Sym, ExprId> {
+    let mut m = FxHashMap::default();
+    for st in &p.states {
+        m.insert(st.sym, arena.var(st.at_tf));
+        m.insert(st.costate, arena.var(st.costate_at_tf));
+    }
+    for c in &p.controls {
+        m.insert(c.sym, arena.var(c.at_tf));
+    }
+    let tf = match &p.tf {
+        FinalTime::Free { sym, .. } => arena.var(*sym),
+        FinalTime::Fixed { expr, .. } => *expr,
+    };
+    m.insert(p.time, tf);
+    m
+}
+
+fn boundary_conditions(
+    p: &Ocp,
+    hamiltonian: ExprId,
+    controls: &[ControlInfo],
+    nus: &[Sym],
+    arena: &mut Arena,
+) -> Vec<BoundaryCondition> {
+    let fixed = fixed_values(p);
+    let mut out: Vec<BoundaryCondition> = Vec::new();
+    // Derived conditions are shown with the fixed boundary values substituted.
+    let push = |out: &mut Vec<BoundaryCondition>, arena: &mut Arena, kind: BcKind, lhs: ExprId, rhs: ExprId| {
+        let rhs = arena.subs(rhs, &fixed);
+        let rhs = arena.tidy(rhs);
+        let lhs = arena.subs(lhs, &fixed);
+        let lhs = arena.tidy(lhs);
+        let residual = arena.sub(lhs, rhs);
+        out.push(BoundaryCondition { kind, lhs, rhs, residual });
+    };
+    // Phi = h + nu^T psi
+    let mut phi_terms = vec![p.terminal];
+    for (m, &nu) in p.manifolds.iter().zip(nus) {
+        let v = arena.var(nu);
+        phi_terms.push(arena.mul2(v, m.value));
+    }
+    let phi = arena.add(&phi_terms);
+    for (k, st) in p.states.iter().enumerate() {
+        match &p.initial[k] {
+            Some(c) => {
+                let x0 = arena.var(st.at_t0);
+                let lhs = x0;
+                let rhs = c.value;
+                let residual = arena.sub(lhs, rhs);
+                out.push(BoundaryCondition { kind: BcKind::Initial(k), lhs, rhs, residual });
+            }
+            None => {
+                let p0 = arena.var(st.costate_at_t0);
+                let dh = arena.diff(p.terminal, st.at_t0);
+                let rhs = arena.neg(dh);
+                push(&mut out, arena, BcKind::InitialFree(k), p0, rhs);
+            }
+        }
+    }
+    for (k, st) in p.states.iter().enumerate() {
+        match &p.final_fixed[k] {
+            Some(c) => {
+                let lhs = arena.var(st.at_tf);
+                let residual = arena.sub(lhs, c.value);
+                out.push(BoundaryCondition { kind: BcKind::Final(k), lhs, rhs: c.value, residual });
+            }
+            None => {
+                let pf = arena.var(st.costate_at_tf);
+                let rhs = arena.diff(phi, st.at_tf);
+                push(&mut out, arena, BcKind::Transversality(k), pf, rhs);
+            }
+        }
+    }
+    let zero = arena.zero();
+    for (j, m) in p.manifolds.iter().enumerate() {
+        push(&mut out, arena, BcKind::Manifold(j), m.value, zero);
+    }
+    if let FinalTime::Free { sym, .. } = &p.tf {
+        let mut at_tf = at_final_time(p, arena);
+        // H(tf) with the control law evaluated at tf.
+        for c in controls {
+            if let Some(law) = c.law {
+                let law_tf = arena.subs(law, &at_tf);
+                at_tf.insert(c.sym, law_tf);
+            }
+        }
+        let h_tf = arena.subs(hamiltonian, &at_tf);
+        let dphi = arena.diff(phi, *sym);
+        let lhs = arena.add2(h_tf, dphi);
+        push(&mut out, arena, BcKind::FreeTime, lhs, zero);
+    }
+    out
+}
+
+pub fn derive_static(p: &StaticProblem, arena: &mut Arena) -> StaticDerivation {
+    let multipliers: Vec<Sym> = (1..=p.constraints.len())
+        .map(|k| {
+            let name = arena.fresh_name(&format!("lambda{k}"));
+            arena.symbol(&name)
+        })
+        .collect();
+    let mut terms = vec![p.objective];
+    for (c, &l) in p.constraints.iter().zip(&multipliers) {
+        let lv = arena.var(l);
+        terms.push(arena.mul2(lv, c.value));
+    }
+    let lagrangian = arena.add(&terms);
+    let mut conditions: Vec<ExprId> = p.variables.iter().map(|(_, s, _)| arena.diff(lagrangian, *s)).collect();
+    conditions.extend(p.constraints.iter().map(|c| c.value));
+    let unknowns: Vec<Sym> = p.variables.iter().map(|(_, s, _)| *s).chain(multipliers.iter().copied()).collect();
+    let jacobian = conditions.iter().map(|&c| unknowns.iter().map(|&u| arena.diff(c, u)).collect()).collect();
+    StaticDerivation { lagrangian, multipliers, conditions, unknowns, jacobian }
+}

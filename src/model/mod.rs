@@ -1,0 +1,166 @@
+//! The semantic model: a checked problem whose expressions live in the symbolic arena.
+//!
+//! `check` resolves names, enforces every rule of the language and lowers the AST into
+//! [`Problem`]. Spans are kept only to point diagnostics of later stages at the source.
+//!
+//! Architecture invariant: a `Problem` is always well formed (every state has exactly one
+//! dynamics equation, boundary conditions are classified, constants are finite), so the
+//! derivation never has to report a language error of its own except the ones that need
+//! the Hamiltonian (no minimiser in `u`).
+
+mod check;
+mod names;
+
+pub use check::check;
+
+use crate::diagnostic::Span;
+use crate::symbolic::{ExprId, Sym};
+
+#[derive(Clone, Debug)]
+pub struct Constant {
+    pub name: String,
+    pub sym: Sym,
+    /// The definition as written (may use earlier constants).
+    pub expr: ExprId,
+    pub value: f64,
+    pub span: Span,
+}
+
+#[derive(Clone, Debug)]
+pub struct State {
+    pub name: String,
+    pub sym: Sym,
+    pub span: Span,
+    pub costate: Sym,
+    /// `x(t0)` and `x(tf)` as symbols of the boundary conditions.
+    pub at_t0: Sym,
+    pub at_tf: Sym,
+    /// `p_x(t0)` and `p_x(tf)`.
+    pub costate_at_t0: Sym,
+    pub costate_at_tf: Sym,
+}
+
+#[derive(Clone, Debug)]
+pub struct Bounds {
+    pub lo: ExprId,
+    pub hi: ExprId,
+    pub lo_value: f64,
+    pub hi_value: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Control {
+    pub name: String,
+    pub sym: Sym,
+    pub span: Span,
+    pub bounds: Option<Bounds>,
+    /// `u(tf)`, used when the control stays an algebraic unknown.
+    pub at_tf: Sym,
+}
+
+#[derive(Clone, Debug)]
+pub enum FinalTime {
+    Free { sym: Sym, name: String, span: Span },
+    Fixed { value: f64, expr: ExprId, label: String },
+}
+
+impl FinalTime {
+    pub fn is_free(&self) -> bool {
+        matches!(self, FinalTime::Free { .. })
+    }
+
+    /// How `x(·)` at the final time is written: `tf`, `2.5`, `T`.
+    pub fn label(&self) -> &str {
+        match self {
+            FinalTime::Free { name, .. } => name,
+            FinalTime::Fixed { label, .. } => label,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Condition {
+    pub value: ExprId,
+    pub span: Span,
+}
+
+/// What a `guess` line sets.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GuessTarget {
+    FinalTime,
+    State(usize),
+    Costate(usize),
+    Control(usize),
+}
+
+#[derive(Clone, Debug)]
+pub struct Guess {
+    pub target: GuessTarget,
+    /// An expression of the time symbol, the final time and constants.
+    pub expr: ExprId,
+    pub span: Span,
+}
+
+/// An optimal control problem.
+#[derive(Clone, Debug)]
+pub struct Ocp {
+    pub name: Option<String>,
+    pub constants: Vec<Constant>,
+    pub time: Sym,
+    pub time_name: String,
+    pub t0: ExprId,
+    pub t0_value: f64,
+    pub t0_label: String,
+    pub tf: FinalTime,
+    pub states: Vec<State>,
+    pub controls: Vec<Control>,
+    /// `f_i` of `x_i' = f_i`, in state order.
+    pub dynamics: Vec<ExprId>,
+    /// The running cost `g` (of `integral(g)`) and the terminal cost `h`, both as minimised.
+    pub running: ExprId,
+    pub terminal: ExprId,
+    pub maximize: bool,
+    pub objective_span: Span,
+    /// `x_i(t0) = c`, per state (`None`: free at t0).
+    pub initial: Vec<Option<Condition>>,
+    /// `x_i(tf) = c`, per state (`None`: not fixed).
+    pub final_fixed: Vec<Option<Condition>>,
+    /// Terminal manifold constraints `psi(x(tf), tf) = 0`.
+    pub manifolds: Vec<Condition>,
+    pub guesses: Vec<Guess>,
+}
+
+/// A static constrained optimisation problem (lecture 3.2).
+#[derive(Clone, Debug)]
+pub struct StaticProblem {
+    pub name: Option<String>,
+    pub constants: Vec<Constant>,
+    pub variables: Vec<(String, Sym, Span)>,
+    /// The objective as minimised (negated for `maximize`).
+    pub objective: ExprId,
+    pub maximize: bool,
+    /// Constraints `h_i = 0` (left minus right side).
+    pub constraints: Vec<Condition>,
+}
+
+#[derive(Clone, Debug)]
+pub enum Problem {
+    Ocp(Ocp),
+    Static(StaticProblem),
+}
+
+impl Problem {
+    pub fn name(&self) -> Option<&str> {
+        match self {
+            Problem::Ocp(p) => p.name.as_deref(),
+            Problem::Static(p) => p.name.as_deref(),
+        }
+    }
+
+    pub fn constants(&self) -> &[Constant] {
+        match self {
+            Problem::Ocp(p) => &p.constants,
+            Problem::Static(p) => &p.constants,
+        }
+    }
+}

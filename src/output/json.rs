@@ -1,0 +1,126 @@
+//! The derivation as one JSON object; expressions are strings in `.ocp` syntax.
+
+use crate::Compiled;
+use crate::derive::{BcKind, Derivation, Derived, StaticDerivation};
+use crate::model::{FinalTime, Ocp, Problem, StaticProblem};
+use crate::symbolic::{Arena, ExprId, Sym};
+use serde_json::{Map, Value, json};
+
+pub fn json(c: &Compiled) -> String {
+    let v = match (&c.problem, &c.derived) {
+        (Problem::Ocp(p), Derived::Ocp(d)) => ocp(&c.arena, p, d),
+        (Problem::Static(p), Derived::Static(d)) => static_problem(&c.arena, p, d),
+        _ => Value::Null,
+    };
+    serde_json::to_string_pretty(&v).unwrap_or_default()
+}
+
+fn map(pairs: impl IntoIterator<Item = (String, Value)>) -> Value {
+    Value::Object(pairs.into_iter().collect::<Map<_, _>>())
+}
+
+fn constants(a: &Arena, cs: &[crate::model::Constant]) -> Value {
+    map(cs.iter().map(|c| (c.name.clone(), json!({ "value": c.value, "expr": a.text(c.expr) }))))
+}
+
+fn syms(a: &Arena, s: &[Sym]) -> Value {
+    Value::Array(s.iter().map(|&s| Value::String(a.sym_name(s).to_string())).collect())
+}
+
+fn exprs(a: &Arena, e: &[ExprId]) -> Value {
+    Value::Array(e.iter().map(|&e| Value::String(a.text(e))).collect())
+}
+
+fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
+    let final_time = match &p.tf {
+        FinalTime::Free { name, .. } => json!({ "free": true, "name": name, "value": null }),
+        FinalTime::Fixed { value, label, .. } => json!({ "free": false, "name": null, "value": value, "expr": label }),
+    };
+    let controls: Vec<Value> = p
+        .controls
+        .iter()
+        .map(|c| {
+            let bounds = c.bounds.as_ref().map(|b| json!([b.lo_value, b.hi_value]));
+            json!({ "name": c.name, "bounds": bounds })
+        })
+        .collect();
+    let law = map(d.controls.iter().map(|c| (c.name.clone(), c.law.map_or(Value::Null, |l| Value::String(a.text(l))))));
+    let law_kind = map(d.controls.iter().map(|c| (c.name.clone(), json!(c.kind))));
+    let bcs: Vec<Value> = d.boundary_conditions.iter().map(|b| Value::String(a.text(b.residual))).collect();
+    let bc_detail: Vec<Value> = d
+        .boundary_conditions
+        .iter()
+        .map(|b| {
+            let kind = match &b.kind {
+                BcKind::Initial(_) => "initial",
+                BcKind::InitialFree(_) => "initial_free",
+                BcKind::Final(_) => "final",
+                BcKind::Transversality(_) => "transversality",
+                BcKind::Manifold(_) => "manifold",
+                BcKind::FreeTime => "free_final_time",
+            };
+            json!({ "kind": kind, "lhs": a.text(b.lhs), "rhs": a.text(b.rhs) })
+        })
+        .collect();
+    let b = &d.bvp;
+    let rhs = map(b.rhs.iter().enumerate().map(|(k, &f)| (a.sym_name(b.unknowns[k]).to_string(), Value::String(a.text(f)))));
+    let algebraic = map(
+        b.algebraic
+            .iter()
+            .enumerate()
+            .map(|(k, &g)| (a.sym_name(b.unknowns[b.n_differential + k]).to_string(), Value::String(a.text(g)))),
+    );
+    json!({
+        "problem": p.name,
+        "kind": "optimal_control",
+        "states": p.states.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
+        "controls": controls.iter().map(|c| c["name"].clone()).collect::<Vec<_>>(),
+        "control_bounds": map(controls.iter().map(|c| (c["name"].as_str().unwrap_or("").to_string(), c["bounds"].clone()))),
+        "costates": p.states.iter().map(|s| a.sym_name(s.costate).to_string()).collect::<Vec<_>>(),
+        "constants": constants(a, &p.constants),
+        "time": { "name": p.time_name, "t0": p.t0_value },
+        "final_time": final_time,
+        "cost": { "terminal": a.text(p.terminal), "running": a.text(p.running), "maximize": p.maximize },
+        "dynamics": map(p.states.iter().zip(&p.dynamics).map(|(s, &f)| (s.name.clone(), Value::String(a.text(f))))),
+        "case": d.case,
+        "hamiltonian": a.text(d.hamiltonian),
+        "costate_equations": map(p.states.iter().zip(&d.costate_equations).map(|(s, &e)| (s.name.clone(), Value::String(a.text(e))))),
+        "optimality": map(d.controls.iter().map(|c| (c.name.clone(), Value::String(a.text(c.dh_du))))),
+        "control_law": law,
+        "control_law_kind": law_kind,
+        "multipliers": syms(a, &d.multipliers),
+        "boundary_conditions": bcs,
+        "boundary_conditions_detail": bc_detail,
+        "bvp": {
+            "independent": a.sym_name(b.time),
+            "rescaled": b.rescaled,
+            "interval": [a.text(b.interval.0), a.text(b.interval.1)],
+            "unknowns": syms(a, &b.unknowns),
+            "differential": b.n_differential,
+            "parameters": syms(a, &b.params),
+            "rhs": rhs,
+            "algebraic": algebraic,
+            "left": syms(a, &b.left),
+            "right": syms(a, &b.right),
+            "residuals": exprs(a, &b.residuals),
+            "nonsmooth": b.nonsmooth,
+        },
+    })
+}
+
+fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> Value {
+    let conditions = map(d.unknowns.iter().zip(&d.conditions).map(|(&u, &c)| (a.sym_name(u).to_string(), Value::String(a.text(c)))));
+    json!({
+        "problem": p.name,
+        "kind": "static",
+        "variables": p.variables.iter().map(|v| v.0.clone()).collect::<Vec<_>>(),
+        "constants": constants(a, &p.constants),
+        "objective": a.text(p.objective),
+        "maximize": p.maximize,
+        "constraints": p.constraints.iter().map(|c| a.text(c.value)).collect::<Vec<_>>(),
+        "lagrangian": a.text(d.lagrangian),
+        "multipliers": syms(a, &d.multipliers),
+        "conditions": conditions,
+        "unknowns": syms(a, &d.unknowns),
+    })
+}

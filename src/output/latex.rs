@@ -1,0 +1,156 @@
+//! The derivation as a LaTeX fragment (needs only amsmath).
+
+use crate::Compiled;
+use crate::derive::{BcKind, Derivation, Derived, LawKind, StaticDerivation};
+use crate::model::{FinalTime, Ocp, Problem, StaticProblem};
+use crate::symbolic::{Arena, print::latex_name};
+use std::fmt::Write;
+
+pub fn latex(c: &Compiled) -> String {
+    match (&c.problem, &c.derived) {
+        (Problem::Ocp(p), Derived::Ocp(d)) => ocp(&c.arena, p, d),
+        (Problem::Static(p), Derived::Static(d)) => static_problem(&c.arena, p, d),
+        _ => String::new(),
+    }
+}
+
+fn align(o: &mut String, lines: &[String]) {
+    let _ = writeln!(o, "\\begin{{align*}}\n  {}\n\\end{{align*}}", lines.join(" \\\\\n  "));
+}
+
+fn partial(of: &str, by: &str) -> String {
+    format!("\\frac{{\\partial {of}}}{{\\partial {by}}}")
+}
+
+fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+    let mut o = String::new();
+    let t0 = latex_name(&p.t0_label);
+    let tf = match &p.tf {
+        FinalTime::Free { name, .. } => latex_name(name),
+        FinalTime::Fixed { expr, .. } => a.latex(*expr),
+    };
+    let t = latex_name(&p.time_name);
+    let _ = writeln!(o, "% Derived by ocp{}", p.name.as_ref().map_or(String::new(), |n| format!(" from problem {n}")));
+    let _ = writeln!(o, "\\paragraph{{Problem}}");
+    let mut cost = Vec::new();
+    if !a.is_zero(p.terminal) {
+        cost.push(a.latex(p.terminal));
+    }
+    if !a.is_zero(p.running) {
+        cost.push(format!("\\int_{{{t0}}}^{{{tf}}} \\left({}\\right) d{t}", a.latex(p.running)));
+    }
+    let sense = if p.maximize { "\\max" } else { "\\min" };
+    let mut lines = vec![format!("{sense}\\; J &= {}", if cost.is_empty() { "0".into() } else { cost.join(" + ") })];
+    for (st, &f) in p.states.iter().zip(&p.dynamics) {
+        lines.push(format!("{}' &= {}", latex_name(&st.name), a.latex(f)));
+    }
+    align(&mut o, &lines);
+    let free = if p.tf.is_free() { format!(", ${tf}$ free") } else { String::new() };
+    let _ = writeln!(o, "with ${t} \\in [{t0}, {tf}]${free}.");
+    if !p.constants.is_empty() {
+        let cs: Vec<String> = p.constants.iter().map(|c| format!("{} = {}", latex_name(&c.name), a.latex(c.expr))).collect();
+        let _ = writeln!(o, "Constants: ${}$.", cs.join(",\\ "));
+    }
+    let _ = writeln!(o, "\n\\paragraph{{Case}} {}.\n", d.case.describe());
+    let _ = writeln!(o, "\\paragraph{{Hamiltonian}}");
+    align(&mut o, &[format!("H &= {}", a.latex(d.hamiltonian))]);
+    let _ = writeln!(o, "\n\\paragraph{{Costate equations}}");
+    let lines: Vec<String> = p
+        .states
+        .iter()
+        .zip(&d.costate_equations)
+        .map(|(st, &e)| format!("{}' &= -{} = {}", latex_name(&format!("p_{}", st.name)), partial("H", &latex_name(&st.name)), a.latex(e)))
+        .collect();
+    align(&mut o, &lines);
+    if !d.controls.is_empty() {
+        let _ = writeln!(o, "\n\\paragraph{{Optimality condition and control law}}");
+        let mut lines = Vec::new();
+        for c in &d.controls {
+            let u = latex_name(&c.name);
+            lines.push(format!("0 &= {} = {}", partial("H", &u), a.latex(c.dh_du)));
+        }
+        for c in &d.controls {
+            let u = latex_name(&c.name);
+            match (c.kind, c.law) {
+                (LawKind::Clamped, Some(law)) => {
+                    if let Some(un) = c.unconstrained {
+                        lines.push(format!("\\bar{{{u}}} &= {}", a.latex(un)));
+                    }
+                    lines.push(format!("{u}^* &= {}", a.latex(law)));
+                }
+                (_, Some(law)) => lines.push(format!("{u}^* &= {}", a.latex(law))),
+                (_, None) => lines.push(format!("&\\text{{{} is an algebraic unknown}}", c.name)),
+            }
+        }
+        align(&mut o, &lines);
+        for c in &d.controls {
+            let _ = writeln!(o, "{}.", c.note.replace('_', "\\_").replace('^', "\\^{}"));
+        }
+    }
+    let _ = writeln!(o, "\n\\paragraph{{Boundary conditions}}");
+    let manifold = !d.multipliers.is_empty();
+    let phi = if manifold { "\\Phi" } else { "h" };
+    let lines: Vec<String> = d
+        .boundary_conditions
+        .iter()
+        .map(|bc| match &bc.kind {
+            BcKind::Manifold(k) => format!("\\psi_{{{}}} = {} &= 0", k + 1, a.latex(bc.lhs)),
+            BcKind::FreeTime => format!("H({tf}) + {} = {} &= 0", partial(phi, &tf), a.latex(bc.lhs)),
+            BcKind::Transversality(k) => format!(
+                "{} &= {} = {}",
+                a.latex(bc.lhs),
+                partial(phi, &format!("{}({tf})", latex_name(&p.states[*k].name))),
+                a.latex(bc.rhs)
+            ),
+            _ => format!("{} &= {}", a.latex(bc.lhs), a.latex(bc.rhs)),
+        })
+        .collect();
+    align(&mut o, &lines);
+    if manifold {
+        let nus: Vec<String> = d.multipliers.iter().map(|&s| latex_name(a.sym_name(s))).collect();
+        let _ = writeln!(o, "with $\\Phi = h + \\nu^T \\psi$ and multipliers ${}$.", nus.join(", "));
+    }
+    let b = &d.bvp;
+    let _ = writeln!(o, "\n\\paragraph{{Boundary value problem}}");
+    if b.rescaled {
+        let tau = latex_name(a.sym_name(b.time));
+        let _ = writeln!(o, "In ${tau} = ({t} - {t0})/({tf} - {t0}) \\in [0, 1]$, with ${tf}$ an unknown parameter:");
+    }
+    let mut lines: Vec<String> = b
+        .rhs
+        .iter()
+        .enumerate()
+        .map(|(k, &f)| format!("{}' &= {}", latex_name(a.sym_name(b.unknowns[k])), a.latex(f)))
+        .collect();
+    for &g in &b.algebraic {
+        lines.push(format!("0 &= {}", a.latex(g)));
+    }
+    align(&mut o, &lines);
+    if let Some((r, _)) = &b.dummy {
+        let _ = writeln!(o, "Equivalently, with the dummy state ${r} = {tf}$, ${r}' = 0$.", r = latex_name(a.sym_name(*r)));
+    }
+    o
+}
+
+fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> String {
+    let mut o = String::new();
+    let _ = writeln!(o, "% Derived by ocp{}", p.name.as_ref().map_or(String::new(), |n| format!(" from problem {n}")));
+    let _ = writeln!(o, "\\paragraph{{Problem}}");
+    let sense = if p.maximize { "\\max" } else { "\\min" };
+    let mut lines = vec![format!("{sense}\\; f &= {}", a.latex(p.objective))];
+    for c in &p.constraints {
+        lines.push(format!("{} &= 0", a.latex(c.value)));
+    }
+    align(&mut o, &lines);
+    let _ = writeln!(o, "\n\\paragraph{{Lagrangian}}");
+    align(&mut o, &[format!("L &= {}", a.latex(d.lagrangian))]);
+    let _ = writeln!(o, "\n\\paragraph{{Necessary conditions}}");
+    let lines: Vec<String> = d
+        .unknowns
+        .iter()
+        .zip(&d.conditions)
+        .map(|(u, &c)| format!("{} = {} &= 0", partial("L", &latex_name(a.sym_name(*u))), a.latex(c)))
+        .collect();
+    align(&mut o, &lines);
+    o
+}

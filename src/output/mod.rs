@@ -1,0 +1,68 @@
+//! Presentation of a derivation: plain text (the textbook's sections), LaTeX and JSON.
+//!
+//! Architecture invariant: output only reads a [`Compiled`]; it derives nothing itself.
+
+mod json;
+mod latex;
+mod text;
+
+pub use json::json;
+pub use latex::latex;
+pub use text::text;
+
+use crate::Compiled;
+use crate::derive::{BcKind, Derivation};
+use crate::model::{FinalTime, Ocp};
+use crate::symbolic::Arena;
+
+/// The left side of a boundary condition as the textbook names it.
+pub(crate) fn bc_origin(d: &Derivation, p: &Ocp, kind: &BcKind) -> Option<String> {
+    let manifold = !d.multipliers.is_empty();
+    let phi = if manifold { "d(h + nu^T psi)" } else { "dh" };
+    let tf = p.tf.label();
+    Some(match kind {
+        BcKind::Initial(_) | BcKind::Final(_) | BcKind::Manifold(_) => return None,
+        BcKind::InitialFree(k) => format!("-dh/d{}({})", p.states[*k].name, p.t0_label),
+        BcKind::Transversality(k) => format!("{phi}/d{}({tf})", p.states[*k].name),
+        BcKind::FreeTime if p.manifolds.is_empty() && !p.tf.is_free() => format!("H({tf})"),
+        BcKind::FreeTime => format!("H({tf}) + {phi}/d{tf}"),
+    })
+}
+
+/// The cost as written: `J = h + integral(g)` (as minimised).
+pub(crate) fn cost_text(arena: &Arena, p: &Ocp) -> String {
+    let mut parts = Vec::new();
+    if !arena.is_zero(p.terminal) {
+        parts.push(arena.text(p.terminal));
+    }
+    if !arena.is_zero(p.running) {
+        parts.push(format!("integral({})", arena.text(p.running)));
+    }
+    if parts.is_empty() {
+        parts.push("0".into());
+    }
+    parts.join(" + ")
+}
+
+pub(crate) fn time_text(p: &Ocp) -> String {
+    match &p.tf {
+        FinalTime::Free { name, .. } => format!("{} in [{}, {name}], {name} free", p.time_name, p.t0_label),
+        FinalTime::Fixed { label, .. } => format!("{} in [{}, {label}], final time fixed", p.time_name, p.t0_label),
+    }
+}
+
+/// The output formats of `ocp compile`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Format {
+    Text,
+    Latex,
+    Json,
+}
+
+pub fn render(c: &Compiled, format: Format) -> String {
+    match format {
+        Format::Text => text(c),
+        Format::Latex => latex(c),
+        Format::Json => json(c),
+    }
+}

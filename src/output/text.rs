@@ -1,0 +1,162 @@
+//! The derivation as plain text, in the textbook's sections.
+
+use super::{bc_origin, cost_text, time_text};
+use crate::Compiled;
+use crate::derive::{BcKind, Derivation, Derived, LawKind, StaticDerivation};
+use crate::model::{Ocp, Problem, StaticProblem};
+use crate::symbolic::Arena;
+use std::fmt::Write;
+
+pub fn text(c: &Compiled) -> String {
+    match (&c.problem, &c.derived) {
+        (Problem::Ocp(p), Derived::Ocp(d)) => ocp(&c.arena, p, d),
+        (Problem::Static(p), Derived::Static(d)) => static_problem(&c.arena, p, d),
+        _ => String::new(),
+    }
+}
+
+fn names<T>(items: &[T], f: impl Fn(&T) -> String) -> String {
+    items.iter().map(f).collect::<Vec<_>>().join(", ")
+}
+
+fn constants(a: &Arena, cs: &[crate::model::Constant]) -> String {
+    names(cs, |c| format!("{} = {}", c.name, a.text(c.expr)))
+}
+
+fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+    let mut o = String::new();
+    let tf = p.tf.label();
+    let _ = writeln!(o, "Problem{}", p.name.as_ref().map_or(String::new(), |n| format!(" {n}")));
+    let sense = if p.maximize { "maximize (as minimize of -J)" } else { "minimize" };
+    let _ = writeln!(o, "  {sense:<11}J = {}", cost_text(a, p));
+    let _ = writeln!(o, "  states     {}", names(&p.states, |s| s.name.clone()));
+    if !p.controls.is_empty() {
+        let ctl = names(&p.controls, |c| match &c.bounds {
+            Some(b) => format!("{} in [{}, {}]", c.name, a.text(b.lo), a.text(b.hi)),
+            None => c.name.clone(),
+        });
+        let _ = writeln!(o, "  controls   {ctl}");
+    }
+    if !p.constants.is_empty() {
+        let _ = writeln!(o, "  constants  {}", constants(a, &p.constants));
+    }
+    let _ = writeln!(o, "  time       {}", time_text(p));
+    for (k, (st, &f)) in p.states.iter().zip(&p.dynamics).enumerate() {
+        let head = if k == 0 { "dynamics" } else { "" };
+        let _ = writeln!(o, "  {head:<11}{}' = {}", st.name, a.text(f));
+    }
+
+    let _ = writeln!(o, "\nCase\n  {}", d.case.describe());
+
+    let _ = writeln!(o, "\nHamiltonian\n  H = {}", a.text(d.hamiltonian));
+
+    let _ = writeln!(o, "\nCostate equations");
+    for (st, &e) in p.states.iter().zip(&d.costate_equations) {
+        let _ = writeln!(o, "  p_{}' = -dH/d{} = {}", st.name, st.name, a.text(e));
+    }
+
+    if !d.controls.is_empty() {
+        let _ = writeln!(o, "\nOptimality condition and control law");
+        for c in &d.controls {
+            let _ = writeln!(o, "  0 = dH/d{} = {}", c.name, a.text(c.dh_du));
+        }
+        for c in &d.controls {
+            match (c.kind, c.law) {
+                (LawKind::Clamped, Some(law)) => {
+                    if let Some(u) = c.unconstrained {
+                        let _ = writeln!(o, "  {} (unconstrained) = {}", c.name, a.text(u));
+                    }
+                    let _ = writeln!(o, "  {} = {}", c.name, a.text(law));
+                }
+                (_, Some(law)) => {
+                    let _ = writeln!(o, "  {} = {}", c.name, a.text(law));
+                }
+                (_, None) => {
+                    let _ = writeln!(o, "  {} is an algebraic unknown of the BVP, with 0 = dH/d{}", c.name, c.name);
+                }
+            }
+            let _ = writeln!(o, "    ({})", c.note);
+            if let Some(h2) = c.second_derivative.filter(|_| c.kind != LawKind::BangBang) {
+                let _ = writeln!(o, "    d2H/d{}2 = {}", c.name, a.text(h2));
+            }
+        }
+    }
+
+    let _ = writeln!(o, "\nBoundary conditions");
+    for (j, bc) in d.boundary_conditions.iter().enumerate() {
+        let line = match &bc.kind {
+            BcKind::Manifold(k) => format!("psi{} = {} = 0   (multiplier {})", k + 1, a.text(bc.lhs), a.sym_name(d.multipliers[*k])),
+            BcKind::FreeTime => format!("{} = 0:   {} = 0", bc_origin(d, p, &bc.kind).unwrap_or_default(), a.text(bc.lhs)),
+            kind => match bc_origin(d, p, kind) {
+                Some(origin) => format!("{} = {origin} = {}", a.text(bc.lhs), a.text(bc.rhs)),
+                None => format!("{} = {}", a.text(bc.lhs), a.text(bc.rhs)),
+            },
+        };
+        let _ = writeln!(o, "  ({}) {line}", j + 1);
+    }
+
+    let b = &d.bvp;
+    let interval = if b.rescaled {
+        let shift = if p.t0_label == "0" { String::new() } else { format!(" - {}", p.t0_label) };
+        let num = if shift.is_empty() { p.time_name.clone() } else { format!("({}{shift})", p.time_name) };
+        let den = if shift.is_empty() { tf.to_string() } else { format!("({tf}{shift})") };
+        format!(
+            "in {tau} = {num}/{den} on [0, 1], {tf} an unknown parameter",
+            tau = a.sym_name(b.time),
+        )
+    } else {
+        format!("in {} on [{}, {}]", p.time_name, a.text(b.interval.0), a.text(b.interval.1))
+    };
+    let _ = writeln!(o, "\nBVP ({interval})");
+    let _ = writeln!(o, "  unknowns    {}", names(&b.unknowns, |s| a.sym_name(*s).to_string()));
+    if !b.params.is_empty() {
+        let _ = writeln!(o, "  parameters  {}", names(&b.params, |s| a.sym_name(*s).to_string()));
+    }
+    for (k, &f) in b.rhs.iter().enumerate() {
+        let _ = writeln!(o, "  {}' = {}", a.sym_name(b.unknowns[k]), a.text(f));
+    }
+    for (k, &g) in b.algebraic.iter().enumerate() {
+        let _ = writeln!(o, "  0 = {}   (for {})", a.text(g), a.sym_name(b.unknowns[b.n_differential + k]));
+    }
+    let _ = writeln!(o, "  residuals");
+    for (j, &r) in b.residuals.iter().enumerate() {
+        let _ = writeln!(o, "    ({}) {} = 0", j + 1, a.text(r));
+    }
+    if b.nonsmooth {
+        let _ = writeln!(o, "  note: the right-hand side is nonsmooth (clamped or bang-bang control)");
+    }
+    if let Some((r, with_r)) = &b.dummy {
+        let r = a.sym_name(*r);
+        let _ = writeln!(o, "  lecture form: dummy state {r} = {tf} with {r}' = 0");
+        for (k, &f) in with_r.iter().enumerate() {
+            let _ = writeln!(o, "    {}' = {}", a.sym_name(b.unknowns[k]), a.text(f));
+        }
+        let _ = writeln!(o, "    {r}' = 0");
+    }
+    o
+}
+
+fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> String {
+    let mut o = String::new();
+    let _ = writeln!(o, "Problem{} (static)", p.name.as_ref().map_or(String::new(), |n| format!(" {n}")));
+    let sense = if p.maximize { "maximize (as minimize of -f)" } else { "minimize" };
+    let _ = writeln!(o, "  {sense:<11}f = {}", a.text(p.objective));
+    let _ = writeln!(o, "  variables  {}", names(&p.variables, |v| v.0.clone()));
+    if !p.constants.is_empty() {
+        let _ = writeln!(o, "  constants  {}", constants(a, &p.constants));
+    }
+    for (k, c) in p.constraints.iter().enumerate() {
+        let head = if k == 0 { "subject to" } else { "" };
+        let _ = writeln!(o, "  {head:<11}{} = 0", a.text(c.value));
+    }
+    let _ = writeln!(o, "\nLagrangian\n  L = {}", a.text(d.lagrangian));
+    if !d.multipliers.is_empty() {
+        let _ = writeln!(o, "  multipliers {}", names(&d.multipliers, |s| a.sym_name(*s).to_string()));
+    }
+    let _ = writeln!(o, "\nNecessary conditions");
+    for (u, &c) in d.unknowns.iter().zip(&d.conditions) {
+        let _ = writeln!(o, "  dL/d{} = {} = 0", a.sym_name(*u), a.text(c));
+    }
+    let _ = writeln!(o, "  ({} equations in {} unknowns: {})", d.conditions.len(), d.unknowns.len(), names(&d.unknowns, |s| a.sym_name(*s).to_string()));
+    o
+}
