@@ -8,9 +8,11 @@
 //! derivation never has to report a language error of its own except the ones that need
 //! the Hamiltonian (no minimiser in `u`).
 
+mod calc;
 mod check;
 mod names;
 
+pub use calc::lower_free;
 pub use check::check;
 
 use crate::diagnostic::Span;

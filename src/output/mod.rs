@@ -16,7 +16,7 @@ use crate::model::{FinalTime, Ocp};
 use crate::symbolic::Arena;
 
 /// The left side of a boundary condition as the textbook names it.
-pub(crate) fn bc_origin(d: &Derivation, p: &Ocp, kind: &BcKind) -> Option<String> {
+pub(crate) fn bc_origin(a: &Arena, d: &Derivation, p: &Ocp, kind: &BcKind) -> Option<String> {
     let manifold = !d.multipliers.is_empty();
     let phi = if manifold { "d(h + nu^T psi)" } else { "dh" };
     let tf = p.tf.label();
@@ -24,9 +24,16 @@ pub(crate) fn bc_origin(d: &Derivation, p: &Ocp, kind: &BcKind) -> Option<String
         BcKind::Initial(_) | BcKind::Final(_) | BcKind::Manifold(_) => return None,
         BcKind::InitialFree(k) => format!("-dh/d{}({})", p.states[*k].name, p.t0_label),
         BcKind::Transversality(k) => format!("{phi}/d{}({tf})", p.states[*k].name),
-        BcKind::FreeTime if p.manifolds.is_empty() && !p.tf.is_free() => format!("H({tf})"),
+        BcKind::FreeTime if !manifold && !tf_in_h(a, p) => format!("H({tf})"),
         BcKind::FreeTime => format!("H({tf}) + {phi}/d{tf}"),
     })
+}
+
+fn tf_in_h(a: &Arena, p: &Ocp) -> bool {
+    match &p.tf {
+        FinalTime::Free { sym, .. } => a.depends_on(p.terminal, &[*sym]),
+        FinalTime::Fixed { .. } => false,
+    }
 }
 
 /// The cost as written: `J = h + integral(g)` (as minimised).

@@ -86,8 +86,8 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     for (j, bc) in d.boundary_conditions.iter().enumerate() {
         let line = match &bc.kind {
             BcKind::Manifold(k) => format!("psi{} = {} = 0   (multiplier {})", k + 1, a.text(bc.lhs), a.sym_name(d.multipliers[*k])),
-            BcKind::FreeTime => format!("{} = 0:   {} = 0", bc_origin(d, p, &bc.kind).unwrap_or_default(), a.text(bc.lhs)),
-            kind => match bc_origin(d, p, kind) {
+            BcKind::FreeTime => format!("{} = 0:   {} = 0", bc_origin(a, d, p, &bc.kind).unwrap_or_default(), a.text(bc.lhs)),
+            kind => match bc_origin(a, d, p, kind) {
                 Some(origin) => format!("{} = {origin} = {}", a.text(bc.lhs), a.text(bc.rhs)),
                 None => format!("{} = {}", a.text(bc.lhs), a.text(bc.rhs)),
             },

@@ -123,7 +123,9 @@ fn bits(x: f64) -> u64 {
 
 /// `Some((p, q))` with `x = p / q` and a small denominator, for readable printing.
 pub(crate) fn small_ratio(x: f64) -> Option<(f64, f64)> {
-    for q in 1..=12 {
+    // Small denominators always (x/2, x/3); larger ones only to replace a long decimal.
+    let long = format!("{x}").len() > 8;
+    for q in 1..=if long { 1000 } else { 12 } {
         let q = q as f64;
         let p = x * q;
         if p == p.round() && p.abs() < 1e12 && p / q == x {
@@ -382,6 +384,19 @@ impl Arena {
         }
         if coeff == 0.0 {
             return self.zero();
+        }
+        // x*sign(x) = abs(x)
+        let signed = out.iter().find_map(|&f| match self.node(f) {
+            Node::Call(Func::Sign, a) if out.contains(&a[0]) => Some((f, a[0])),
+            _ => None,
+        });
+        if let Some((sign, x)) = signed {
+            out.retain(|&f| f != x && f != sign);
+            let abs = self.call1(Func::Abs, x);
+            let c = self.num(coeff);
+            out.push(abs);
+            out.push(c);
+            return self.mul(&out);
         }
         if out.is_empty() {
             return self.num(coeff);

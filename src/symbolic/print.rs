@@ -60,6 +60,16 @@ fn is_negative_term(a: &Arena, e: ExprId) -> bool {
     as_product(a, e).0 < 0.0
 }
 
+/// The terms of a sum with the first positive one moved to the front (`1 - x`, not `-x + 1`).
+fn positive_first(a: &Arena, ts: &[ExprId]) -> Vec<ExprId> {
+    let mut v = ts.to_vec();
+    if let Some(i) = v.iter().position(|&t| !is_negative_term(a, t)) {
+        let t = v.remove(i);
+        v.insert(0, t);
+    }
+    v
+}
+
 /// Plain-text printer. Output is valid `.ocp` expression syntax.
 pub struct Text<'a> {
     a: &'a Arena,
@@ -88,6 +98,7 @@ impl<'a> Text<'a> {
             }
             Node::Sym(s) => (a.sym_name(*s).to_string(), ATOM),
             Node::Add(ts) => {
+                let ts = positive_first(a, ts);
                 let mut out = self.show(ts[0]).0;
                 for &t in &ts[1..] {
                     if is_negative_term(a, t) {
@@ -263,6 +274,7 @@ impl<'a> Latex<'a> {
             }
             Node::Sym(s) => (latex_name(a.sym_name(*s)), ATOM),
             Node::Add(ts) => {
+                let ts = positive_first(a, ts);
                 let mut out = self.show(ts[0]).0;
                 for &t in &ts[1..] {
                     if is_negative_term(a, t) {

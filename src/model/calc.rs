@@ -1,0 +1,62 @@
+//! Lowering of a standalone expression in which every name is a free symbol: the basis of
+//! the REPL calculator and of the symbolic tests.
+
+use super::names::did_you_mean;
+use crate::diagnostic::Diagnostic;
+use crate::symbolic::{Arena, ExprId, Func};
+use crate::syntax::ast::{BinOp, Expr, ExprKind};
+use crate::syntax::{KEYWORDS, parse_expr};
+
+/// Parses and lowers `src`; names become symbols of the arena (created in order of use).
+pub fn lower_free(src: &str, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
+    let e = parse_expr(src)?;
+    lower(&e, arena)
+}
+
+fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
+    Ok(match &e.kind {
+        ExprKind::Num(v) if !v.is_finite() => {
+            return Err(Diagnostic::error(e.span, "this number is too large to represent"));
+        }
+        ExprKind::Num(v) => arena.num(*v),
+        ExprKind::Name(n) if KEYWORDS.contains(&n.as_str()) => {
+            return Err(Diagnostic::error(e.span, format!("`{n}` is a keyword and cannot be used as a name")));
+        }
+        ExprKind::Name(n) => arena.named(n),
+        ExprKind::Neg(x) => {
+            let x = lower(x, arena)?;
+            arena.neg(x)
+        }
+        ExprKind::Binary(op, a, b) => {
+            let (x, y) = (lower(a, arena)?, lower(b, arena)?);
+            match op {
+                BinOp::Add => arena.add2(x, y),
+                BinOp::Sub => arena.sub(x, y),
+                BinOp::Mul => arena.mul2(x, y),
+                BinOp::Div if arena.is_zero(y) => return Err(Diagnostic::error(b.span, "division by zero")),
+                BinOp::Div => arena.div(x, y),
+                BinOp::Pow => arena.pow(x, y),
+            }
+        }
+        ExprKind::Call(f, args) => {
+            let func = Func::from_name(&f.name);
+            let arity = func.map_or(1, Func::arity);
+            if func.is_none() && f.name != "sqrt" {
+                let names = Func::ALL.iter().map(|(_, n, _)| *n).chain(["sqrt"]);
+                let mut d = Diagnostic::error(f.span, format!("unknown function `{}`", f.name));
+                if let Some(s) = did_you_mean(&f.name, names) {
+                    d = d.with_hint(format!("did you mean `{s}`?"));
+                }
+                return Err(d);
+            }
+            if args.len() != arity {
+                return Err(Diagnostic::error(e.span, format!("`{}` takes {arity} argument(s), found {}", f.name, args.len())));
+            }
+            let v = args.iter().map(|a| lower(a, arena)).collect::<Result<Vec<_>, _>>()?;
+            match func {
+                Some(func) => arena.call(func, &v),
+                None => arena.sqrt(v[0]),
+            }
+        }
+    })
+}
