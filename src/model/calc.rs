@@ -27,6 +27,18 @@ fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
             let x = lower(x, arena)?;
             arena.neg(x)
         }
+        ExprKind::Binary(BinOp::Mul | BinOp::Div, _, _) => {
+            let (negated, chain) = e.product_chain();
+            let mut factors = if negated { vec![arena.num(-1.0)] } else { Vec::new() };
+            for (f, inv) in chain {
+                let x = lower(f, arena)?;
+                if inv && arena.is_zero(x) {
+                    return Err(Diagnostic::error(f.span, "division by zero"));
+                }
+                factors.push(if inv { arena.powi(x, -1) } else { x });
+            }
+            arena.mul(&factors)
+        }
         ExprKind::Binary(op, a, b) => {
             let (x, y) = (lower(a, arena)?, lower(b, arena)?);
             match op {

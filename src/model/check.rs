@@ -692,6 +692,27 @@ impl<'a> Checker<'a> {
                 let x = self.lower(x, ctx)?;
                 self.arena.neg(x)
             }
+            ExprKind::Binary(BinOp::Mul | BinOp::Div, _, _) => {
+                let (negated, chain) = e.product_chain();
+                let mut factors = if negated { vec![self.arena.num(-1.0)] } else { Vec::new() };
+                let mut failed = false;
+                for (f, inv) in chain {
+                    let Some(x) = self.lower(f, ctx) else {
+                        failed = true;
+                        continue;
+                    };
+                    if inv && self.arena.is_zero(x) {
+                        self.err(Diagnostic::error(f.span, "division by zero").with_label("this is zero"));
+                        failed = true;
+                        continue;
+                    }
+                    factors.push(if inv { self.arena.powi(x, -1) } else { x });
+                }
+                if failed {
+                    return None;
+                }
+                self.arena.mul(&factors)
+            }
             ExprKind::Binary(op, a, b) => {
                 let (x, y) = (self.lower(a, ctx), self.lower(b, ctx));
                 let (x, y) = (x?, y?);

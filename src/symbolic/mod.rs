@@ -128,7 +128,8 @@ pub(crate) fn small_ratio(x: f64) -> Option<(f64, f64)> {
     for q in 1..=if long { 1000 } else { 12 } {
         let q = q as f64;
         let p = x * q;
-        if p == p.round() && p.abs() < 1e12 && p / q == x {
+        // `p/q` reads back as p*(1/q), which must give x exactly.
+        if p == p.round() && p.abs() < 1e12 && p * (1.0 / q) == x {
             return Some((p, q));
         }
     }
@@ -468,6 +469,24 @@ impl Arena {
                     let n = self.num(xv);
                     let ps: Vec<ExprId> = fs.iter().map(|&f| self.pow(f, n)).collect();
                     return self.mul(&ps);
+                }
+                // (2*a + 2)^n = 2^n * (a + 1)^n: a power of a sum is normalised so that its
+                // first term has coefficient 1, which keeps 1/(2*(a + 1)) canonical.
+                Node::Add(ts) => {
+                    let (c, _) = self.split_coeff(ts[0]);
+                    if c != 1.0 && c != 0.0 {
+                        let coeffs: Vec<f64> = ts.iter().map(|&t| self.split_coeff(t).0).collect();
+                        if coeffs.iter().all(|&k| (k / c) * c == k) {
+                            let inv = self.num(1.0 / c);
+                            let scaled: Vec<ExprId> = ts.iter().map(|&t| self.mul2(inv, t)).collect();
+                            let s = self.add(&scaled);
+                            let n = self.num(xv);
+                            let cn = self.num(c);
+                            let cp = self.pow(cn, n);
+                            let sp = self.pow(s, n);
+                            return self.mul2(cp, sp);
+                        }
+                    }
                 }
                 _ => {}
             }

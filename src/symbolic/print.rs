@@ -15,7 +15,7 @@ pub fn fmt_num(v: f64) -> String {
     }
     let plain = format!("{v}");
     let sci = format!("{v:e}");
-    if plain.len() > 10 && sci.len() < plain.len() { sci } else { plain }
+    if plain.len() > 6 && sci.len() < plain.len() { sci } else { plain }
 }
 
 /// A product split for printing: sign, numerator and denominator factors.

@@ -33,6 +33,35 @@ pub struct Expr {
     pub span: Span,
 }
 
+impl Expr {
+    /// The factors of a chain of `*` and `/`, each with whether it divides, and whether the
+    /// product is negated (by unary minus on a factor). Lowering the chain as one product
+    /// keeps `4*(x + y)/z` and `-(x + y)/z` from distributing the number over the sum early.
+    pub fn product_chain(&self) -> (bool, Vec<(&Expr, bool)>) {
+        let mut out = Vec::new();
+        let mut negated = false;
+        let mut stack = vec![(self, false)];
+        while let Some((e, inv)) = stack.pop() {
+            match &e.kind {
+                ExprKind::Binary(BinOp::Mul, a, b) if !inv => {
+                    stack.push((b, false));
+                    stack.push((a, false));
+                }
+                ExprKind::Binary(BinOp::Div, a, b) if !inv => {
+                    stack.push((b, true));
+                    stack.push((a, false));
+                }
+                ExprKind::Neg(x) => {
+                    negated = !negated;
+                    stack.push((x, inv));
+                }
+                _ => out.push((e, inv)),
+            }
+        }
+        (negated, out)
+    }
+}
+
 /// `name = value` (constants, guesses).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Def {
