@@ -845,6 +845,17 @@ impl<'a> Checker<'a> {
         }
         let func = if name == "sqrt" { None } else { Func::from_name(name) };
         let arity = func.map_or(1, Func::arity);
+        if func.is_none() && name != "sqrt" && matches!(ctx, Ctx::Boundary | Ctx::Terminal) && args.len() == 1 {
+            let mut d = Diagnostic::error(f.span, format!("`{name}` is not a declared state"))
+                .with_label("undeclared state");
+            let states: Vec<&str> = self.states.iter().map(|s| s.name.as_str()).collect();
+            d = match did_you_mean(name, states) {
+                Some(s) => d.with_hint(format!("did you mean `{s}`?")),
+                None => d.with_hint(format!("declare it with `state {name}`")),
+            };
+            self.err(d);
+            return None;
+        }
         if func.is_none() && name != "sqrt" {
             let mut d = Diagnostic::error(f.span, format!("unknown function `{name}`")).with_label("unknown function");
             if let Some(s) = did_you_mean(name, function_names()) {
@@ -949,7 +960,7 @@ impl<'a> Checker<'a> {
             }
             if self.constraints.len() > self.variables.len() {
                 let extra = self.constraints[self.variables.len()].span;
-                let d = Diagnostic::error(extra, format!("{} constraints on {} variables: too many", self.constraints.len(), self.variables.len()))
+                let d = Diagnostic::error(extra, format!("more constraints ({}) than variables ({})", self.constraints.len(), self.variables.len()))
                     .with_label("one constraint too many");
                 self.err(d);
                 return None;

@@ -31,8 +31,22 @@ static PRATT: LazyLock<PrattParser<Rule>> = LazyLock::new(|| {
         .op(Op::infix(Rule::pow, Assoc::Right))
 });
 
+/// The span of a pair without the whitespace and comments pest may include at its end.
 fn span_of(p: &Pair<Rule>) -> Span {
-    Span::new(p.as_span().start(), p.as_span().end())
+    let mut text = p.as_str();
+    loop {
+        let trimmed = text.trim_end();
+        let last_line = trimmed.rfind('\n').map_or(0, |i| i + 1);
+        match trimmed[last_line..].find('#') {
+            Some(h) => text = &trimmed[..last_line + h],
+            None => {
+                text = trimmed;
+                break;
+            }
+        }
+    }
+    let start = p.as_span().start();
+    Span::new(start, start + text.len())
 }
 
 /// Rejects input that would make the parser recurse too deeply, and oversized input.
@@ -360,9 +374,20 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
     }
     if let ErrorVariant::ParsingError { positives, .. } = &e.variant {
         for r in positives {
-            if let Some(d) = describe(*r) {
-                push(d.to_string());
+            match describe(*r) {
+                // Where a statement may end, the end of the line is what is meant.
+                Some(_) if *r == Rule::EOI && pos < src.trim_end().len() => push("the end of the line".into()),
+                Some(d) => push(d.to_string()),
+                None => {}
             }
+        }
+    }
+    // The starts of an expression are listed once as "an expression".
+    let starts = ["a number", "a function call", "a name", "`(`"];
+    if expected.iter().any(|s| starts[..3].contains(&s.as_str())) {
+        expected.retain(|s| !starts.contains(&s.as_str()));
+        if !expected.iter().any(|s| s == "an expression") {
+            expected.insert(0, "an expression".into());
         }
     }
     // Operators are listed once as "an operator", not token by token.
@@ -370,6 +395,15 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
         expected.retain(|s| !matches!(s.as_str(), "`+`" | "`-`" | "`*`" | "`/`" | "`^`"));
     }
     let found = found_at(src, pos);
+    if found == "the end of the file" {
+        if let Some((at, c)) = unclosed_bracket(src) {
+            let close = if c == '(' { ')' } else { ']' };
+            return Diagnostic::error(Span::new(at, at + 1), format!("syntax error: `{c}` is never closed"))
+                .with_label("opened here")
+                .with_secondary(Span::new(src.len(), src.len()), "the file ends here")
+                .with_hint(format!("close it with `{close}`; inside brackets a statement continues on the next lines"));
+        }
+    }
     let message = if expected.is_empty() {
         format!("syntax error: unexpected {found}")
     } else {
@@ -378,10 +412,40 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
     let end = src[pos.min(src.len())..].chars().next().map_or(pos, |c| pos + c.len_utf8());
     let label = if expected.is_empty() { "unexpected here".to_string() } else { format!("expected {}", join_or(&expected)) };
     let mut d = Diagnostic::error(Span::new(pos, end), message).with_label(label);
+    let word = found.trim_matches('`');
+    // An operator at the end of an earlier line continues the statement onto this one.
+    let before = src[..pos.min(src.len())].trim_end();
+    let before = before.rsplit('\n').next().map(|l| l.split('#').next().unwrap_or("").trim_end());
+    let line_start = src[..pos.min(src.len())].rfind('\n').map_or(0, |i| i + 1);
+    let only_space_before = src[line_start..pos.min(src.len())].trim().is_empty();
+    if only_space_before && line_start > 0 && before.is_some_and(|l| l.ends_with(['+', '-', '*', '/', '^', ','])) {
+        d = d.with_hint("the previous line ends with an operator or a comma, so the statement continues on this line");
+    } else if KEYWORDS.contains(&word) {
+        d = d.with_hint(format!("`{word}` is a keyword and cannot be used as a name"));
+    }
     if found == "the end of the line" && expected.iter().any(|s| s == "an expression") {
         d = d.with_hint("a statement may continue on the next line only after an operator or a comma, or inside brackets");
     }
     d
+}
+
+/// The innermost bracket still open at the end of the source, ignoring comments.
+fn unclosed_bracket(src: &str) -> Option<(usize, char)> {
+    let mut open = Vec::new();
+    let mut in_comment = false;
+    for (i, c) in src.char_indices() {
+        match c {
+            '\n' => in_comment = false,
+            _ if in_comment => {}
+            '#' => in_comment = true,
+            '(' | '[' => open.push((i, c)),
+            ')' | ']' => {
+                open.pop();
+            }
+            _ => {}
+        }
+    }
+    open.pop()
 }
 
 fn join_or(items: &[String]) -> String {
