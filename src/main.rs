@@ -8,7 +8,11 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "ocp", version, about = "Optimal control problems: from mathematics to the optimal trajectory")]
+#[command(
+    name = "ocp",
+    version,
+    about = "Optimal control problems: from mathematics to the optimal trajectory"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -17,7 +17,11 @@ fn expectations(src: &str) -> Vec<Expected> {
     for (i, line) in src.lines().enumerate() {
         for (tag, severity) in [("# error:", Severity::Error), ("# warning:", Severity::Warning)] {
             if let Some(pos) = line.find(tag) {
-                out.push(Expected { severity, line: i + 1, text: line[pos + tag.len()..].trim().to_string() });
+                out.push(Expected {
+                    severity,
+                    line: i + 1,
+                    text: line[pos + tag.len()..].trim().to_string(),
+                });
             }
         }
     }
@@ -41,7 +45,10 @@ fn check(path: &Path) {
     let mut unmatched: Vec<bool> = vec![true; diags.len()];
     for e in &expected {
         let hit = diags.iter().enumerate().find(|(i, d)| {
-            unmatched[*i] && d.severity == e.severity && line_col(&src, d.span.start).0 == e.line && d.message.contains(&e.text)
+            unmatched[*i]
+                && d.severity == e.severity
+                && line_col(&src, d.span.start).0 == e.line
+                && d.message.contains(&e.text)
         });
         match hit {
             Some((i, _)) => unmatched[i] = false,

@@ -69,7 +69,8 @@ pub fn build(
     let n_differential = unknowns.len();
     unknowns.extend(algebraic_controls.iter().map(|c| c.sym));
 
-    let mut rhs: Vec<ExprId> = p.dynamics.iter().chain(costate_equations).map(|&f| arena.subs(f, &laws)).collect();
+    let mut rhs: Vec<ExprId> =
+        p.dynamics.iter().chain(costate_equations).map(|&f| arena.subs(f, &laws)).collect();
     let mut algebraic: Vec<ExprId> = algebraic_controls.iter().map(|c| arena.subs(c.dh_du, &laws)).collect();
 
     let mut params = Vec::new();

@@ -52,7 +52,8 @@ pub fn control_laws(
     let usyms: Vec<Sym> = p.controls.iter().map(|c| c.sym).collect();
     let m = usyms.len();
     let grads: Vec<ExprId> = usyms.iter().map(|&u| arena.diff(h, u)).collect();
-    let hess: Vec<Vec<ExprId>> = grads.iter().map(|&g| usyms.iter().map(|&u| arena.diff(g, u)).collect()).collect();
+    let hess: Vec<Vec<ExprId>> =
+        grads.iter().map(|&g| usyms.iter().map(|&u| arena.diff(g, u)).collect()).collect();
     let affine = hess.iter().flatten().all(|&e| !arena.depends_on(e, &usyms));
     let mut infos: Vec<ControlInfo> = p
         .controls
@@ -79,7 +80,10 @@ pub fn control_laws(
                         .with_hint("bounds are supported when H is quadratic (clamped law) or linear (bang-bang) in the controls"),
                 );
             }
-            infos[j].note = format!("dH/d{} = 0 is not linear in the controls: {} stays an algebraic unknown of the BVP", c.name, c.name);
+            infos[j].note = format!(
+                "dH/d{} = 0 is not linear in the controls: {} stays an algebraic unknown of the BVP",
+                c.name, c.name
+            );
         }
         return if errors.is_empty() { Ok(infos) } else { Err(errors) };
     }
@@ -136,7 +140,8 @@ pub fn control_laws(
         }
     }
     if !quad_set.is_empty() {
-        let aqq: Vec<Vec<ExprId>> = quad_set.iter().map(|&i| quad_set.iter().map(|&k| hess[i][k]).collect()).collect();
+        let aqq: Vec<Vec<ExprId>> =
+            quad_set.iter().map(|&i| quad_set.iter().map(|&k| hess[i][k]).collect()).collect();
         let zero_u: FxHashMap<Sym, ExprId> = usyms.iter().map(|&u| (u, arena.zero())).collect();
         let rhs: Vec<ExprId> = quad_set
             .iter()
@@ -162,7 +167,8 @@ pub fn control_laws(
                         first.name
                     )
                 } else {
-                    "H has no minimum in the controls: its Hessian d2H/du2 is not positive definite".to_string()
+                    "H has no minimum in the controls: its Hessian d2H/du2 is not positive definite"
+                        .to_string()
                 };
                 errors.push(
                     Diagnostic::error(first.span, msg)
@@ -174,7 +180,8 @@ pub fn control_laws(
             None => Some(false),
         };
         let any_bounded = quad_set.iter().any(|&j| p.controls[j].bounds.is_some());
-        let diagonal = (0..quad_set.len()).all(|i| (0..quad_set.len()).all(|k| i == k || arena.is_zero(aqq[i][k])));
+        let diagonal =
+            (0..quad_set.len()).all(|i| (0..quad_set.len()).all(|k| i == k || arena.is_zero(aqq[i][k])));
         if any_bounded && !diagonal {
             errors.push(
                 Diagnostic::error(first.span, "bounded controls that are coupled in H are not supported")
@@ -185,9 +192,12 @@ pub fn control_laws(
         if let Some(convex) = convexity {
             match linear::solve(arena, aqq, rhs) {
                 None => errors.push(
-                    Diagnostic::error(first.span, "dH/du = 0 cannot be solved for the controls (singular system)")
-                        .with_label("singular")
-                        .with_hint("make the cost strictly convex in every control"),
+                    Diagnostic::error(
+                        first.span,
+                        "dH/du = 0 cannot be solved for the controls (singular system)",
+                    )
+                    .with_label("singular")
+                    .with_hint("make the cost strictly convex in every control"),
                 ),
                 Some(sol) => {
                     for (i, &j) in quad_set.iter().enumerate() {
@@ -195,7 +205,10 @@ pub fn control_laws(
                         let info = &mut infos[j];
                         info.unconstrained = Some(sol[i]);
                         let why = if convex {
-                            format!("H is strictly convex in {}", if quad_set.len() == 1 { c.name.clone() } else { "the controls".into() })
+                            format!(
+                                "H is strictly convex in {}",
+                                if quad_set.len() == 1 { c.name.clone() } else { "the controls".into() }
+                            )
                         } else {
                             "H is quadratic in the controls (convexity depends on the state and is not verified)".to_string()
                         };
@@ -204,7 +217,11 @@ pub fn control_laws(
                                 let lo = arena.call(Func::Max, &[sol[i], b.lo]);
                                 info.law = Some(arena.call(Func::Min, &[lo, b.hi]));
                                 info.kind = LawKind::Clamped;
-                                info.note = format!("{why}: the stationary point clamped to [{}, {}] (nonsmooth)", arena.text(b.lo), arena.text(b.hi));
+                                info.note = format!(
+                                    "{why}: the stationary point clamped to [{}, {}] (nonsmooth)",
+                                    arena.text(b.lo),
+                                    arena.text(b.hi)
+                                );
                             }
                             None => {
                                 info.law = Some(sol[i]);

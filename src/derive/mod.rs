@@ -171,7 +171,8 @@ pub fn derive_ocp(p: &Ocp, arena: &mut Arena) -> Result<Derivation, Vec<Diagnost
         },
     };
     let boundary_conditions = boundary_conditions(p, hamiltonian, &controls, &multipliers, arena);
-    let bvp = bvp::build(p, &costate_equations, &controls, &multipliers, &boundary_conditions, &values, arena)?;
+    let bvp =
+        bvp::build(p, &costate_equations, &controls, &multipliers, &boundary_conditions, &values, arena)?;
     Ok(Derivation { hamiltonian, costate_equations, controls, case, multipliers, boundary_conditions, bvp })
 }
 
@@ -217,14 +218,15 @@ fn boundary_conditions(
     let fixed = fixed_values(p);
     let mut out: Vec<BoundaryCondition> = Vec::new();
     // Derived conditions are shown with the fixed boundary values substituted.
-    let push = |out: &mut Vec<BoundaryCondition>, arena: &mut Arena, kind: BcKind, lhs: ExprId, rhs: ExprId| {
-        let rhs = arena.subs(rhs, &fixed);
-        let rhs = arena.tidy(rhs);
-        let lhs = arena.subs(lhs, &fixed);
-        let lhs = arena.tidy(lhs);
-        let residual = arena.sub(lhs, rhs);
-        out.push(BoundaryCondition { kind, lhs, rhs, residual });
-    };
+    let push =
+        |out: &mut Vec<BoundaryCondition>, arena: &mut Arena, kind: BcKind, lhs: ExprId, rhs: ExprId| {
+            let rhs = arena.subs(rhs, &fixed);
+            let rhs = arena.tidy(rhs);
+            let lhs = arena.subs(lhs, &fixed);
+            let lhs = arena.tidy(lhs);
+            let residual = arena.sub(lhs, rhs);
+            out.push(BoundaryCondition { kind, lhs, rhs, residual });
+        };
     // Phi = h + nu^T psi
     let mut phi_terms = vec![p.terminal];
     for (m, &nu) in p.manifolds.iter().zip(nus) {
@@ -297,9 +299,11 @@ pub fn derive_static(p: &StaticProblem, arena: &mut Arena) -> StaticDerivation {
         terms.push(arena.mul2(lv, c.value));
     }
     let lagrangian = arena.add(&terms);
-    let mut conditions: Vec<ExprId> = p.variables.iter().map(|(_, s, _)| arena.diff(lagrangian, *s)).collect();
+    let mut conditions: Vec<ExprId> =
+        p.variables.iter().map(|(_, s, _)| arena.diff(lagrangian, *s)).collect();
     conditions.extend(p.constraints.iter().map(|c| c.value));
-    let unknowns: Vec<Sym> = p.variables.iter().map(|(_, s, _)| *s).chain(multipliers.iter().copied()).collect();
+    let unknowns: Vec<Sym> =
+        p.variables.iter().map(|(_, s, _)| *s).chain(multipliers.iter().copied()).collect();
     let jacobian = conditions.iter().map(|&c| unknowns.iter().map(|&u| arena.diff(c, u)).collect()).collect();
     StaticDerivation { lagrangian, multipliers, conditions, unknowns, jacobian }
 }

@@ -20,7 +20,10 @@ fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
         }
         ExprKind::Num(v) => arena.num(*v),
         ExprKind::Name(n) if KEYWORDS.contains(&n.as_str()) => {
-            return Err(Diagnostic::error(e.span, format!("`{n}` is a keyword and cannot be used as a name")));
+            return Err(Diagnostic::error(
+                e.span,
+                format!("`{n}` is a keyword and cannot be used as a name"),
+            ));
         }
         ExprKind::Name(n) => arena.named(n),
         ExprKind::Neg(x) => {
@@ -53,6 +56,17 @@ fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
         ExprKind::Call(f, args) => {
             let func = Func::from_name(&f.name);
             let arity = func.map_or(1, Func::arity);
+            // `x1(tf)`: a value at a time, as printed in boundary conditions.
+            if func.is_none() && f.name != "sqrt" && args.len() == 1 {
+                let at = match &args[0].kind {
+                    ExprKind::Name(n) => Some(n.clone()),
+                    ExprKind::Num(v) => Some(crate::symbolic::print::fmt_num(*v)),
+                    _ => None,
+                };
+                if let Some(at) = at {
+                    return Ok(arena.named(&format!("{}({at})", f.name)));
+                }
+            }
             if func.is_none() && f.name != "sqrt" {
                 let names = Func::ALL.iter().map(|(_, n, _)| *n).chain(["sqrt"]);
                 let mut d = Diagnostic::error(f.span, format!("unknown function `{}`", f.name));
@@ -62,7 +76,10 @@ fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
                 return Err(d);
             }
             if args.len() != arity {
-                return Err(Diagnostic::error(e.span, format!("`{}` takes {arity} argument(s), found {}", f.name, args.len())));
+                return Err(Diagnostic::error(
+                    e.span,
+                    format!("`{}` takes {arity} argument(s), found {}", f.name, args.len()),
+                ));
             }
             let v = args.iter().map(|a| lower(a, arena)).collect::<Result<Vec<_>, _>>()?;
             match func {

@@ -169,11 +169,17 @@ impl<'a> Checker<'a> {
             return false;
         }
         if name == "pi" {
-            self.err(Diagnostic::error(id.span, "`pi` is predefined and cannot be redeclared").with_label("predefined constant"));
+            self.err(
+                Diagnostic::error(id.span, "`pi` is predefined and cannot be redeclared")
+                    .with_label("predefined constant"),
+            );
             return false;
         }
         if function_names().any(|f| f == name) {
-            self.err(Diagnostic::error(id.span, format!("`{name}` is a function and cannot be used as a name")).with_label("function name"));
+            self.err(
+                Diagnostic::error(id.span, format!("`{name}` is a function and cannot be used as a name"))
+                    .with_label("function name"),
+            );
             return false;
         }
         if let Some(prev) = self.decls.get(name) {
@@ -270,10 +276,13 @@ impl<'a> Checker<'a> {
         for st in &pending_states {
             let costate = format!("p_{}", st.name);
             if let Some(d) = self.decls.get(&costate) {
-                let d = Diagnostic::error(d.span, format!("`{costate}` is the name of the costate of `{}`", st.name))
-                    .with_label("clashes with a costate name")
-                    .with_secondary(st.span, "state declared here")
-                    .with_hint("costates are named p_<state>; rename this");
+                let d = Diagnostic::error(
+                    d.span,
+                    format!("`{costate}` is the name of the costate of `{}`", st.name),
+                )
+                .with_label("clashes with a costate name")
+                .with_secondary(st.span, "state declared here")
+                .with_hint("costates are named p_<state>; rename this");
                 self.err(d);
             }
         }
@@ -307,7 +316,13 @@ impl<'a> Checker<'a> {
         }
         for id in &pending_controls {
             let sym = self.arena.symbol(&id.name);
-            self.controls.push(Control { name: id.name.clone(), sym, span: id.span, bounds: None, at_tf: sym });
+            self.controls.push(Control {
+                name: id.name.clone(),
+                sym,
+                span: id.span,
+                bounds: None,
+                at_tf: sym,
+            });
         }
         for id in &pending_vars {
             let sym = self.arena.symbol(&id.name);
@@ -357,12 +372,15 @@ impl<'a> Checker<'a> {
                     self.control_bounds(cd);
                 }
             }
-            StmtKind::Objective { maximize, keyword, expr } => self.objective(*maximize, *keyword, expr, s.span),
+            StmtKind::Objective { maximize, keyword, expr } => {
+                self.objective(*maximize, *keyword, expr, s.span)
+            }
             StmtKind::Dynamics { state, rhs } => self.dynamics_line(state, rhs),
             StmtKind::Equations(eqs) => {
                 if !self.variables.is_empty() {
-                    let d = Diagnostic::error(s.span, "equations in a static problem are written `subject to …`")
-                        .with_hint(format!("write `subject to {}`", self.text(s.span)));
+                    let d =
+                        Diagnostic::error(s.span, "equations in a static problem are written `subject to …`")
+                            .with_hint(format!("write `subject to {}`", self.text(s.span)));
                     self.err(d);
                     return;
                 }
@@ -406,11 +424,17 @@ impl<'a> Checker<'a> {
         match eval(self.arena, e, &|s| values.get(&s).copied()) {
             Some(v) if v.is_finite() => Some(v),
             Some(v) => {
-                self.err(Diagnostic::error(span, format!("this value is not finite (it evaluates to {v})")).with_label("not a finite number"));
+                self.err(
+                    Diagnostic::error(span, format!("this value is not finite (it evaluates to {v})"))
+                        .with_label("not a finite number"),
+                );
                 None
             }
             None => {
-                self.err(Diagnostic::error(span, "this must be a number or an expression of constants").with_label("not constant"));
+                self.err(
+                    Diagnostic::error(span, "this must be a number or an expression of constants")
+                        .with_label("not constant"),
+                );
                 None
             }
         }
@@ -427,9 +451,12 @@ impl<'a> Checker<'a> {
         let Some(hi) = self.lower(&iv.hi, Ctx::Constant) else { return };
         let Some(tf) = self.value_of(hi, iv.hi.span) else { return };
         if tf <= t0 {
-            let d = Diagnostic::error(iv.hi.span, format!("the final time ({tf}) must be after the initial time ({t0})"))
-                .with_label("not after t0")
-                .with_secondary(iv.lo.span, "initial time");
+            let d = Diagnostic::error(
+                iv.hi.span,
+                format!("the final time ({tf}) must be after the initial time ({t0})"),
+            )
+            .with_label("not after t0")
+            .with_secondary(iv.lo.span, "initial time");
             self.err(d);
             return;
         }
@@ -439,13 +466,28 @@ impl<'a> Checker<'a> {
 
     fn control_bounds(&mut self, cd: &ControlDecl) {
         let Some(iv) = &cd.bounds else { return };
-        let Some(Decl { kind: Kind::Control(k), .. }) = self.decls.get(&cd.name.name).cloned() else { return };
-        let (Some(lo), Some(hi)) = (self.lower(&iv.lo, Ctx::Constant), self.lower(&iv.hi, Ctx::Constant)) else { return };
-        let (Some(lv), Some(hv)) = (self.value_of(lo, iv.lo.span), self.value_of(hi, iv.hi.span)) else { return };
+        let Some(Decl { kind: Kind::Control(k), .. }) = self.decls.get(&cd.name.name).cloned() else {
+            return;
+        };
+        let (Some(lo), Some(hi)) = (self.lower(&iv.lo, Ctx::Constant), self.lower(&iv.hi, Ctx::Constant))
+        else {
+            return;
+        };
+        let (Some(lv), Some(hv)) = (self.value_of(lo, iv.lo.span), self.value_of(hi, iv.hi.span)) else {
+            return;
+        };
         if lv >= hv {
-            let d = Diagnostic::error(iv.span, format!("the bounds of `{}` are reversed or empty: {lv} is not below {hv}", cd.name.name))
-                .with_label("lower bound must be below upper bound")
-                .with_hint(format!("write `control {} in [{}, {}]`", cd.name.name, self.text(iv.hi.span), self.text(iv.lo.span)));
+            let d = Diagnostic::error(
+                iv.span,
+                format!("the bounds of `{}` are reversed or empty: {lv} is not below {hv}", cd.name.name),
+            )
+            .with_label("lower bound must be below upper bound")
+            .with_hint(format!(
+                "write `control {} in [{}, {}]`",
+                cd.name.name,
+                self.text(iv.hi.span),
+                self.text(iv.lo.span)
+            ));
             self.err(d);
             return;
         }
@@ -470,9 +512,12 @@ impl<'a> Checker<'a> {
             let c = self.arena.diff(j, sym);
             let fs = self.arena.free_syms(c);
             if fs.iter().any(|s| !self.const_syms.contains(s)) {
-                let d = Diagnostic::error(e.span, "the cost must be a terminal part plus integral(...) terms")
-                    .with_label("not linear in the integral")
-                    .with_hint("write it as `h(x(tf), tf) + integral(g)`, e.g. `0.5*tf^2 + integral(u^2)`");
+                let d =
+                    Diagnostic::error(e.span, "the cost must be a terminal part plus integral(...) terms")
+                        .with_label("not linear in the integral")
+                        .with_hint(
+                            "write it as `h(x(tf), tf) + integral(g)`, e.g. `0.5*tf^2 + integral(u^2)`",
+                        );
                 self.err(d);
                 return;
             }
@@ -492,9 +537,12 @@ impl<'a> Checker<'a> {
         let k = match self.resolve(id, Ctx::Dynamics, true) {
             Some(Kind::State(k)) => k,
             Some(other) => {
-                let d = Diagnostic::error(id.span, format!("`{}` is {}, not a state; only states have dynamics", id.name, other.describe()))
-                    .with_label("not a state")
-                    .with_hint(format!("declare it with `state {}`", id.name));
+                let d = Diagnostic::error(
+                    id.span,
+                    format!("`{}` is {}, not a state; only states have dynamics", id.name, other.describe()),
+                )
+                .with_label("not a state")
+                .with_hint(format!("declare it with `state {}`", id.name));
                 self.err(d);
                 return;
             }
@@ -529,7 +577,10 @@ impl<'a> Checker<'a> {
             self.err(d);
             return;
         }
-        let (Some(l), Some(r)) = (self.lower(&eq.lhs, Ctx::Boundary), self.lower(&eq.rhs, Ctx::Boundary)) else { return };
+        let (Some(l), Some(r)) = (self.lower(&eq.lhs, Ctx::Boundary), self.lower(&eq.rhs, Ctx::Boundary))
+        else {
+            return;
+        };
         let simple = |c: &Self, side: ExprId, other: ExprId| {
             let s = c.arena.as_sym(side)?;
             let (k, at) = *c.boundary_of.get(&s)?;
@@ -546,7 +597,8 @@ impl<'a> Checker<'a> {
             Some(FinalTime::Free { sym, .. }) => Some(*sym),
             _ => None,
         };
-        let at_tf = fs.iter().any(|s| self.boundary_of.get(s).is_some_and(|b| b.1 == At::Tf) || Some(*s) == tf_sym);
+        let at_tf =
+            fs.iter().any(|s| self.boundary_of.get(s).is_some_and(|b| b.1 == At::Tf) || Some(*s) == tf_sym);
         if at_t0 {
             let msg = if at_tf {
                 "a boundary condition may not couple initial and final values"
@@ -560,9 +612,10 @@ impl<'a> Checker<'a> {
             return;
         }
         if !at_tf {
-            let d = Diagnostic::error(eq.span, "this equation involves no state at the initial or final time")
-                .with_label("not a boundary condition")
-                .with_hint("boundary conditions look like `x1(0) = 10` or `x1(tf)^2 + x2(tf)^2 = 1`");
+            let d =
+                Diagnostic::error(eq.span, "this equation involves no state at the initial or final time")
+                    .with_label("not a boundary condition")
+                    .with_hint("boundary conditions look like `x1(0) = 10` or `x1(tf)^2 + x2(tf)^2 = 1`");
             self.err(d);
             return;
         }
@@ -589,9 +642,12 @@ impl<'a> Checker<'a> {
                     .with_secondary(prev.span, "already given here")
                     .with_hint("remove one of them")
             } else {
-                Diagnostic::error(span, format!("contradictory boundary conditions: `{name}({label})` = {pv} and = {v}"))
-                    .with_label("contradicts the earlier condition")
-                    .with_secondary(prev.span, "earlier condition")
+                Diagnostic::error(
+                    span,
+                    format!("contradictory boundary conditions: `{name}({label})` = {pv} and = {v}"),
+                )
+                .with_label("contradicts the earlier condition")
+                .with_secondary(prev.span, "earlier condition")
             };
             self.err(d);
             return;
@@ -615,11 +671,15 @@ impl<'a> Checker<'a> {
             self.controls.iter().position(|c| c.name == name).map(GuessTarget::Control)
         };
         let Some(target) = target else {
-            let mut cands: Vec<String> = self.states.iter().flat_map(|s| [s.name.clone(), format!("p_{}", s.name)]).collect();
+            let mut cands: Vec<String> =
+                self.states.iter().flat_map(|s| [s.name.clone(), format!("p_{}", s.name)]).collect();
             cands.extend(self.controls.iter().map(|c| c.name.clone()));
             cands.extend(self.tf_free_name.clone());
-            let mut diag = Diagnostic::error(d.name.span, format!("cannot guess `{name}`: it is not a state, costate, control or free final time"))
-                .with_label("unknown guess target");
+            let mut diag = Diagnostic::error(
+                d.name.span,
+                format!("cannot guess `{name}`: it is not a state, costate, control or free final time"),
+            )
+            .with_label("unknown guess target");
             if let Some(s) = did_you_mean(name, cands.iter().map(String::as_str)) {
                 diag = diag.with_hint(format!("did you mean `{s}`?"));
             }
@@ -646,7 +706,8 @@ impl<'a> Checker<'a> {
         }
         if KEYWORDS.contains(&name) {
             self.err(
-                Diagnostic::error(id.span, format!("`{name}` is a keyword and cannot be used as a name")).with_label("keyword"),
+                Diagnostic::error(id.span, format!("`{name}` is a keyword and cannot be used as a name"))
+                    .with_label("keyword"),
             );
             return None;
         }
@@ -661,7 +722,8 @@ impl<'a> Checker<'a> {
             }
             Some(d) => Some(d.kind),
             None => {
-                let mut diag = Diagnostic::error(id.span, format!("undefined name `{name}`")).with_label("not declared");
+                let mut diag =
+                    Diagnostic::error(id.span, format!("undefined name `{name}`")).with_label("not declared");
                 let cands: Vec<String> = self.decls.keys().cloned().chain(["pi".to_string()]).collect();
                 if let Some(s) = did_you_mean(name, cands.iter().map(String::as_str)) {
                     diag = diag.with_hint(format!("did you mean `{s}`?"));
@@ -678,7 +740,10 @@ impl<'a> Checker<'a> {
         let id = match &e.kind {
             ExprKind::Num(v) => {
                 if !v.is_finite() {
-                    self.err(Diagnostic::error(e.span, "this number is too large to represent").with_label("not finite"));
+                    self.err(
+                        Diagnostic::error(e.span, "this number is too large to represent")
+                            .with_label("not finite"),
+                    );
                     return None;
                 }
                 self.arena.num(*v)
@@ -722,7 +787,9 @@ impl<'a> Checker<'a> {
                     BinOp::Mul => self.arena.mul2(x, y),
                     BinOp::Div => {
                         if self.arena.is_zero(y) {
-                            self.err(Diagnostic::error(b.span, "division by zero").with_label("this is zero"));
+                            self.err(
+                                Diagnostic::error(b.span, "division by zero").with_label("this is zero"),
+                            );
                             return None;
                         }
                         self.arena.div(x, y)
@@ -737,7 +804,13 @@ impl<'a> Checker<'a> {
             let values = &self.values;
             if let Some(v) = eval(self.arena, id, &|s| values.get(&s).copied()) {
                 if !v.is_finite() {
-                    self.err(Diagnostic::error(e.span, format!("this evaluates to {v}, which is not a finite number")).with_label("not finite"));
+                    self.err(
+                        Diagnostic::error(
+                            e.span,
+                            format!("this evaluates to {v}, which is not a finite number"),
+                        )
+                        .with_label("not finite"),
+                    );
                     return None;
                 }
             }
@@ -748,7 +821,9 @@ impl<'a> Checker<'a> {
     fn name(&mut self, kind: Kind, id: &Ident, ctx: Ctx) -> Option<ExprId> {
         let name = id.name.as_str();
         let bare_state_hint = |n: &str| {
-            format!("use `{n}(tf)` for its final value or `{n}(0)` for its initial value, or put the term inside integral(...)")
+            format!(
+                "use `{n}(tf)` for its final value or `{n}(0)` for its initial value, or put the term inside integral(...)"
+            )
         };
         let ok = match (kind, ctx) {
             (Kind::Pi | Kind::Const(_), _) => true,
@@ -757,16 +832,20 @@ impl<'a> Checker<'a> {
             (Kind::Time, Ctx::Guess) => true,
             (Kind::Var(_), Ctx::Static) => true,
             (Kind::State(_), Ctx::Terminal) => {
-                let d = Diagnostic::error(id.span, format!("bare state `{name}` outside integral() in the cost"))
-                    .with_label("a state needs a time here")
-                    .with_hint(bare_state_hint(name));
+                let d =
+                    Diagnostic::error(id.span, format!("bare state `{name}` outside integral() in the cost"))
+                        .with_label("a state needs a time here")
+                        .with_hint(bare_state_hint(name));
                 self.err(d);
                 return None;
             }
             (Kind::Control(_), Ctx::Terminal) => {
-                let d = Diagnostic::error(id.span, format!("bare control `{name}` outside integral() in the cost"))
-                    .with_label("only allowed inside integral(...)")
-                    .with_hint(format!("write `integral(...{name}...)`"));
+                let d = Diagnostic::error(
+                    id.span,
+                    format!("bare control `{name}` outside integral() in the cost"),
+                )
+                .with_label("only allowed inside integral(...)")
+                .with_hint(format!("write `integral(...{name}...)`"));
                 self.err(d);
                 return None;
             }
@@ -778,8 +857,11 @@ impl<'a> Checker<'a> {
                 return None;
             }
             (Kind::FinalTime, Ctx::Dynamics | Ctx::Running) => {
-                let d = Diagnostic::error(id.span, format!("the free final time `{name}` cannot appear in the dynamics or the running cost"))
-                    .with_label("unknown until solved");
+                let d = Diagnostic::error(
+                    id.span,
+                    format!("the free final time `{name}` cannot appear in the dynamics or the running cost"),
+                )
+                .with_label("unknown until solved");
                 self.err(d);
                 return None;
             }
@@ -795,16 +877,22 @@ impl<'a> Checker<'a> {
                 Ctx::Guess => "in a guess (use the time, the final time and constants)",
                 Ctx::Static => "in a static problem",
             };
-            let d = Diagnostic::error(id.span, format!("`{name}` is {} and cannot be used {place}", kind.describe()))
-                .with_label("not allowed here");
+            let d = Diagnostic::error(
+                id.span,
+                format!("`{name}` is {} and cannot be used {place}", kind.describe()),
+            )
+            .with_label("not allowed here");
             self.err(d);
             return None;
         }
         let sym = match kind {
             Kind::Pi => self.arena.symbol("pi"),
-            Kind::Const(_) | Kind::Var(_) | Kind::Control(_) | Kind::State(_) | Kind::Time | Kind::FinalTime => {
-                self.arena.symbol(name)
-            }
+            Kind::Const(_)
+            | Kind::Var(_)
+            | Kind::Control(_)
+            | Kind::State(_)
+            | Kind::Time
+            | Kind::FinalTime => self.arena.symbol(name),
         };
         if matches!(kind, Kind::Const(_) | Kind::Control(_)) {
             self.used.insert(sym);
@@ -824,14 +912,19 @@ impl<'a> Checker<'a> {
             if ctx != Ctx::Terminal {
                 let msg = match ctx {
                     Ctx::Running => "integral() cannot be nested",
-                    Ctx::Static => "integral() needs an optimal control problem (states and time), not `variable`",
+                    Ctx::Static => {
+                        "integral() needs an optimal control problem (states and time), not `variable`"
+                    }
                     _ => "integral() is only allowed in the cost (`minimize …`)",
                 };
                 self.err(Diagnostic::error(f.span, msg).with_label("not allowed here"));
                 return None;
             }
             if args.len() != 1 {
-                self.err(Diagnostic::error(span, format!("integral() takes 1 argument, found {}", args.len())));
+                self.err(Diagnostic::error(
+                    span,
+                    format!("integral() takes 1 argument, found {}", args.len()),
+                ));
                 return None;
             }
             let g = self.lower(&args[0], Ctx::Running)?;
@@ -845,7 +938,8 @@ impl<'a> Checker<'a> {
         }
         let func = if name == "sqrt" { None } else { Func::from_name(name) };
         let arity = func.map_or(1, Func::arity);
-        if func.is_none() && name != "sqrt" && matches!(ctx, Ctx::Boundary | Ctx::Terminal) && args.len() == 1 {
+        if func.is_none() && name != "sqrt" && matches!(ctx, Ctx::Boundary | Ctx::Terminal) && args.len() == 1
+        {
             let mut d = Diagnostic::error(f.span, format!("`{name}` is not a declared state"))
                 .with_label("undeclared state");
             let states: Vec<&str> = self.states.iter().map(|s| s.name.as_str()).collect();
@@ -857,18 +951,29 @@ impl<'a> Checker<'a> {
             return None;
         }
         if func.is_none() && name != "sqrt" {
-            let mut d = Diagnostic::error(f.span, format!("unknown function `{name}`")).with_label("unknown function");
+            let mut d = Diagnostic::error(f.span, format!("unknown function `{name}`"))
+                .with_label("unknown function");
             if let Some(s) = did_you_mean(name, function_names()) {
                 d = d.with_hint(format!("did you mean `{s}`?"));
             } else {
-                d = d.with_hint(format!("the functions are {}", function_names().filter(|n| *n != "integral").collect::<Vec<_>>().join(", ")));
+                d = d.with_hint(format!(
+                    "the functions are {}",
+                    function_names().filter(|n| *n != "integral").collect::<Vec<_>>().join(", ")
+                ));
             }
             self.err(d);
             return None;
         }
         if args.len() != arity {
-            let d = Diagnostic::error(span, format!("`{name}` takes {arity} argument{}, found {}", if arity == 1 { "" } else { "s" }, args.len()))
-                .with_label("wrong number of arguments");
+            let d = Diagnostic::error(
+                span,
+                format!(
+                    "`{name}` takes {arity} argument{}, found {}",
+                    if arity == 1 { "" } else { "s" },
+                    args.len()
+                ),
+            )
+            .with_label("wrong number of arguments");
             self.err(d);
             return None;
         }
@@ -883,9 +988,10 @@ impl<'a> Checker<'a> {
     fn state_at(&mut self, f: &Ident, decl: Decl, args: &[Expr], span: Span, ctx: Ctx) -> Option<ExprId> {
         let name = f.name.as_str();
         let Kind::State(k) = decl.kind else {
-            let d = Diagnostic::error(f.span, format!("`{name}` is {}, not a function", decl.kind.describe()))
-                .with_label("cannot be called")
-                .with_hint("only states can be evaluated at a time, as in `x1(tf)`");
+            let d =
+                Diagnostic::error(f.span, format!("`{name}` is {}, not a function", decl.kind.describe()))
+                    .with_label("cannot be called")
+                    .with_hint("only states can be evaluated at a time, as in `x1(tf)`");
             self.err(d);
             return None;
         };
@@ -925,8 +1031,14 @@ impl<'a> Checker<'a> {
                     _ if close(v, t0) => At::T0,
                     FinalTime::Fixed { value, .. } if close(v, *value) => At::Tf,
                     _ => {
-                        let d = Diagnostic::error(arg.span, format!("boundary conditions are only taken at t0 = {t0_label} or tf = {}", tf.label()))
-                            .with_label(format!("{v} is neither"));
+                        let d = Diagnostic::error(
+                            arg.span,
+                            format!(
+                                "boundary conditions are only taken at t0 = {t0_label} or tf = {}",
+                                tf.label()
+                            ),
+                        )
+                        .with_label(format!("{v} is neither"));
                         self.err(d);
                         return None;
                     }
@@ -953,15 +1065,25 @@ impl<'a> Checker<'a> {
         self.warn_unused_constants();
         if !self.variables.is_empty() {
             if let Some(span) = self.first_ocp_stmt {
-                let d = Diagnostic::error(span, "a static problem (`variable`) cannot have states, controls or a time interval")
-                    .with_label("part of an optimal control problem");
+                let d = Diagnostic::error(
+                    span,
+                    "a static problem (`variable`) cannot have states, controls or a time interval",
+                )
+                .with_label("part of an optimal control problem");
                 self.err(d);
                 return None;
             }
             if self.constraints.len() > self.variables.len() {
                 let extra = self.constraints[self.variables.len()].span;
-                let d = Diagnostic::error(extra, format!("more constraints ({}) than variables ({})", self.constraints.len(), self.variables.len()))
-                    .with_label("one constraint too many");
+                let d = Diagnostic::error(
+                    extra,
+                    format!(
+                        "more constraints ({}) than variables ({})",
+                        self.constraints.len(),
+                        self.variables.len()
+                    ),
+                )
+                .with_label("one constraint too many");
                 self.err(d);
                 return None;
             }
@@ -988,15 +1110,18 @@ impl<'a> Checker<'a> {
             self.err(d);
             return None;
         }
-        let (Some((t0, t0_value, t0_label)), Some(tf)) = (self.t0.clone(), self.tf.clone()) else { return None };
+        let (Some((t0, t0_value, t0_label)), Some(tf)) = (self.t0.clone(), self.tf.clone()) else {
+            return None;
+        };
         let mut dynamics = Vec::new();
         for (k, st) in self.states.iter().enumerate() {
             match self.dynamics[k] {
                 Some((f, _)) => dynamics.push(f),
                 None => {
-                    let d = Diagnostic::error(st.span, format!("state `{}` has no dynamics equation", st.name))
-                        .with_label("no dynamics")
-                        .with_hint(format!("add a line `{}' = …`", st.name));
+                    let d =
+                        Diagnostic::error(st.span, format!("state `{}` has no dynamics equation", st.name))
+                            .with_label("no dynamics")
+                            .with_hint(format!("add a line `{}' = …`", st.name));
                     self.diags.push(d);
                 }
             }
@@ -1048,9 +1173,12 @@ impl<'a> Checker<'a> {
         }
         for m in self.manifolds.clone() {
             if !self.arena.depends_on(m.value, &free) {
-                let d = Diagnostic::error(m.span, "this terminal condition only involves final values that are already fixed")
-                    .with_label("redundant or contradictory")
-                    .with_hint("remove it, or free one of the final states it uses");
+                let d = Diagnostic::error(
+                    m.span,
+                    "this terminal condition only involves final values that are already fixed",
+                )
+                .with_label("redundant or contradictory")
+                .with_hint("remove it, or free one of the final states it uses");
                 self.err(d);
             }
         }
@@ -1076,7 +1204,8 @@ impl<'a> Checker<'a> {
     fn warn_unused_constants(&mut self) {
         for c in &self.consts {
             if !self.used.contains(&c.sym) {
-                let d = Diagnostic::warning(c.span, format!("constant `{}` is never used", c.name)).with_label("unused");
+                let d = Diagnostic::warning(c.span, format!("constant `{}` is never used", c.name))
+                    .with_label("unused");
                 self.diags.push(d);
             }
         }

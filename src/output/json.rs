@@ -34,7 +34,9 @@ fn exprs(a: &Arena, e: &[ExprId]) -> Value {
 fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
     let final_time = match &p.tf {
         FinalTime::Free { name, .. } => json!({ "free": true, "name": name, "value": null }),
-        FinalTime::Fixed { value, label, .. } => json!({ "free": false, "name": null, "value": value, "expr": label }),
+        FinalTime::Fixed { value, label, .. } => {
+            json!({ "free": false, "name": null, "value": value, "expr": label })
+        }
     };
     let controls: Vec<Value> = p
         .controls
@@ -44,7 +46,10 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
             json!({ "name": c.name, "bounds": bounds })
         })
         .collect();
-    let law = map(d.controls.iter().map(|c| (c.name.clone(), c.law.map_or(Value::Null, |l| Value::String(a.text(l))))));
+    let law = map(d
+        .controls
+        .iter()
+        .map(|c| (c.name.clone(), c.law.map_or(Value::Null, |l| Value::String(a.text(l))))));
     let law_kind = map(d.controls.iter().map(|c| (c.name.clone(), json!(c.kind))));
     let bcs: Vec<Value> = d.boundary_conditions.iter().map(|b| Value::String(a.text(b.residual))).collect();
     let bc_detail: Vec<Value> = d
@@ -63,13 +68,15 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
         })
         .collect();
     let b = &d.bvp;
-    let rhs = map(b.rhs.iter().enumerate().map(|(k, &f)| (a.sym_name(b.unknowns[k]).to_string(), Value::String(a.text(f)))));
-    let algebraic = map(
-        b.algebraic
-            .iter()
-            .enumerate()
-            .map(|(k, &g)| (a.sym_name(b.unknowns[b.n_differential + k]).to_string(), Value::String(a.text(g)))),
-    );
+    let rhs = map(b
+        .rhs
+        .iter()
+        .enumerate()
+        .map(|(k, &f)| (a.sym_name(b.unknowns[k]).to_string(), Value::String(a.text(f)))));
+    let algebraic =
+        map(b.algebraic.iter().enumerate().map(|(k, &g)| {
+            (a.sym_name(b.unknowns[b.n_differential + k]).to_string(), Value::String(a.text(g)))
+        }));
     json!({
         "problem": p.name,
         "kind": "optimal_control",
@@ -109,7 +116,11 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
 }
 
 fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> Value {
-    let conditions = map(d.unknowns.iter().zip(&d.conditions).map(|(&u, &c)| (a.sym_name(u).to_string(), Value::String(a.text(c)))));
+    let conditions = map(d
+        .unknowns
+        .iter()
+        .zip(&d.conditions)
+        .map(|(&u, &c)| (a.sym_name(u).to_string(), Value::String(a.text(c)))));
     json!({
         "problem": p.name,
         "kind": "static",

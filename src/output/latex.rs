@@ -30,7 +30,11 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
         FinalTime::Fixed { expr, .. } => a.latex(*expr),
     };
     let t = latex_name(&p.time_name);
-    let _ = writeln!(o, "% Derived by ocp{}", p.name.as_ref().map_or(String::new(), |n| format!(" from problem {n}")));
+    let _ = writeln!(
+        o,
+        "% Derived by ocp{}",
+        p.name.as_ref().map_or(String::new(), |n| format!(" from problem {n}"))
+    );
     let _ = writeln!(o, "\\paragraph{{Problem}}");
     let mut cost = Vec::new();
     if !a.is_zero(p.terminal) {
@@ -40,7 +44,8 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
         cost.push(format!("\\int_{{{t0}}}^{{{tf}}} \\left({}\\right) d{t}", a.latex(p.running)));
     }
     let sense = if p.maximize { "\\max" } else { "\\min" };
-    let mut lines = vec![format!("{sense}\\; J &= {}", if cost.is_empty() { "0".into() } else { cost.join(" + ") })];
+    let mut lines =
+        vec![format!("{sense}\\; J &= {}", if cost.is_empty() { "0".into() } else { cost.join(" + ") })];
     for (st, &f) in p.states.iter().zip(&p.dynamics) {
         lines.push(format!("{}' &= {}", latex_name(&st.name), a.latex(f)));
     }
@@ -48,7 +53,8 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     let free = if p.tf.is_free() { format!(", ${tf}$ free") } else { String::new() };
     let _ = writeln!(o, "with ${t} \\in [{t0}, {tf}]${free}.");
     if !p.constants.is_empty() {
-        let cs: Vec<String> = p.constants.iter().map(|c| format!("{} = {}", latex_name(&c.name), a.latex(c.expr))).collect();
+        let cs: Vec<String> =
+            p.constants.iter().map(|c| format!("{} = {}", latex_name(&c.name), a.latex(c.expr))).collect();
         let _ = writeln!(o, "Constants: ${}$.", cs.join(",\\ "));
     }
     let _ = writeln!(o, "\n\\paragraph{{Case}} {}.\n", d.case.describe());
@@ -59,7 +65,14 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
         .states
         .iter()
         .zip(&d.costate_equations)
-        .map(|(st, &e)| format!("{}' &= -{} = {}", latex_name(&format!("p_{}", st.name)), partial("H", &latex_name(&st.name)), a.latex(e)))
+        .map(|(st, &e)| {
+            format!(
+                "{}' &= -{} = {}",
+                latex_name(&format!("p_{}", st.name)),
+                partial("H", &latex_name(&st.name)),
+                a.latex(e)
+            )
+        })
         .collect();
     align(&mut o, &lines);
     if !d.controls.is_empty() {
@@ -114,7 +127,8 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     let _ = writeln!(o, "\n\\paragraph{{Boundary value problem}}");
     if b.rescaled {
         let tau = latex_name(a.sym_name(b.time));
-        let _ = writeln!(o, "In ${tau} = ({t} - {t0})/({tf} - {t0}) \\in [0, 1]$, with ${tf}$ an unknown parameter:");
+        let map = if p.t0_label == "0" { format!("{t}/{tf}") } else { format!("({t} - {t0})/({tf} - {t0})") };
+        let _ = writeln!(o, "In ${tau} = {map} \\in [0, 1]$, with ${tf}$ an unknown parameter:");
     }
     let mut lines: Vec<String> = b
         .rhs
@@ -127,14 +141,22 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     }
     align(&mut o, &lines);
     if let Some((r, _)) = &b.dummy {
-        let _ = writeln!(o, "Equivalently, with the dummy state ${r} = {tf}$, ${r}' = 0$.", r = latex_name(a.sym_name(*r)));
+        let _ = writeln!(
+            o,
+            "Equivalently, with the dummy state ${r} = {tf}$, ${r}' = 0$.",
+            r = latex_name(a.sym_name(*r))
+        );
     }
     o
 }
 
 fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> String {
     let mut o = String::new();
-    let _ = writeln!(o, "% Derived by ocp{}", p.name.as_ref().map_or(String::new(), |n| format!(" from problem {n}")));
+    let _ = writeln!(
+        o,
+        "% Derived by ocp{}",
+        p.name.as_ref().map_or(String::new(), |n| format!(" from problem {n}"))
+    );
     let _ = writeln!(o, "\\paragraph{{Problem}}");
     let sense = if p.maximize { "\\max" } else { "\\min" };
     let mut lines = vec![format!("{sense}\\; f &= {}", a.latex(p.objective))];

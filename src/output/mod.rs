@@ -54,7 +54,9 @@ pub(crate) fn cost_text(arena: &Arena, p: &Ocp) -> String {
 pub(crate) fn time_text(p: &Ocp) -> String {
     match &p.tf {
         FinalTime::Free { name, .. } => format!("{} in [{}, {name}], {name} free", p.time_name, p.t0_label),
-        FinalTime::Fixed { label, .. } => format!("{} in [{}, {label}], final time fixed", p.time_name, p.t0_label),
+        FinalTime::Fixed { label, .. } => {
+            format!("{} in [{}, {label}], final time fixed", p.time_name, p.t0_label)
+        }
     }
 }
 

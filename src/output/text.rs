@@ -72,7 +72,11 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
                     let _ = writeln!(o, "  {} = {}", c.name, a.text(law));
                 }
                 (_, None) => {
-                    let _ = writeln!(o, "  {} is an algebraic unknown of the BVP, with 0 = dH/d{}", c.name, c.name);
+                    let _ = writeln!(
+                        o,
+                        "  {} is an algebraic unknown of the BVP, with 0 = dH/d{}",
+                        c.name, c.name
+                    );
                 }
             }
             let _ = writeln!(o, "    ({})", c.note);
@@ -85,8 +89,15 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     let _ = writeln!(o, "\nBoundary conditions");
     for (j, bc) in d.boundary_conditions.iter().enumerate() {
         let line = match &bc.kind {
-            BcKind::Manifold(k) => format!("psi{} = {} = 0   (multiplier {})", k + 1, a.text(bc.lhs), a.sym_name(d.multipliers[*k])),
-            BcKind::FreeTime => format!("{} = 0:   {} = 0", bc_origin(a, d, p, &bc.kind).unwrap_or_default(), a.text(bc.lhs)),
+            BcKind::Manifold(k) => format!(
+                "psi{} = {} = 0   (multiplier {})",
+                k + 1,
+                a.text(bc.lhs),
+                a.sym_name(d.multipliers[*k])
+            ),
+            BcKind::FreeTime => {
+                format!("{} = 0:   {} = 0", bc_origin(a, d, p, &bc.kind).unwrap_or_default(), a.text(bc.lhs))
+            }
             kind => match bc_origin(a, d, p, kind) {
                 Some(origin) => format!("{} = {origin} = {}", a.text(bc.lhs), a.text(bc.rhs)),
                 None => format!("{} = {}", a.text(bc.lhs), a.text(bc.rhs)),
@@ -100,10 +111,7 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
         let shift = if p.t0_label == "0" { String::new() } else { format!(" - {}", p.t0_label) };
         let num = if shift.is_empty() { p.time_name.clone() } else { format!("({}{shift})", p.time_name) };
         let den = if shift.is_empty() { tf.to_string() } else { format!("({tf}{shift})") };
-        format!(
-            "in {tau} = {num}/{den} on [0, 1], {tf} an unknown parameter",
-            tau = a.sym_name(b.time),
-        )
+        format!("in {tau} = {num}/{den} on [0, 1], {tf} an unknown parameter", tau = a.sym_name(b.time),)
     } else {
         format!("in {} on [{}, {}]", p.time_name, a.text(b.interval.0), a.text(b.interval.1))
     };
@@ -157,6 +165,12 @@ fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> String 
     for (u, &c) in d.unknowns.iter().zip(&d.conditions) {
         let _ = writeln!(o, "  dL/d{} = {} = 0", a.sym_name(*u), a.text(c));
     }
-    let _ = writeln!(o, "  ({} equations in {} unknowns: {})", d.conditions.len(), d.unknowns.len(), names(&d.unknowns, |s| a.sym_name(*s).to_string()));
+    let _ = writeln!(
+        o,
+        "  ({} equations in {} unknowns: {})",
+        d.conditions.len(),
+        d.unknowns.len(),
+        names(&d.unknowns, |s| a.sym_name(*s).to_string())
+    );
     o
 }

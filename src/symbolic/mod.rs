@@ -182,6 +182,11 @@ impl Arena {
         s
     }
 
+    /// All symbol names, in creation order.
+    pub fn symbol_names(&self) -> impl Iterator<Item = &str> {
+        self.symbols.iter().map(String::as_str)
+    }
+
     pub fn lookup_symbol(&self, name: &str) -> Option<Sym> {
         self.sym_index.get(name).copied()
     }

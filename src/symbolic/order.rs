@@ -55,8 +55,9 @@ fn cmp_base(a: &Arena, x: ExprId, y: ExprId) -> Ordering {
         (Node::Sym(p), Node::Sym(q)) => p.cmp(q),
         (Node::Call(f, u), Node::Call(g, v)) => f.cmp(g).then_with(|| cmp_lists(a, u, v)),
         (Node::Pow(b, e), Node::Pow(c, f)) => cmp_expr(a, *b, *c).then_with(|| cmp_expr(a, *e, *f)),
-        (Node::Mul(u), Node::Mul(v)) => cmp_lists(a, monomial(a, u), monomial(a, v))
-            .then_with(|| cmp_lists(a, u, v)),
+        (Node::Mul(u), Node::Mul(v)) => {
+            cmp_lists(a, monomial(a, u), monomial(a, v)).then_with(|| cmp_lists(a, u, v))
+        }
         (Node::Add(u), Node::Add(v)) => cmp_lists(a, u, v),
         _ => rank(nx).cmp(&rank(ny)),
     }

@@ -13,8 +13,8 @@ struct OcpParser;
 
 /// Reserved words of the language.
 pub const KEYWORDS: [&str; 13] = [
-    "problem", "constant", "time", "in", "state", "control", "variable", "minimize", "maximize",
-    "integral", "subject", "to", "guess",
+    "problem", "constant", "time", "in", "state", "control", "variable", "minimize", "maximize", "integral",
+    "subject", "to", "guess",
 ];
 
 /// Brackets may nest this deep; deeper input is rejected before parsing.
@@ -179,18 +179,14 @@ impl Builder {
                 let expr = self.expr(next(&mut it, span)?)?;
                 StmtKind::Objective { maximize, keyword, expr }
             }
-            Rule::subject_to => {
-                StmtKind::SubjectTo(it.map(|q| self.equation(q)).collect::<Result<_, _>>()?)
-            }
+            Rule::subject_to => StmtKind::SubjectTo(it.map(|q| self.equation(q)).collect::<Result<_, _>>()?),
             Rule::dynamics => {
                 let state = self.ident(next(&mut it, span)?);
                 let _prime = next(&mut it, span)?;
                 let rhs = self.expr(next(&mut it, span)?)?;
                 StmtKind::Dynamics { state, rhs }
             }
-            Rule::equations => {
-                StmtKind::Equations(it.map(|q| self.equation(q)).collect::<Result<_, _>>()?)
-            }
+            Rule::equations => StmtKind::Equations(it.map(|q| self.equation(q)).collect::<Result<_, _>>()?),
             _ => return Err(Diagnostic::error(span, "unexpected statement")),
         };
         Ok(Stmt { kind, span })
@@ -376,7 +372,9 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
         for r in positives {
             match describe(*r) {
                 // Where a statement may end, the end of the line is what is meant.
-                Some(_) if *r == Rule::EOI && pos < src.trim_end().len() => push("the end of the line".into()),
+                Some(_) if *r == Rule::EOI && pos < src.trim_end().len() => {
+                    push("the end of the line".into())
+                }
                 Some(d) => push(d.to_string()),
                 None => {}
             }
@@ -401,7 +399,9 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
             return Diagnostic::error(Span::new(at, at + 1), format!("syntax error: `{c}` is never closed"))
                 .with_label("opened here")
                 .with_secondary(Span::new(src.len(), src.len()), "the file ends here")
-                .with_hint(format!("close it with `{close}`; inside brackets a statement continues on the next lines"));
+                .with_hint(format!(
+                    "close it with `{close}`; inside brackets a statement continues on the next lines"
+                ));
         }
     }
     let message = if expected.is_empty() {
@@ -410,7 +410,11 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
         format!("syntax error: expected {}, found {found}", join_or(&expected))
     };
     let end = src[pos.min(src.len())..].chars().next().map_or(pos, |c| pos + c.len_utf8());
-    let label = if expected.is_empty() { "unexpected here".to_string() } else { format!("expected {}", join_or(&expected)) };
+    let label = if expected.is_empty() {
+        "unexpected here".to_string()
+    } else {
+        format!("expected {}", join_or(&expected))
+    };
     let mut d = Diagnostic::error(Span::new(pos, end), message).with_label(label);
     let word = found.trim_matches('`');
     // An operator at the end of an earlier line continues the statement onto this one.
@@ -418,13 +422,20 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
     let before = before.rsplit('\n').next().map(|l| l.split('#').next().unwrap_or("").trim_end());
     let line_start = src[..pos.min(src.len())].rfind('\n').map_or(0, |i| i + 1);
     let only_space_before = src[line_start..pos.min(src.len())].trim().is_empty();
-    if only_space_before && line_start > 0 && before.is_some_and(|l| l.ends_with(['+', '-', '*', '/', '^', ','])) {
-        d = d.with_hint("the previous line ends with an operator or a comma, so the statement continues on this line");
+    if only_space_before
+        && line_start > 0
+        && before.is_some_and(|l| l.ends_with(['+', '-', '*', '/', '^', ',']))
+    {
+        d = d.with_hint(
+            "the previous line ends with an operator or a comma, so the statement continues on this line",
+        );
     } else if KEYWORDS.contains(&word) {
         d = d.with_hint(format!("`{word}` is a keyword and cannot be used as a name"));
     }
     if found == "the end of the line" && expected.iter().any(|s| s == "an expression") {
-        d = d.with_hint("a statement may continue on the next line only after an operator or a comma, or inside brackets");
+        d = d.with_hint(
+            "a statement may continue on the next line only after an operator or a comma, or inside brackets",
+        );
     }
     d
 }

@@ -1,0 +1,99 @@
+//! The built `ocp` binary as a user runs it: output, exit codes, diagnostics on stderr.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn ocp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ocp"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn compile_pendulum_shows_the_lecture_equations() {
+    let o = ocp(&["compile", "examples/pendulum.ocp"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    for section in [
+        "Problem pendulum",
+        "Case",
+        "Hamiltonian",
+        "Costate equations",
+        "Optimality condition and control law",
+        "Boundary conditions",
+        "BVP (in tau = t/tf",
+    ] {
+        assert!(out.contains(section), "missing {section}:\n{out}");
+    }
+    assert!(out.contains("  u = m*l*p_thetadot*cos(theta)/(2*(m*l^2 + I)) - p_xdot/2"), "{out}");
+    assert!(out.contains("H(tf) = 0:"), "{out}");
+}
+
+#[test]
+fn emit_json_and_latex() {
+    let o = ocp(&["compile", "examples/double_integrator.ocp", "--emit", "json"]);
+    assert!(o.status.success());
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["control_law"]["u"], "-p_x2/b");
+    let o = ocp(&["compile", "examples/double_integrator.ocp", "--emit", "latex"]);
+    assert!(o.status.success());
+    assert!(stdout(&o).contains("\\begin{align*}"));
+}
+
+#[test]
+fn check_reports_ok_and_errors() {
+    let o = ocp(&["check", "examples/circle.ocp"]);
+    assert!(o.status.success());
+    assert!(stdout(&o).contains("ok"));
+    let o = ocp(&["check", "tests/errors/undefined_name.ocp"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert!(err.contains("error: undefined name `x3`"), "{err}");
+    assert!(err.contains("tests/errors/undefined_name.ocp:4:7"), "{err}");
+    assert!(stdout(&o).is_empty());
+}
+
+#[test]
+fn warnings_do_not_fail() {
+    let o = ocp(&["compile", "tests/errors/unused.ocp"]);
+    assert!(o.status.success());
+    assert!(stderr(&o).contains("warning: constant `k` is never used"));
+}
+
+#[test]
+fn bad_files_exit_non_zero_without_panicking() {
+    let o = ocp(&["compile", "no/such/file.ocp"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cannot read"));
+    let o = ocp(&["compile", "tests/errors/invalid_utf8.ocp"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("not valid UTF-8"));
+    let dir = std::env::temp_dir().join(format!("ocp-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let deep = dir.join("deep.ocp");
+    std::fs::write(&deep, format!("state x\nx' = {}x{}\n", "(".repeat(100_000), ")".repeat(100_000)))
+        .unwrap();
+    let o = ocp(&["compile", deep.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("nested too deeply"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn every_example_compiles_from_the_command_line() {
+    for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples")).unwrap() {
+        let path = entry.unwrap().path();
+        let o = ocp(&["compile", path.to_str().unwrap()]);
+        assert!(o.status.success(), "{}: {}", path.display(), stderr(&o));
+    }
+}
