@@ -20,9 +20,10 @@ pub fn solve(arena: &mut Arena, mut a: Vec<Vec<ExprId>>, mut b: Vec<ExprId>) -> 
                 continue;
             }
             let factor = arena.div(a[r][col], a[col][col]);
-            for c in col..n {
-                let t = arena.mul2(factor, a[col][c]);
-                a[r][c] = arena.sub(a[r][c], t);
+            let pivot_row = a[col].clone();
+            for (entry, &p) in a[r].iter_mut().zip(&pivot_row).skip(col) {
+                let t = arena.mul2(factor, p);
+                *entry = arena.sub(*entry, t);
             }
             let t = arena.mul2(factor, b[col]);
             b[r] = arena.sub(b[r], t);

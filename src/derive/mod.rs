@@ -110,6 +110,8 @@ pub struct StaticDerivation {
     pub jacobian: Vec<Vec<ExprId>>,
 }
 
+// One value per compilation: the size difference of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum Derived {
     Ocp(Derivation),

@@ -236,12 +236,13 @@ impl<'a> Checker<'a> {
                     }
                     self.declare(var, Kind::Time, i);
                     self.time_decl = Some((var.name.clone(), s.span));
-                    if let ExprKind::Name(n) = &interval.hi.kind {
-                        if !const_names.contains(n.as_str()) && n != "pi" {
-                            let id = Ident { name: n.clone(), span: interval.hi.span };
-                            if self.declare(&id, Kind::FinalTime, i) {
-                                self.tf_free_name = Some(n.clone());
-                            }
+                    if let ExprKind::Name(n) = &interval.hi.kind
+                        && !const_names.contains(n.as_str())
+                        && n != "pi"
+                    {
+                        let id = Ident { name: n.clone(), span: interval.hi.span };
+                        if self.declare(&id, Kind::FinalTime, i) {
+                            self.tf_free_name = Some(n.clone());
                         }
                     }
                     self.first_ocp_stmt.get_or_insert(s.span);
@@ -802,17 +803,14 @@ impl<'a> Checker<'a> {
         // Constant subexpressions must be finite (catches 1/0, log(0), 10^400 …).
         if !matches!(e.kind, ExprKind::Num(_) | ExprKind::Name(_)) && self.is_constant_expr(id) {
             let values = &self.values;
-            if let Some(v) = eval(self.arena, id, &|s| values.get(&s).copied()) {
-                if !v.is_finite() {
-                    self.err(
-                        Diagnostic::error(
-                            e.span,
-                            format!("this evaluates to {v}, which is not a finite number"),
-                        )
+            if let Some(v) = eval(self.arena, id, &|s| values.get(&s).copied())
+                && !v.is_finite()
+            {
+                self.err(
+                    Diagnostic::error(e.span, format!("this evaluates to {v}, which is not a finite number"))
                         .with_label("not finite"),
-                    );
-                    return None;
-                }
+                );
+                return None;
             }
         }
         Some(id)
@@ -897,11 +895,11 @@ impl<'a> Checker<'a> {
         if matches!(kind, Kind::Const(_) | Kind::Control(_)) {
             self.used.insert(sym);
         }
-        if let Kind::Const(_) = kind {
-            if !self.values.contains_key(&sym) {
-                // Declared earlier in the same statement but failed to evaluate.
-                return None;
-            }
+        if let Kind::Const(_) = kind
+            && !self.values.contains_key(&sym)
+        {
+            // Declared earlier in the same statement but failed to evaluate.
+            return None;
         }
         Some(self.arena.var(sym))
     }

@@ -145,6 +145,8 @@ pub struct StaticProblem {
     pub constraints: Vec<Condition>,
 }
 
+// One value per compilation: the size difference of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum Problem {
     Ocp(Ocp),

@@ -204,16 +204,17 @@ pub fn latex_name(name: &str) -> String {
         let inner = name[open + 1..].trim_end_matches(')');
         return format!("{}({})", latex_name(&name[..open]), latex_name(inner));
     }
-    if let Some((head, tail)) = name.split_once('_') {
-        if !head.is_empty() && !tail.is_empty() {
-            return format!("{}_{{{}}}", latex_name(head), latex_name(tail));
-        }
+    if let Some((head, tail)) = name.split_once('_')
+        && !head.is_empty()
+        && !tail.is_empty()
+    {
+        return format!("{}_{{{}}}", latex_name(head), latex_name(tail));
     }
     for (suffix, cmd) in [("ddot", "\\ddot"), ("dot", "\\dot")] {
-        if let Some(stem) = name.strip_suffix(suffix) {
-            if !stem.is_empty() {
-                return format!("{cmd}{{{}}}", latex_name(stem));
-            }
+        if let Some(stem) = name.strip_suffix(suffix)
+            && !stem.is_empty()
+        {
+            return format!("{cmd}{{{}}}", latex_name(stem));
         }
     }
     if let Some(stem) = name.strip_suffix('\u{307}') {
@@ -339,10 +340,11 @@ impl<'a> Latex<'a> {
         if v == 0.5 {
             return format!("\\sqrt{{{}}}", self.expr(b));
         }
-        if let Node::Call(f, args) = self.a.node(b) {
-            if f.arity() == 1 && *f != Func::Exp {
-                return self.call(*f, args, Some(exp));
-            }
+        if let Node::Call(f, args) = self.a.node(b)
+            && f.arity() == 1
+            && *f != Func::Exp
+        {
+            return self.call(*f, args, Some(exp));
         }
         format!("{}^{{{exp}}}", self.wrap(b, ATOM))
     }

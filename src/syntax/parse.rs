@@ -107,11 +107,24 @@ fn too_deep(at: usize, what: &str) -> Diagnostic {
         .with_label(format!("more than {MAX_NESTING} {what}"))
 }
 
+/// Parses with pest; on failure parses again with error detail (slow, so only then) to say
+/// which tokens were expected.
+fn parse_rule(rule: Rule, src: &str) -> Result<pest::iterators::Pairs<'_, Rule>, Diagnostic> {
+    OcpParser::parse(rule, src).map_err(|_| {
+        pest::set_error_detail(true);
+        let e = OcpParser::parse(rule, src).err();
+        pest::set_error_detail(false);
+        match e {
+            Some(e) => syntax_error(src, e),
+            None => Diagnostic::error(Span::new(0, 0), "syntax error"),
+        }
+    })
+}
+
 /// Parses a whole `.ocp` file.
 pub fn parse_file(src: &str) -> Result<Vec<Stmt>, Diagnostic> {
     precheck(src)?;
-    pest::set_error_detail(true);
-    let mut pairs = OcpParser::parse(Rule::file, src).map_err(|e| syntax_error(src, e))?;
+    let mut pairs = parse_rule(Rule::file, src)?;
     let file = pairs.next().ok_or_else(|| Diagnostic::error(Span::default(), "empty parse"))?;
     let mut b = Builder { depth: 0 };
     let mut out = Vec::new();
@@ -127,8 +140,7 @@ pub fn parse_file(src: &str) -> Result<Vec<Stmt>, Diagnostic> {
 /// Parses a single expression (the REPL calculator, tests).
 pub fn parse_expr(src: &str) -> Result<Expr, Diagnostic> {
     precheck(src)?;
-    pest::set_error_detail(true);
-    let mut pairs = OcpParser::parse(Rule::expr_only, src).map_err(|e| syntax_error(src, e))?;
+    let mut pairs = parse_rule(Rule::expr_only, src)?;
     let top = pairs.next().ok_or_else(|| Diagnostic::error(Span::default(), "empty parse"))?;
     let inner = top.into_inner().find(|p| p.as_rule() == Rule::bexpr);
     let inner = inner.ok_or_else(|| Diagnostic::error(Span::default(), "expected an expression"))?;
@@ -393,16 +405,16 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
         expected.retain(|s| !matches!(s.as_str(), "`+`" | "`-`" | "`*`" | "`/`" | "`^`"));
     }
     let found = found_at(src, pos);
-    if found == "the end of the file" {
-        if let Some((at, c)) = unclosed_bracket(src) {
-            let close = if c == '(' { ')' } else { ']' };
-            return Diagnostic::error(Span::new(at, at + 1), format!("syntax error: `{c}` is never closed"))
-                .with_label("opened here")
-                .with_secondary(Span::new(src.len(), src.len()), "the file ends here")
-                .with_hint(format!(
-                    "close it with `{close}`; inside brackets a statement continues on the next lines"
-                ));
-        }
+    if found == "the end of the file"
+        && let Some((at, c)) = unclosed_bracket(src)
+    {
+        let close = if c == '(' { ')' } else { ']' };
+        return Diagnostic::error(Span::new(at, at + 1), format!("syntax error: `{c}` is never closed"))
+            .with_label("opened here")
+            .with_secondary(Span::new(src.len(), src.len()), "the file ends here")
+            .with_hint(format!(
+                "close it with `{close}`; inside brackets a statement continues on the next lines"
+            ));
     }
     let message = if expected.is_empty() {
         format!("syntax error: unexpected {found}")
