@@ -97,3 +97,35 @@ fn every_example_compiles_from_the_command_line() {
         assert!(o.status.success(), "{}: {}", path.display(), stderr(&o));
     }
 }
+
+/// The LaTeX output of every example compiles with plain amsmath. Needs `pdflatex`;
+/// CI installs it and sets OCP_REQUIRE_LATEX=1 so that this test cannot be skipped there.
+#[test]
+fn latex_output_compiles_with_amsmath() {
+    let have = Command::new("pdflatex").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(std::env::var_os("OCP_REQUIRE_LATEX").is_none(), "pdflatex is required but missing");
+        eprintln!("skipped: pdflatex not installed");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("ocp-latex-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples")).unwrap() {
+        let path = entry.unwrap().path();
+        let o = ocp(&["compile", path.to_str().unwrap(), "--emit", "latex"]);
+        assert!(o.status.success());
+        let doc = format!(
+            "\\documentclass{{article}}\n\\usepackage{{amsmath}}\n\\begin{{document}}\n{}\\end{{document}}\n",
+            stdout(&o)
+        );
+        let tex = dir.join("doc.tex");
+        std::fs::write(&tex, doc).unwrap();
+        let run = Command::new("pdflatex")
+            .args(["-interaction=nonstopmode", "-halt-on-error", "doc.tex"])
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&run.stdout));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
