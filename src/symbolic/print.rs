@@ -233,6 +233,12 @@ pub fn latex_name(name: &str) -> String {
         if let Some(i) = GREEK_CHARS.chars().position(|g| g == c) {
             return format!("\\{}", GREEK_CHAR_NAMES[i]);
         }
+        if let Some(i) = "ΓΔΘΛΞΠΣΦΨΩ".chars().position(|g| g == c) {
+            return format!("\\{}", ["Gamma", "Delta", "Theta", "Lambda", "Xi", "Pi", "Sigma", "Phi", "Psi", "Omega"][i]);
+        }
+        if c == 'ℓ' {
+            return "\\ell".into();
+        }
         return c.to_string();
     }
     if name == "tf" {
