@@ -9,7 +9,9 @@
 pub mod derive;
 pub mod diagnostic;
 pub mod model;
+pub mod numeric;
 pub mod output;
+pub mod solver;
 pub mod symbolic;
 pub mod syntax;
 

@@ -1,0 +1,335 @@
+//! The collocation equations on one mesh, their sparse Jacobian, and damped Newton.
+
+use super::{Functions, Options, Report, Solution, Status};
+use faer::Mat;
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
+use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
+
+/// Armijo constant and backtracking of the line search (as solve_bvp).
+const SIGMA: f64 = 0.2;
+const BACKTRACKS: usize = 5;
+
+pub(super) struct System {
+    n: usize,
+    k: usize,
+    m: usize,
+    s: Vec<f64>,
+    symbolic: Option<(SymbolicSparseColMat<usize>, Argsort<usize>)>,
+    lu_symbolic: Option<SymbolicLu<usize>>,
+    vals: Vec<f64>,
+    // Per-node and per-midpoint values and Jacobians (caller-owned scratch, reused).
+    f: Vec<f64>,
+    fm: Vec<f64>,
+    jn: Vec<f64>,
+    kn: Vec<f64>,
+    jm: Vec<f64>,
+    km: Vec<f64>,
+    ym: Vec<f64>,
+    bc_ja: Vec<f64>,
+    bc_jb: Vec<f64>,
+    bc_jq: Vec<f64>,
+}
+
+impl System {
+    pub fn new(n: usize, k: usize, s: &[f64]) -> Self {
+        let m = s.len();
+        System {
+            n,
+            k,
+            m,
+            s: s.to_vec(),
+            symbolic: None,
+            lu_symbolic: None,
+            vals: Vec::new(),
+            f: vec![0.0; m * n],
+            fm: vec![0.0; (m - 1) * n],
+            jn: vec![0.0; m * n * n],
+            kn: vec![0.0; m * n * k],
+            jm: vec![0.0; (m - 1) * n * n],
+            km: vec![0.0; (m - 1) * n * k],
+            ym: vec![0.0; n],
+            bc_ja: vec![0.0; (n + k) * n],
+            bc_jb: vec![0.0; (n + k) * n],
+            bc_jq: vec![0.0; (n + k) * k],
+        }
+    }
+
+    fn dim(&self) -> usize {
+        self.m * self.n + self.k
+    }
+
+    /// The sparsity pattern in the order `jacobian` writes values.
+    fn pattern(&self) -> Vec<Pair<usize, usize>> {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let mut p = Vec::with_capacity((m - 1) * n * (2 * n + k) + (n + k) * (2 * n + k));
+        for i in 0..m - 1 {
+            for a in 0..n {
+                let row = i * n + a;
+                for b in 0..n {
+                    p.push(Pair::new(row, i * n + b));
+                    p.push(Pair::new(row, (i + 1) * n + b));
+                }
+                for c in 0..k {
+                    p.push(Pair::new(row, m * n + c));
+                }
+            }
+        }
+        for a in 0..n + k {
+            let row = (m - 1) * n + a;
+            for b in 0..n {
+                p.push(Pair::new(row, b));
+                p.push(Pair::new(row, (m - 1) * n + b));
+            }
+            for c in 0..k {
+                p.push(Pair::new(row, m * n + c));
+            }
+        }
+        p
+    }
+
+    /// Collocation and boundary residuals at `x = [y_0, …, y_{m-1}, q]`.
+    fn residual(&mut self, fns: &mut dyn Functions, x: &[f64], out: &mut [f64], jac: bool) -> Result<(), String> {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let q = &x[m * n..];
+        for i in 0..m {
+            let (f, rest) = (&mut self.f[i * n..(i + 1) * n], &x[i * n..(i + 1) * n]);
+            if jac {
+                let jz = &mut self.jn[i * n * n..(i + 1) * n * n];
+                let jq = &mut self.kn[i * n * k..(i + 1) * n * k];
+                fns.rhs(self.s[i], rest, q, f, Some((jz, jq)));
+            } else {
+                fns.rhs(self.s[i], rest, q, f, None);
+            }
+            if f.iter().any(|v| !v.is_finite()) {
+                return Err(format!("the right-hand side at s = {}", self.s[i]));
+            }
+        }
+        for i in 0..m - 1 {
+            let h = self.s[i + 1] - self.s[i];
+            let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
+            let (fi, fj) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
+            for a in 0..n {
+                self.ym[a] = 0.5 * (yi[a] + yj[a]) - h / 8.0 * (fj[a] - fi[a]);
+            }
+            let fm = &mut self.fm[i * n..(i + 1) * n];
+            let sm = self.s[i] + 0.5 * h;
+            if jac {
+                let jz = &mut self.jm[i * n * n..(i + 1) * n * n];
+                let jq = &mut self.km[i * n * k..(i + 1) * n * k];
+                fns.rhs(sm, &self.ym, q, fm, Some((jz, jq)));
+            } else {
+                fns.rhs(sm, &self.ym, q, fm, None);
+            }
+            if fm.iter().any(|v| !v.is_finite()) {
+                return Err(format!("the right-hand side at s = {sm}"));
+            }
+            for a in 0..n {
+                out[i * n + a] = yj[a] - yi[a] - h / 6.0 * (fi[a] + 4.0 * fm[a] + fj[a]);
+            }
+        }
+        let bc = &mut out[(m - 1) * n..];
+        let (ya, yb) = (&x[..n], &x[(m - 1) * n..m * n]);
+        if jac {
+            fns.bc(ya, yb, q, bc, Some((&mut self.bc_ja, &mut self.bc_jb, &mut self.bc_jq)));
+        } else {
+            fns.bc(ya, yb, q, bc, None);
+        }
+        if bc.iter().any(|v| !v.is_finite()) {
+            return Err("the boundary conditions".into());
+        }
+        Ok(())
+    }
+
+    /// Fills the Jacobian values (after `residual` with `jac = true`) in pattern order.
+    fn jacobian_values(&mut self) {
+        let (n, k, m) = (self.n, self.k, self.m);
+        self.vals.clear();
+        let mut prod_i = vec![0.0; n * n];
+        let mut prod_j = vec![0.0; n * n];
+        for i in 0..m - 1 {
+            let h = self.s[i + 1] - self.s[i];
+            let ji = &self.jn[i * n * n..(i + 1) * n * n];
+            let jj = &self.jn[(i + 1) * n * n..(i + 2) * n * n];
+            let jm = &self.jm[i * n * n..(i + 1) * n * n];
+            let ki = &self.kn[i * n * k..(i + 1) * n * k];
+            let kj = &self.kn[(i + 1) * n * k..(i + 2) * n * k];
+            let km = &self.km[i * n * k..(i + 1) * n * k];
+            // J_m J_i and J_m J_{i+1}
+            for a in 0..n {
+                for b in 0..n {
+                    let (mut pi, mut pj) = (0.0, 0.0);
+                    for c in 0..n {
+                        pi += jm[a * n + c] * ji[c * n + b];
+                        pj += jm[a * n + c] * jj[c * n + b];
+                    }
+                    prod_i[a * n + b] = pi;
+                    prod_j[a * n + b] = pj;
+                }
+            }
+            for a in 0..n {
+                for b in 0..n {
+                    let id = if a == b { 1.0 } else { 0.0 };
+                    let dy_i = -id - h / 6.0 * (ji[a * n + b] + 2.0 * jm[a * n + b]) - h * h / 12.0 * prod_i[a * n + b];
+                    let dy_j = id - h / 6.0 * (jj[a * n + b] + 2.0 * jm[a * n + b]) + h * h / 12.0 * prod_j[a * n + b];
+                    self.vals.push(dy_i);
+                    self.vals.push(dy_j);
+                }
+                for c in 0..k {
+                    let mut jmk = 0.0;
+                    for b in 0..n {
+                        jmk += jm[a * n + b] * (ki[b * k + c] - kj[b * k + c]);
+                    }
+                    let v = -h / 6.0 * (ki[a * k + c] + kj[a * k + c] + 4.0 * km[a * k + c] + 0.5 * h * jmk);
+                    self.vals.push(v);
+                }
+            }
+        }
+        for a in 0..n + k {
+            for b in 0..n {
+                self.vals.push(self.bc_ja[a * n + b]);
+                self.vals.push(self.bc_jb[a * n + b]);
+            }
+            for c in 0..k {
+                self.vals.push(self.bc_jq[a * k + c]);
+            }
+        }
+    }
+
+    fn factor(&mut self) -> Result<Lu<usize, f64>, Status> {
+        if self.symbolic.is_none() {
+            let dim = self.dim();
+            let pairs = self.pattern();
+            let (sym, argsort) =
+                SymbolicSparseColMat::try_new_from_indices(dim, dim, &pairs).map_err(|_| Status::Singular)?;
+            self.lu_symbolic = Some(SymbolicLu::try_new(sym.as_ref()).map_err(|_| Status::Singular)?);
+            self.symbolic = Some((sym, argsort));
+        }
+        let (Some((sym, argsort)), Some(lu_sym)) = (&self.symbolic, &self.lu_symbolic) else {
+            return Err(Status::Singular);
+        };
+        let a = SparseColMat::new_from_argsort(sym.clone(), argsort, &self.vals).map_err(|_| Status::Singular)?;
+        let lu = Lu::try_new_with_symbolic(lu_sym.clone(), a.as_ref()).map_err(|_| Status::Singular)?;
+        Ok(lu)
+    }
+
+    fn converged(&self, res: &[f64], opts: &Options) -> bool {
+        let (n, m) = (self.n, self.m);
+        for i in 0..m - 1 {
+            let h = self.s[i + 1] - self.s[i];
+            let tol_r = 2.0 / 3.0 * h * 0.05 * opts.tol;
+            for a in 0..n {
+                if res[i * n + a].abs() >= tol_r * (1.0 + self.fm[i * n + a].abs()) {
+                    return false;
+                }
+            }
+        }
+        res[(m - 1) * n..].iter().all(|r| r.abs() < opts.bc_tol)
+    }
+
+    pub fn bc_norm(&self, fns: &mut dyn Functions, sol: &Solution) -> f64 {
+        let (n, m) = (self.n, self.m);
+        let mut r = vec![0.0; n + self.k];
+        fns.bc(&sol.y[..n], &sol.y[(m - 1) * n..m * n], &sol.q, &mut r, None);
+        r.iter().fold(0.0, |acc, v| acc.max(v.abs()))
+    }
+
+    /// Damped Newton on this mesh; on success the solution holds the converged values and
+    /// the node derivatives.
+    pub fn newton(
+        &mut self,
+        fns: &mut dyn Functions,
+        sol: &mut Solution,
+        opts: &Options,
+        report: &mut Report,
+    ) -> Result<(), Status> {
+        let dim = self.dim();
+        let mn = self.m * self.n;
+        let mut x: Vec<f64> = sol.y.iter().chain(&sol.q).copied().collect();
+        let mut res = vec![0.0; dim];
+        let mut trial_res = vec![0.0; dim];
+        self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
+        let solve = |lu: &Lu<usize, f64>, r: &[f64]| -> Vec<f64> {
+            let mut b = Mat::<f64>::from_fn(dim, 1, |i, _| r[i]);
+            lu.solve_in_place(b.as_mut());
+            (0..dim).map(|i| b[(i, 0)]).collect()
+        };
+        let mut lu: Option<Lu<usize, f64>> = None;
+        let mut step = Vec::new();
+        let mut cost = 0.0;
+        let mut jacobians = 0;
+        let mut done = self.converged(&res, opts);
+        let mut iteration = 0;
+        while !done && iteration < opts.max_iterations {
+            iteration += 1;
+            if lu.is_none() {
+                if jacobians == opts.max_jacobians {
+                    break;
+                }
+                self.residual(fns, &x, &mut res, true).map_err(Status::NonFinite)?;
+                self.jacobian_values();
+                let f = self.factor()?;
+                jacobians += 1;
+                report.jacobians += 1;
+                step = solve(&f, &res);
+                if step.iter().any(|v| !v.is_finite()) {
+                    return Err(Status::Singular);
+                }
+                cost = step.iter().map(|v| v * v).sum();
+                lu = Some(f);
+            }
+            let Some(f) = &lu else { break };
+            let mut alpha = 1.0;
+            let mut trial = x.clone();
+            let mut trial_step = Vec::new();
+            let mut trial_cost = f64::INFINITY;
+            for t in 0..=BACKTRACKS {
+                for (j, v) in trial.iter_mut().enumerate() {
+                    *v = x[j] - alpha * step[j];
+                }
+                match self.residual(fns, &trial, &mut trial_res, false) {
+                    Ok(()) => {
+                        trial_step = solve(f, &trial_res);
+                        trial_cost = trial_step.iter().map(|v| v * v).sum();
+                    }
+                    Err(_) => trial_cost = f64::INFINITY,
+                }
+                if trial_cost < (1.0 - 2.0 * alpha * SIGMA) * cost {
+                    break;
+                }
+                if t < BACKTRACKS {
+                    alpha *= 0.5;
+                }
+            }
+            if !trial_cost.is_finite() {
+                return Err(Status::NonFinite("the residual along every damped Newton step".into()));
+            }
+            x = trial;
+            std::mem::swap(&mut res, &mut trial_res);
+            report.newton_iterations += 1;
+            if opts.verbose {
+                let norm = res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs()));
+                eprintln!(
+                    "  newton {:>2}: |F| = {norm:.3e}, |step| = {:.3e}, damping {alpha}, {} nodes",
+                    report.newton_iterations,
+                    trial_cost.sqrt(),
+                    self.m
+                );
+            }
+            if alpha == 1.0 {
+                // A full step: keep the factorisation for a chord step.
+                step = trial_step;
+                cost = trial_cost;
+            } else {
+                lu = None;
+            }
+            done = self.converged(&res, opts);
+        }
+        // Store values and node derivatives (recomputed at the final x).
+        self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
+        sol.y.copy_from_slice(&x[..mn]);
+        sol.q.copy_from_slice(&x[mn..]);
+        sol.f.copy_from_slice(&self.f);
+        if done { Ok(()) } else { Err(Status::NewtonFailed) }
+    }
+}

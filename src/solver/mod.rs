@@ -1,0 +1,238 @@
+//! The collocation BVP solver: `y' = f(s, y, q)` on `[a, b]` with `bc(y(a), y(b), q) = 0`.
+//!
+//! 3-stage Lobatto IIIA (Hermite–Simpson, as `scipy.integrate.solve_bvp`), analytic
+//! Jacobians from the caller, damped Newton with an affine-invariant test and Jacobian reuse,
+//! faer sparse LU with the symbolic analysis reused on each mesh, residual control with mesh
+//! refinement.
+//!
+//! Architecture invariant: the solver knows nothing of the language or of optimal control;
+//! it sees numbers through [`Functions`].
+
+mod collocation;
+mod mesh;
+
+pub use mesh::Spline;
+
+use collocation::System;
+
+/// The problem as the solver sees it. Jacobians are row-major.
+pub trait Functions {
+    /// Number of differential unknowns.
+    fn n(&self) -> usize;
+    /// Number of unknown parameters.
+    fn k(&self) -> usize;
+    /// `f(s, y, q)`; with `jac`, also `df/dy` (n×n) and `df/dq` (n×k).
+    fn rhs(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>);
+    /// The `n + k` boundary residuals; with `jac`, also their derivatives by `y(a)`, `y(b)`, `q`.
+    fn bc(&mut self, ya: &[f64], yb: &[f64], q: &[f64], r: &mut [f64], jac: Option<(&mut [f64], &mut [f64], &mut [f64])>);
+}
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Tolerance on the relative collocation residual.
+    pub tol: f64,
+    /// Tolerance on the boundary residuals.
+    pub bc_tol: f64,
+    pub max_nodes: usize,
+    /// Newton iterations per mesh.
+    pub max_iterations: usize,
+    /// Jacobian evaluations per mesh.
+    pub max_jacobians: usize,
+    pub max_passes: usize,
+    /// Log each mesh pass and Newton iteration.
+    pub verbose: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            tol: 1e-6,
+            bc_tol: 1e-6,
+            max_nodes: 100_000,
+            max_iterations: 30,
+            max_jacobians: 12,
+            max_passes: 30,
+            verbose: false,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Status {
+    Converged,
+    /// Newton did not converge on a mesh.
+    NewtonFailed,
+    /// The Newton matrix is singular.
+    Singular,
+    /// Refinement would exceed the node cap.
+    MaxNodes,
+    /// The residual could not be evaluated (NaN or infinity), with where.
+    NonFinite(String),
+    /// Mesh passes exhausted without meeting the tolerance.
+    MaxPasses,
+}
+
+impl Status {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Status::Converged => "converged",
+            Status::NewtonFailed => "newton_failed",
+            Status::Singular => "singular_jacobian",
+            Status::MaxNodes => "max_nodes",
+            Status::NonFinite(_) => "non_finite",
+            Status::MaxPasses => "max_passes",
+        }
+    }
+}
+
+/// The discrete solution: nodes, values (node-major, `n` per node), derivatives, parameters.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    pub s: Vec<f64>,
+    pub y: Vec<f64>,
+    pub f: Vec<f64>,
+    pub q: Vec<f64>,
+    pub n: usize,
+}
+
+impl Solution {
+    pub fn nodes(&self) -> usize {
+        self.s.len()
+    }
+
+    pub fn at(&self, i: usize) -> &[f64] {
+        &self.y[i * self.n..(i + 1) * self.n]
+    }
+
+    pub fn spline(&self) -> Spline<'_> {
+        Spline { s: &self.s, y: &self.y, f: &self.f, n: self.n }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub status: Status,
+    pub solution: Solution,
+    pub newton_iterations: usize,
+    pub jacobians: usize,
+    pub mesh_passes: usize,
+    /// Largest RMS relative residual over the intervals of the final mesh.
+    pub max_residual: f64,
+    pub bc_residual: f64,
+    /// What was tried, for messages (one line per mesh pass).
+    pub log: Vec<String>,
+}
+
+/// Solves the BVP from an initial mesh and guess (`y` node-major).
+pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opts: &Options) -> Report {
+    let n = fns.n();
+    let mut sol = Solution { f: vec![0.0; y.len()], s, y, q, n };
+    let mut report = Report {
+        status: Status::MaxPasses,
+        solution: sol.clone(),
+        newton_iterations: 0,
+        jacobians: 0,
+        mesh_passes: 0,
+        max_residual: f64::INFINITY,
+        bc_residual: f64::INFINITY,
+        log: Vec::new(),
+    };
+    for pass in 0..opts.max_passes {
+        report.mesh_passes = pass + 1;
+        let mut sys = System::new(n, fns.k(), &sol.s);
+        let outcome = sys.newton(fns, &mut sol, opts, &mut report);
+        if let Err(status) = outcome {
+            report.log.push(format!("pass {}: {} nodes, Newton stopped: {}", pass + 1, sol.nodes(), status.name()));
+            report.status = status;
+            report.solution = sol;
+            return report;
+        }
+        let rms = match mesh::rms_residuals(fns, &sol) {
+            Ok(r) => r,
+            Err(at) => {
+                report.status = Status::NonFinite(at);
+                report.solution = sol;
+                return report;
+            }
+        };
+        report.max_residual = rms.iter().copied().fold(0.0, f64::max);
+        report.bc_residual = sys.bc_norm(fns, &sol);
+        let line = format!(
+            "pass {}: {} nodes, max residual {:.2e}, bc residual {:.2e}",
+            pass + 1,
+            sol.nodes(),
+            report.max_residual,
+            report.bc_residual
+        );
+        if opts.verbose {
+            eprintln!("{line}");
+        }
+        report.log.push(line);
+        if report.max_residual < opts.tol && report.bc_residual < opts.bc_tol {
+            report.status = Status::Converged;
+            report.solution = sol;
+            return report;
+        }
+        match mesh::refine(&sol, &rms, opts.tol, opts.max_nodes) {
+            Some(next) => sol = next,
+            None => {
+                report.status = Status::MaxNodes;
+                report.solution = sol;
+                return report;
+            }
+        }
+    }
+    report.solution = sol;
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// y'' = -y with y(0) = 0 and y(b) = 1, b a parameter fixed by y'(b) = 0: y = sin(s), b = π/2.
+    struct Oscillator;
+
+    impl Functions for Oscillator {
+        fn n(&self) -> usize {
+            2
+        }
+        fn k(&self) -> usize {
+            1
+        }
+        fn rhs(&mut self, _s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>) {
+            // On [0, 1] with s = b*tau.
+            let b = q[0];
+            f[0] = b * y[1];
+            f[1] = -b * y[0];
+            if let Some((jz, jq)) = jac {
+                jz.copy_from_slice(&[0.0, b, -b, 0.0]);
+                jq.copy_from_slice(&[y[1], -y[0]]);
+            }
+        }
+        fn bc(&mut self, ya: &[f64], yb: &[f64], _q: &[f64], r: &mut [f64], jac: Option<(&mut [f64], &mut [f64], &mut [f64])>) {
+            r[0] = ya[0];
+            r[1] = yb[0] - 1.0;
+            r[2] = yb[1];
+            if let Some((ja, jb, jq)) = jac {
+                ja.copy_from_slice(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                jb.copy_from_slice(&[0.0, 0.0, 1.0, 0.0, 0.0, 1.0]);
+                jq.copy_from_slice(&[0.0, 0.0, 0.0]);
+            }
+        }
+    }
+
+    #[test]
+    fn solves_a_free_length_oscillator() {
+        let m = 11;
+        let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
+        let y: Vec<f64> = s.iter().flat_map(|&t| [t, 1.0 - t]).collect();
+        let opts = Options { tol: 1e-8, bc_tol: 1e-10, ..Options::default() };
+        let r = solve(&mut Oscillator, s, y, vec![1.0], &opts);
+        assert_eq!(r.status, Status::Converged, "{:?}", r.log);
+        assert!((r.solution.q[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-7, "{}", r.solution.q[0]);
+        let mid = r.solution.nodes() / 2;
+        let t = r.solution.s[mid] * r.solution.q[0];
+        assert!((r.solution.at(mid)[0] - t.sin()).abs() < 1e-7);
+    }
+}
