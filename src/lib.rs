@@ -11,6 +11,7 @@ pub mod diagnostic;
 pub mod model;
 pub mod numeric;
 pub mod output;
+pub mod solve;
 pub mod solver;
 pub mod symbolic;
 pub mod syntax;

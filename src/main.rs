@@ -29,6 +29,31 @@ enum Command {
     },
     /// Report diagnostics only.
     Check { file: PathBuf },
+    /// Solve the boundary value problem and report the optimal trajectory.
+    Solve {
+        file: PathBuf,
+        /// Tolerance on the relative collocation residual (and the boundary residuals).
+        #[arg(long, default_value_t = 1e-6)]
+        tol: f64,
+        /// Nodes of the initial uniform mesh.
+        #[arg(long, default_value_t = 50)]
+        nodes: usize,
+        /// Largest mesh allowed.
+        #[arg(long, default_value_t = 100_000)]
+        max_nodes: usize,
+        /// Write the trajectory (t, states, controls, costates) as CSV or JSON.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON on standard output.
+        #[arg(long)]
+        json: bool,
+        /// Print nothing on success.
+        #[arg(long)]
+        quiet: bool,
+        /// Log every mesh pass and Newton iteration on standard error.
+        #[arg(long)]
+        verbose: bool,
+    },
 }
 
 #[derive(Copy, Clone, ValueEnum)]
@@ -51,6 +76,7 @@ fn run(cli: Cli) -> ExitCode {
     let (file, emit) = match &cli.command {
         Command::Compile { file, emit } => (file, Some(*emit)),
         Command::Check { file } => (file, None),
+        Command::Solve { file, .. } => (file, None),
     };
     let (src, bad_utf8) = match read(file) {
         Ok(x) => x,
@@ -68,6 +94,9 @@ fn run(cli: Cli) -> ExitCode {
     let Some(compiled) = compiled.filter(|_| !has_errors(&diags)) else {
         return ExitCode::from(1);
     };
+    if let Command::Solve { tol, nodes, max_nodes, out, json, quiet, verbose, .. } = &cli.command {
+        return solve(&compiled, *tol, *nodes, *max_nodes, out.as_deref(), *json, *quiet, *verbose);
+    }
     if let Some(emit) = emit {
         let format = match emit {
             Emit::Text => Format::Text,
@@ -83,6 +112,56 @@ fn run(cli: Cli) -> ExitCode {
         println!("{}: ok", file.display());
     }
     ExitCode::SUCCESS
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve(
+    compiled: &ocp::Compiled,
+    tol: f64,
+    nodes: usize,
+    max_nodes: usize,
+    out: Option<&Path>,
+    json: bool,
+    quiet: bool,
+    verbose: bool,
+) -> ExitCode {
+    use ocp::output::solution;
+    if !(tol > 0.0 && tol.is_finite()) || nodes < 2 || max_nodes < nodes {
+        eprintln!("error: need --tol > 0, --nodes >= 2 and --max-nodes >= --nodes");
+        return ExitCode::from(2);
+    }
+    let opts = ocp::solve::SolveOptions { tol, nodes, max_nodes, verbose };
+    let result = match &compiled.problem {
+        ocp::model::Problem::Ocp(_) => ocp::solve::solve_ocp(compiled, &opts),
+        ocp::model::Problem::Static(_) => {
+            eprintln!("error: solving static problems is not implemented yet");
+            return ExitCode::from(1);
+        }
+    };
+    let s = match result {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {}", e.0);
+            return ExitCode::from(1);
+        }
+    };
+    if let Some(path) = out {
+        let text = match path.extension().and_then(|e| e.to_str()) {
+            Some("json") => serde_json::to_string_pretty(&solution::trajectory_json(&s)).unwrap_or_default(),
+            _ => solution::trajectory_csv(&s),
+        };
+        if let Err(e) = std::fs::write(path, text) {
+            eprintln!("error: cannot write {}: {e}", path.display());
+            return ExitCode::from(2);
+        }
+    }
+    let converged = s.report.status == ocp::solver::Status::Converged;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&solution::summary_json(&s)).unwrap_or_default());
+    } else if !quiet || !converged {
+        print!("{}", solution::summary_text(&s));
+    }
+    if converged { ExitCode::SUCCESS } else { ExitCode::from(1) }
 }
 
 fn main() -> ExitCode {

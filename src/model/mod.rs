@@ -87,7 +87,7 @@ pub struct Condition {
 }
 
 /// What a `guess` line sets.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum GuessTarget {
     FinalTime,
     State(usize),

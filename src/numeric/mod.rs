@@ -1,6 +1,9 @@
 //! From symbolic expressions to fast numeric code: a flat tape (SSA instructions, shared
 //! subexpressions computed once, no allocation and no tree walking when evaluated).
 
+mod bvp;
+pub mod dense;
 mod tape;
 
+pub use bvp::CompiledBvp;
 pub use tape::{Tape, TapeError};

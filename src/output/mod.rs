@@ -4,6 +4,7 @@
 
 mod json;
 mod latex;
+pub mod solution;
 mod text;
 
 pub use json::json;

@@ -1,0 +1,238 @@
+//! The derived BVP compiled to tapes, as the solver's [`Functions`].
+//!
+//! Algebraic unknowns (controls that `dH/du = 0` does not give explicitly) are eliminated
+//! numerically: at every evaluation `g(s, z, u, q) = 0` is solved for `u` by Newton, and the
+//! Jacobians follow from the implicit function theorem, `du/dz = -g_u⁻¹ g_z`.
+
+use super::dense;
+use super::{Tape, TapeError};
+use crate::derive::Bvp;
+use crate::solver::Functions;
+use crate::symbolic::{Arena, ExprId, Sym};
+use rustc_hash::FxHashMap;
+
+pub struct CompiledBvp {
+    nd: usize,
+    m: usize,
+    k: usize,
+    rhs: Tape,
+    alg: Option<Tape>,
+    bc: Tape,
+    regs: Vec<f64>,
+    input: Vec<f64>,
+    out: Vec<f64>,
+    /// Warm start of the algebraic unknowns.
+    u_last: Vec<f64>,
+    /// The interval `[a, b]`, where the boundary values are taken.
+    ends: (f64, f64),
+}
+
+fn flat(rows: &[Vec<ExprId>]) -> Vec<ExprId> {
+    rows.iter().flatten().copied().collect()
+}
+
+impl CompiledBvp {
+    pub fn new(arena: &Arena, bvp: &Bvp) -> Result<Self, TapeError> {
+        let consts: FxHashMap<Sym, f64> = bvp.constants.iter().copied().collect();
+        let nd = bvp.n_differential;
+        let m = bvp.unknowns.len() - nd;
+        let k = bvp.params.len();
+        let mut inputs = vec![bvp.time];
+        inputs.extend(&bvp.unknowns);
+        inputs.extend(&bvp.params);
+        let j = &bvp.jacobians;
+        let mut outs = bvp.rhs.clone();
+        outs.extend(flat(&j.rhs_z));
+        outs.extend(flat(&j.rhs_q));
+        let rhs = Tape::compile(arena, &inputs, &consts, &outs)?;
+        let alg = if m > 0 {
+            let mut outs = bvp.algebraic.clone();
+            outs.extend(flat(&j.alg_z));
+            outs.extend(flat(&j.alg_q));
+            Some(Tape::compile(arena, &inputs, &consts, &outs)?)
+        } else {
+            None
+        };
+        let mut bc_inputs = bvp.left.clone();
+        bc_inputs.extend(&bvp.right);
+        bc_inputs.extend(&bvp.params);
+        let mut outs = bvp.residuals.clone();
+        outs.extend(flat(&j.bc_za));
+        outs.extend(flat(&j.bc_zb));
+        outs.extend(flat(&j.bc_q));
+        let bc = Tape::compile(arena, &bc_inputs, &consts, &outs)?;
+        let regs = vec![0.0; rhs.n_registers().max(bc.n_registers()).max(alg.as_ref().map_or(0, Tape::n_registers))];
+        let out = vec![0.0; rhs.n_outputs().max(bc.n_outputs()).max(alg.as_ref().map_or(0, Tape::n_outputs))];
+        let ends = (bvp.interval_values.0, bvp.interval_values.1.unwrap_or(1.0));
+        Ok(CompiledBvp {
+            nd,
+            m,
+            k,
+            rhs,
+            alg,
+            bc,
+            regs,
+            input: vec![0.0; 1 + nd + m + k],
+            out,
+            u_last: vec![0.0; m],
+            ends,
+        })
+    }
+
+    /// Solves `g(s, z, u, q) = 0` for `u`; also returns `du/dz` (m×nd) and `du/dq` (m×k).
+    pub fn algebraic(&mut self, s: f64, z: &[f64], q: &[f64]) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+        let (nd, m, k) = (self.nd, self.m, self.k);
+        let tape = self.alg.as_ref()?;
+        let w = nd + m;
+        self.input[0] = s;
+        self.input[1..1 + nd].copy_from_slice(z);
+        self.input[1 + w..].copy_from_slice(q);
+        let starts = [self.u_last.clone(), vec![0.0; m]];
+        for start in starts {
+            let mut u = start;
+            for _ in 0..60 {
+                self.input[1 + nd..1 + w].copy_from_slice(&u);
+                tape.eval(&self.input, &mut self.regs, &mut self.out);
+                let g = self.out[..m].to_vec();
+                let gu: Vec<f64> = (0..m).flat_map(|i| (0..m).map(move |j| (i, j))).map(|(i, j)| self.out[m + i * w + nd + j]).collect();
+                let norm = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                if !norm.is_finite() {
+                    break;
+                }
+                if norm < 1e-13 * (1.0 + u.iter().fold(0.0f64, |a, v| a.max(v.abs()))) {
+                    // Converged: the implicit-function derivatives at the solution.
+                    let gz: Vec<f64> = (0..m).flat_map(|i| (0..nd).map(move |j| (i, j))).map(|(i, j)| self.out[m + i * w + j]).collect();
+                    let gq = self.out[m + m * w..m + m * w + m * k].to_vec();
+                    let du_dz = dense::solve_many(&gu, m, &gz, nd)?;
+                    let du_dq = dense::solve_many(&gu, m, &gq, k)?;
+                    self.u_last.copy_from_slice(&u);
+                    return Some((u, du_dz.into_iter().map(|v| -v).collect(), du_dq.into_iter().map(|v| -v).collect()));
+                }
+                let delta = dense::solve_many(&gu, m, &g, 1)?;
+                for (ui, d) in u.iter_mut().zip(delta) {
+                    *ui -= d;
+                }
+            }
+        }
+        None
+    }
+}
+
+impl Functions for CompiledBvp {
+    fn n(&self) -> usize {
+        self.nd
+    }
+
+    fn k(&self) -> usize {
+        self.k
+    }
+
+    fn rhs(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>) {
+        let (nd, m, k) = (self.nd, self.m, self.k);
+        let w = nd + m;
+        let elim = if m > 0 {
+            match self.algebraic(s, y, q) {
+                Some(e) => Some(e),
+                None => {
+                    f.fill(f64::NAN);
+                    return;
+                }
+            }
+        } else {
+            None
+        };
+        self.input[0] = s;
+        self.input[1..1 + nd].copy_from_slice(y);
+        if let Some((u, _, _)) = &elim {
+            self.input[1 + nd..1 + w].copy_from_slice(u);
+        }
+        self.input[1 + w..].copy_from_slice(q);
+        self.rhs.eval(&self.input, &mut self.regs, &mut self.out);
+        f.copy_from_slice(&self.out[..nd]);
+        if let Some((jz, jq)) = jac {
+            let (oz, oq) = (nd, nd + nd * w);
+            for i in 0..nd {
+                for j in 0..nd {
+                    let mut v = self.out[oz + i * w + j];
+                    if let Some((_, du_dz, _)) = &elim {
+                        for a in 0..m {
+                            v += self.out[oz + i * w + nd + a] * du_dz[a * nd + j];
+                        }
+                    }
+                    jz[i * nd + j] = v;
+                }
+                for c in 0..k {
+                    let mut v = self.out[oq + i * k + c];
+                    if let Some((_, _, du_dq)) = &elim {
+                        for a in 0..m {
+                            v += self.out[oz + i * w + nd + a] * du_dq[a * k + c];
+                        }
+                    }
+                    jq[i * k + c] = v;
+                }
+            }
+        }
+    }
+
+    fn bc(&mut self, ya: &[f64], yb: &[f64], q: &[f64], r: &mut [f64], jac: Option<(&mut [f64], &mut [f64], &mut [f64])>) {
+        let (nd, m, k) = (self.nd, self.m, self.k);
+        let w = nd + m;
+        let nr = nd + k;
+        // The algebraic unknowns at the two ends of the interval.
+        let (ea, eb) = if m > 0 {
+            let (a, b) = self.ends;
+            match (self.algebraic(a, ya, q), self.algebraic(b, yb, q)) {
+                (Some(x), Some(y)) => (Some(x), Some(y)),
+                _ => {
+                    r.fill(f64::NAN);
+                    return;
+                }
+            }
+        } else {
+            (None, None)
+        };
+        let mut input = Vec::with_capacity(2 * w + k);
+        input.extend_from_slice(ya);
+        if let Some((u, _, _)) = &ea {
+            input.extend_from_slice(u);
+        }
+        input.extend_from_slice(yb);
+        if let Some((u, _, _)) = &eb {
+            input.extend_from_slice(u);
+        }
+        input.extend_from_slice(q);
+        self.bc.eval(&input, &mut self.regs, &mut self.out);
+        r.copy_from_slice(&self.out[..nr]);
+        if let Some((ja, jb, jq)) = jac {
+            let (oa, ob, oq) = (nr, nr + nr * w, nr + 2 * nr * w);
+            for i in 0..nr {
+                for j in 0..nd {
+                    let mut va = self.out[oa + i * w + j];
+                    let mut vb = self.out[ob + i * w + j];
+                    for a in 0..m {
+                        if let Some((_, du, _)) = &ea {
+                            va += self.out[oa + i * w + nd + a] * du[a * nd + j];
+                        }
+                        if let Some((_, du, _)) = &eb {
+                            vb += self.out[ob + i * w + nd + a] * du[a * nd + j];
+                        }
+                    }
+                    ja[i * nd + j] = va;
+                    jb[i * nd + j] = vb;
+                }
+                for c in 0..k {
+                    let mut v = self.out[oq + i * k + c];
+                    for a in 0..m {
+                        if let Some((_, _, dq)) = &ea {
+                            v += self.out[oa + i * w + nd + a] * dq[a * k + c];
+                        }
+                        if let Some((_, _, dq)) = &eb {
+                            v += self.out[ob + i * w + nd + a] * dq[a * k + c];
+                        }
+                    }
+                    jq[i * k + c] = v;
+                }
+            }
+        }
+    }
+}

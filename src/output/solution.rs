@@ -1,0 +1,92 @@
+//! Presentation of a solve: the human summary, the JSON summary, the trajectory as CSV/JSON.
+
+use crate::solve::{OcpSolution, hint};
+use crate::solver::Status;
+use serde_json::{Value, json};
+use std::fmt::Write;
+
+pub fn summary_text(s: &OcpSolution) -> String {
+    let r = &s.report;
+    let mut o = String::new();
+    let status = match &r.status {
+        Status::NonFinite(at) => format!("non-finite value in {at}"),
+        other => other.name().replace('_', " "),
+    };
+    let _ = writeln!(o, "status           {status}");
+    let _ = writeln!(o, "final time       {:.10}", s.final_time);
+    let _ = writeln!(o, "cost J           {:.10}", s.cost);
+    for (name, v) in s.parameters.iter().filter(|(n, _)| n.starts_with("nu")) {
+        let _ = writeln!(o, "{name:<17}{v:.10}");
+    }
+    let _ = writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
+    let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
+    let _ = writeln!(o, "max residual     {:.3e}", r.max_residual);
+    let _ = writeln!(o, "bc residual      {:.3e}", r.bc_residual);
+    let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
+    let v = &s.verification;
+    let _ = writeln!(o, "verification     re-integrated states miss x(tf) by {:.3e}", v.reintegration_miss);
+    if let Some(d) = v.hamiltonian_drift {
+        let _ = writeln!(o, "                 H varies by {d:.3e} along the solution (autonomous: should be constant)");
+    }
+    if let Some(c) = v.free_time_condition {
+        let _ = writeln!(o, "                 free-time condition H(tf) + dh/dtf = {c:.3e}");
+    }
+    if s.nonsmooth {
+        let _ = writeln!(o, "note             the control law is nonsmooth (clamped or bang-bang): expect more nodes near switches");
+    }
+    if r.status != Status::Converged {
+        let _ = writeln!(o, "hint             {}", hint(&r.status));
+        for line in &r.log {
+            let _ = writeln!(o, "tried            {line}");
+        }
+    }
+    o
+}
+
+pub fn summary_json(s: &OcpSolution) -> Value {
+    let r = &s.report;
+    let v = &s.verification;
+    json!({
+        "status": r.status.name(),
+        "message": match &r.status { Status::NonFinite(at) => format!("non-finite value in {at}"), _ => String::new() },
+        "hint": hint(&r.status),
+        "final_time": s.final_time,
+        "cost": s.cost,
+        "parameters": s.parameters.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        "newton_iterations": r.newton_iterations,
+        "jacobians": r.jacobians,
+        "mesh_passes": r.mesh_passes,
+        "mesh_nodes": r.solution.nodes(),
+        "max_residual": r.max_residual,
+        "bc_residual": r.bc_residual,
+        "solve_seconds": s.solve_seconds,
+        "nonsmooth": s.nonsmooth,
+        "verification": {
+            "reintegration_miss": v.reintegration_miss,
+            "hamiltonian_drift": v.hamiltonian_drift,
+            "free_time_condition": v.free_time_condition,
+        },
+        "log": r.log,
+    })
+}
+
+pub fn trajectory_csv(s: &OcpSolution) -> String {
+    let tr = &s.trajectory;
+    let mut o = String::new();
+    let _ = writeln!(o, "t,{}", tr.names.join(","));
+    for (t, row) in tr.t.iter().zip(&tr.rows) {
+        let cells: Vec<String> = row.iter().map(|v| format!("{v:e}")).collect();
+        let _ = writeln!(o, "{t:e},{}", cells.join(","));
+    }
+    o
+}
+
+pub fn trajectory_json(s: &OcpSolution) -> Value {
+    let tr = &s.trajectory;
+    let mut cols = serde_json::Map::new();
+    cols.insert("t".into(), json!(tr.t));
+    for (j, name) in tr.names.iter().enumerate() {
+        cols.insert(name.clone(), json!(tr.rows.iter().map(|r| r[j]).collect::<Vec<_>>()));
+    }
+    Value::Object(cols)
+}
