@@ -109,7 +109,7 @@ pub fn build(
         let at_tf = p.controls.iter().find(|k| k.sym == c.sym).map_or(c.sym, |k| k.at_tf);
         right.push(at_tf);
     }
-    let residuals: Vec<ExprId> = bcs.iter().map(|b| b.residual).collect();
+    let residuals: Vec<ExprId> = bcs.iter().map(|b| b.bvp_residual).collect();
     if residuals.len() != n_differential + params.len() {
         let d = Diagnostic::error(
             p.objective_span,

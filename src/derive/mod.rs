@@ -74,13 +74,17 @@ pub enum BcKind {
     FreeTime,
 }
 
-/// One boundary condition `lhs = rhs`; the BVP uses `residual = lhs - rhs`.
+/// One boundary condition `lhs = rhs`, shown with the fixed boundary values substituted
+/// (`residual = lhs - rhs`). The BVP uses `bvp_residual`, the same condition before that
+/// substitution: equal at a solution, but it keeps the coupling to the fixed components,
+/// which makes Newton's path the lecture's.
 #[derive(Clone, Debug)]
 pub struct BoundaryCondition {
     pub kind: BcKind,
     pub lhs: ExprId,
     pub rhs: ExprId,
     pub residual: ExprId,
+    pub bvp_residual: ExprId,
 }
 
 /// Everything `ocp compile` shows for an optimal control problem.
@@ -222,12 +226,13 @@ fn boundary_conditions(
     // Derived conditions are shown with the fixed boundary values substituted.
     let push =
         |out: &mut Vec<BoundaryCondition>, arena: &mut Arena, kind: BcKind, lhs: ExprId, rhs: ExprId| {
+            let bvp_residual = arena.sub(lhs, rhs);
             let rhs = arena.subs(rhs, &fixed);
             let rhs = arena.tidy(rhs);
             let lhs = arena.subs(lhs, &fixed);
             let lhs = arena.tidy(lhs);
             let residual = arena.sub(lhs, rhs);
-            out.push(BoundaryCondition { kind, lhs, rhs, residual });
+            out.push(BoundaryCondition { kind, lhs, rhs, residual, bvp_residual });
         };
     // Phi = h + nu^T psi
     let mut phi_terms = vec![p.terminal];
@@ -243,7 +248,7 @@ fn boundary_conditions(
                 let lhs = x0;
                 let rhs = c.value;
                 let residual = arena.sub(lhs, rhs);
-                out.push(BoundaryCondition { kind: BcKind::Initial(k), lhs, rhs, residual });
+                out.push(BoundaryCondition { kind: BcKind::Initial(k), lhs, rhs, residual, bvp_residual: residual });
             }
             None => {
                 let p0 = arena.var(st.costate_at_t0);
@@ -258,7 +263,8 @@ fn boundary_conditions(
             Some(c) => {
                 let lhs = arena.var(st.at_tf);
                 let residual = arena.sub(lhs, c.value);
-                out.push(BoundaryCondition { kind: BcKind::Final(k), lhs, rhs: c.value, residual });
+                let bc = BoundaryCondition { kind: BcKind::Final(k), lhs, rhs: c.value, residual, bvp_residual: residual };
+                out.push(bc);
             }
             None => {
                 let pf = arena.var(st.costate_at_tf);

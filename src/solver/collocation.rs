@@ -8,7 +8,7 @@ use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
 
 /// Armijo constant and backtracking of the line search (as solve_bvp).
 const SIGMA: f64 = 0.2;
-const BACKTRACKS: usize = 5;
+const BACKTRACKS: usize = 4;
 
 pub(super) struct System {
     n: usize,
@@ -309,11 +309,13 @@ impl System {
             report.newton_iterations += 1;
             if opts.verbose {
                 let norm = res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs()));
+                let q: Vec<String> = x[mn..].iter().map(|v| format!("{v:.6}")).collect();
                 eprintln!(
-                    "  newton {:>2}: |F| = {norm:.3e}, |step| = {:.3e}, damping {alpha}, {} nodes",
+                    "  newton {:>2}: |F| = {norm:.3e}, |step| = {:.3e}, damping {alpha}, {} nodes{}",
                     report.newton_iterations,
                     trial_cost.sqrt(),
-                    self.m
+                    self.m,
+                    if q.is_empty() { String::new() } else { format!(", parameters [{}]", q.join(", ")) }
                 );
             }
             if alpha == 1.0 {
