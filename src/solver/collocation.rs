@@ -10,6 +10,11 @@ use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
 const SIGMA: f64 = 0.2;
 const BACKTRACKS: usize = 4;
 
+/// Whether a Newton correction no longer changes `x` beyond roundoff.
+fn settled(step: &[f64], x: &[f64]) -> bool {
+    step.iter().zip(x).all(|(d, v)| d.abs() <= 1e-12 * (1.0 + v.abs()))
+}
+
 pub(super) struct System {
     n: usize,
     k: usize,
@@ -227,6 +232,10 @@ impl System {
         res[(m - 1) * n..].iter().all(|r| r.abs() < opts.bc_tol)
     }
 
+    fn bc_ok(&self, res: &[f64], opts: &Options) -> bool {
+        res[(self.m - 1) * self.n..].iter().all(|r| r.abs() < opts.bc_tol)
+    }
+
     pub fn bc_norm(&self, fns: &mut dyn Functions, sol: &Solution) -> f64 {
         let (n, m) = (self.n, self.m);
         let mut r = vec![0.0; n + self.k];
@@ -258,7 +267,9 @@ impl System {
         let mut step = Vec::new();
         let mut cost = 0.0;
         let mut jacobians = 0;
-        let mut done = self.converged(&res, opts);
+        // At least one Newton step on every mesh (as solve_bvp): an interpolated guess can
+        // pass the collocation test while its residual on the new intervals is too large.
+        let mut done = false;
         let mut iteration = 0;
         while !done && iteration < opts.max_iterations {
             iteration += 1;
@@ -304,6 +315,17 @@ impl System {
             if !trial_cost.is_finite() {
                 return Err(Status::NonFinite("the residual along every damped Newton step".into()));
             }
+            if alpha < 1.0 && settled(&step, &x) {
+                // At roundoff the line search cannot see a decrease, but the (tiny) full
+                // Newton step still removes the interpolation error of a new mesh.
+                for (v, d) in x.iter_mut().zip(&step) {
+                    *v -= d;
+                }
+                self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
+                report.newton_iterations += 1;
+                done = self.bc_ok(&res, opts);
+                break;
+            }
             x = trial;
             std::mem::swap(&mut res, &mut trial_res);
             report.newton_iterations += 1;
@@ -318,14 +340,17 @@ impl System {
                     if q.is_empty() { String::new() } else { format!(", parameters [{}]", q.join(", ")) }
                 );
             }
-            if alpha == 1.0 {
-                // A full step: keep the factorisation for a chord step.
+            // Near roundoff the residual test can be out of reach on fine meshes; a Newton
+            // correction that no longer changes x is convergence too.
+            let settled = settled(&trial_step, &x);
+            if alpha == 1.0 && trial_cost <= 0.01 * cost {
+                // A full step with fast contraction: keep the factorisation for a chord step.
                 step = trial_step;
                 cost = trial_cost;
             } else {
                 lu = None;
             }
-            done = self.converged(&res, opts);
+            done = self.converged(&res, opts) || (settled && self.bc_ok(&res, opts));
         }
         // Store values and node derivatives (recomputed at the final x).
         self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
