@@ -12,6 +12,7 @@ pub mod model;
 pub mod numeric;
 pub mod output;
 pub mod solve;
+pub mod solve_static;
 pub mod solver;
 pub mod symbolic;
 pub mod syntax;

@@ -134,8 +134,16 @@ fn solve(
     let result = match &compiled.problem {
         ocp::model::Problem::Ocp(_) => ocp::solve::solve_ocp(compiled, &opts),
         ocp::model::Problem::Static(_) => {
-            eprintln!("error: solving static problems is not implemented yet");
-            return ExitCode::from(1);
+            let Some(s) = ocp::solve_static::solve_static(compiled) else {
+                eprintln!("error: the necessary conditions cannot be evaluated");
+                return ExitCode::from(1);
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&solution::static_json(&s)).unwrap_or_default());
+            } else if !quiet || s.candidates.is_empty() {
+                print!("{}", solution::static_text(&s));
+            }
+            return if s.optimum.is_some() { ExitCode::SUCCESS } else { ExitCode::from(1) };
         }
     };
     let s = match result {

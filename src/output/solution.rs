@@ -90,3 +90,40 @@ pub fn trajectory_json(s: &OcpSolution) -> Value {
     }
     Value::Object(cols)
 }
+
+pub fn static_text(s: &crate::solve_static::StaticSolution) -> String {
+    let mut o = String::new();
+    let status = if s.candidates.is_empty() { "no stationary point found" } else { "converged" };
+    let _ = writeln!(o, "status           {status} ({} stationary points from {} starts)", s.candidates.len(), s.starts);
+    for (i, c) in s.candidates.iter().enumerate() {
+        let pt: Vec<String> = c.point.iter().map(|(n, v)| format!("{n} = {v:.10}")).collect();
+        let mu: Vec<String> = c.multipliers.iter().map(|(n, v)| format!("{n} = {v:.10}")).collect();
+        let mark = if Some(i) == s.optimum { "  <- optimum" } else { "" };
+        let kind = serde_json::to_value(&c.kind).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+        let _ = writeln!(o, "{kind:<17}{}; {}; objective {:.10}{mark}", pt.join(", "), mu.join(", "), c.objective);
+    }
+    let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
+    o
+}
+
+pub fn static_json(s: &crate::solve_static::StaticSolution) -> Value {
+    let cand: Vec<Value> = s
+        .candidates
+        .iter()
+        .map(|c| {
+            json!({
+                "point": c.point.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+                "multipliers": c.multipliers.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+                "objective": c.objective,
+                "kind": c.kind,
+            })
+        })
+        .collect();
+    json!({
+        "status": if s.candidates.is_empty() { "no_stationary_point" } else { "converged" },
+        "candidates": cand,
+        "optimum": s.optimum.map(|i| cand[i].clone()),
+        "starts": s.starts,
+        "solve_seconds": s.solve_seconds,
+    })
+}
