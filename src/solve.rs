@@ -57,6 +57,9 @@ pub struct OcpSolution {
     pub verification: Verification,
     pub solve_seconds: f64,
     pub nonsmooth: bool,
+    /// For a nonsmooth law that the exact solve could not finish: the smoothing scale of
+    /// the reported solution.
+    pub smoothing: Option<f64>,
 }
 
 /// Why a solve could not even start (never a language error: those come from `compile`).
@@ -71,7 +74,6 @@ fn values_env<'a>(values: &'a FxHashMap<Sym, f64>) -> impl Fn(Sym) -> Option<f64
 struct Guess {
     exprs: FxHashMap<GuessTarget, ExprId>,
 }
-
 
 /// Everything pointwise that the report needs: controls, dynamics, running cost, H.
 struct Pointwise {
@@ -91,15 +93,18 @@ impl Pointwise {
         if let FinalTime::Free { sym, .. } = &p.tf {
             inputs.push(*sym);
         }
-        let laws: FxHashMap<Sym, ExprId> = d.controls.iter().filter_map(|c| c.law.map(|l| (c.sym, l))).collect();
+        let laws: FxHashMap<Sym, ExprId> =
+            d.controls.iter().filter_map(|c| c.law.map(|l| (c.sym, l))).collect();
         let mut arena = arena.clone();
-        let mut outs: Vec<ExprId> = d.controls.iter().map(|c| c.law.unwrap_or_else(|| arena.var(c.sym))).collect();
+        let mut outs: Vec<ExprId> =
+            d.controls.iter().map(|c| c.law.unwrap_or_else(|| arena.var(c.sym))).collect();
         for &f in &p.dynamics {
             outs.push(arena.subs(f, &laws));
         }
         outs.push(arena.subs(p.running, &laws));
         outs.push(arena.subs(d.hamiltonian, &laws));
-        let tape = Tape::compile(&arena, &inputs, values, &outs).map_err(|e| SolveError(format!("cannot evaluate `{}`", e.symbol)))?;
+        let tape = Tape::compile(&arena, &inputs, values, &outs)
+            .map_err(|e| SolveError(format!("cannot evaluate `{}`", e.symbol)))?;
         let regs = vec![0.0; tape.n_registers()];
         let out = vec![0.0; tape.n_outputs()];
         Ok(Pointwise { tape, n_controls: d.controls.len(), n_states: p.states.len(), regs, out })
@@ -120,7 +125,8 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
     let arena = &c.arena;
     let bvp = &d.bvp;
     let values: FxHashMap<Sym, f64> = bvp.constants.iter().copied().collect();
-    let mut fns = CompiledBvp::new(arena, bvp).map_err(|e| SolveError(format!("cannot evaluate `{}`", e.symbol)))?;
+    let mut fns =
+        CompiledBvp::new(arena, bvp).map_err(|e| SolveError(format!("cannot evaluate `{}`", e.symbol)))?;
     let guess = Guess { exprs: p.guesses.iter().map(|g| (g.target.clone(), g.expr)).collect() };
     let tf_sym = match &p.tf {
         FinalTime::Free { sym, .. } => Some(*sym),
@@ -139,7 +145,9 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
         eval(arena, e, &env).unwrap_or(0.0)
     };
     let tf_guess = match &p.tf {
-        FinalTime::Free { .. } => guess.exprs.get(&GuessTarget::FinalTime).map_or(1.0, |&e| eval_guess(e, p.t0_value, 1.0)),
+        FinalTime::Free { .. } => {
+            guess.exprs.get(&GuessTarget::FinalTime).map_or(1.0, |&e| eval_guess(e, p.t0_value, 1.0))
+        }
         FinalTime::Fixed { value, .. } => *value,
     };
     let (a, b) = (bvp.interval_values.0, bvp.interval_values.1.unwrap_or(1.0));
@@ -147,7 +155,9 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
     let s: Vec<f64> = (0..nodes).map(|i| a + (b - a) * i as f64 / (nodes - 1) as f64).collect();
     let physical = |si: f64| if bvp.rescaled { p.t0_value + si * (tf_guess - p.t0_value) } else { si };
     let nx = p.states.len();
-    let fixed_value = |c: &Option<crate::model::Condition>| c.as_ref().and_then(|c| eval(arena, c.value, &values_env(&values)));
+    let fixed_value = |c: &Option<crate::model::Condition>| {
+        c.as_ref().and_then(|c| eval(arena, c.value, &values_env(&values)))
+    };
     let mut y = Vec::with_capacity(nodes * 2 * nx);
     for &si in &s {
         let t = physical(si);
@@ -181,14 +191,19 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
         ..Options::default()
     };
     let start = Instant::now();
-    let report = solver::solve(&mut fns, s, y, q, &solver_opts);
+    let (report, smoothing) = if bvp.nonsmooth {
+        continuation(arena, bvp, &mut fns, s, y, q, &solver_opts)?
+    } else {
+        (solver::solve(&mut fns, s, y, q, &solver_opts), None)
+    };
     let solve_seconds = start.elapsed().as_secs_f64();
     let sol = &report.solution;
     let final_time = if tf_sym.is_some() { sol.q.first().copied().unwrap_or(f64::NAN) } else { tf_guess };
     let time_of = |si: f64| if bvp.rescaled { p.t0_value + si * (final_time - p.t0_value) } else { si };
 
     let mut point = Pointwise::new(arena, p, d, &values)?;
-    let algebraic: Vec<usize> = d.controls.iter().enumerate().filter(|(_, c)| c.law.is_none()).map(|(i, _)| i).collect();
+    let algebraic: Vec<usize> =
+        d.controls.iter().enumerate().filter(|(_, c)| c.law.is_none()).map(|(i, _)| i).collect();
     let mut input_at = |fns: &mut CompiledBvp, si: f64, z: &[f64]| -> Vec<f64> {
         let mut v = vec![time_of(si)];
         v.extend_from_slice(z);
@@ -252,11 +267,12 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
     let autonomous = !arena.depends_on(d.hamiltonian, &[p.time]);
     let hamiltonian_drift =
         autonomous.then(|| h_nodes.iter().map(|h| (h - h_nodes[0]).abs()).fold(0.0, f64::max));
-    let free_time_condition = d.boundary_conditions.iter().position(|b| b.kind == BcKind::FreeTime).map(|j| {
-        let mut r = vec![0.0; fns.n() + fns.k()];
-        fns.bc(sol.at(0), sol.at(last), &sol.q, &mut r, None);
-        r[j]
-    });
+    let free_time_condition =
+        d.boundary_conditions.iter().position(|b| b.kind == BcKind::FreeTime).map(|j| {
+            let mut r = vec![0.0; fns.n() + fns.k()];
+            fns.bc(sol.at(0), sol.at(last), &sol.q, &mut r, None);
+            r[j]
+        });
     let mut parameters = Vec::new();
     for (sym, v) in bvp.params.iter().zip(&sol.q) {
         parameters.push((arena.sym_name(*sym).to_string(), *v));
@@ -270,9 +286,65 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
         verification: Verification { reintegration_miss, hamiltonian_drift, free_time_condition },
         solve_seconds,
         nonsmooth,
+        smoothing,
         report,
     })
 }
+
+/// Continuation for nonsmooth laws: solve with the kinks smoothed at decreasing scales, each
+/// from the previous solution, then the exact problem from the last one. If the exact solve
+/// fails (bang-bang laws have a zero derivative almost everywhere), the finest smoothed
+/// solution is reported, with its scale.
+fn continuation(
+    arena: &Arena,
+    bvp: &crate::derive::Bvp,
+    exact: &mut CompiledBvp,
+    s: Vec<f64>,
+    y: Vec<f64>,
+    q: Vec<f64>,
+    opts: &Options,
+) -> Result<(Report, Option<f64>), SolveError> {
+    let mut arena = arena.clone();
+    let mut best: Option<(Report, f64)> = None;
+    let (mut s, mut y, mut q) = (s, y, q);
+    let mut log = Vec::new();
+    for eps in [1.0, 0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4] {
+        let smooth = bvp.smoothed(&mut arena, eps);
+        let mut fns = CompiledBvp::new(&arena, &smooth)
+            .map_err(|e| SolveError(format!("cannot evaluate `{}`", e.symbol)))?;
+        let r = solver::solve(&mut fns, s.clone(), y.clone(), q.clone(), opts);
+        log.push(format!("smoothing eps = {eps:e}: {}, {} nodes", r.status.name(), r.solution.nodes()));
+        if r.status != Status::Converged {
+            break;
+        }
+        s = r.solution.s.clone();
+        y = r.solution.y.clone();
+        q = r.solution.q.clone();
+        best = Some((r, eps));
+    }
+    let mut r = solver::solve(exact, s, y, q, opts);
+    log.push(format!("exact nonsmooth law: {}", r.status.name()));
+    if r.status == Status::Converged {
+        log.append(&mut r.log);
+        r.log = log;
+        return Ok((r, None));
+    }
+    match best {
+        Some((mut b, eps)) => {
+            log.append(&mut b.log);
+            b.log = log;
+            Ok((b, Some(eps)))
+        }
+        None => {
+            log.append(&mut r.log);
+            r.log = log;
+            Ok((r, None))
+        }
+    }
+}
+
+/// Builds the pointwise-tape input at a mesh coordinate from the unknowns there.
+type InputAt<'a> = dyn FnMut(&mut CompiledBvp, f64, &[f64]) -> Vec<f64> + 'a;
 
 /// Dormand–Prince RK45 with adaptive steps on the state equations, the control taken from
 /// the collocation solution; returns max |x_rk(tf) - x(tf)|.
@@ -280,7 +352,7 @@ fn reintegrate(
     fns: &mut CompiledBvp,
     point: &mut Pointwise,
     sol: &solver::Solution,
-    input_at: &mut dyn FnMut(&mut CompiledBvp, f64, &[f64]) -> Vec<f64>,
+    input_at: &mut InputAt<'_>,
     nx: usize,
     t: &[f64],
 ) -> f64 {
@@ -307,7 +379,8 @@ fn reintegrate(
         [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
     ];
     const C: [f64; 6] = [0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0];
-    const E: [f64; 7] = [71.0 / 57600.0, 0.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0];
+    const E: [f64; 7] =
+        [71.0 / 57600.0, 0.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0];
     let mut x: Vec<f64> = sol.at(0)[..nx].to_vec();
     let mut tt = t0;
     let mut h = (t1 - t0) / 100.0;
@@ -318,10 +391,12 @@ fn reintegrate(
         h = h.min(t1 - tt);
         let mut k: Vec<Vec<f64>> = vec![rhs(tt, &x)];
         for (stage, row) in A.iter().enumerate() {
-            let xs: Vec<f64> = (0..nx).map(|i| x[i] + h * (0..=stage).map(|j| row[j] * k[j][i]).sum::<f64>()).collect();
+            let xs: Vec<f64> =
+                (0..nx).map(|i| x[i] + h * (0..=stage).map(|j| row[j] * k[j][i]).sum::<f64>()).collect();
             k.push(rhs(tt + C[stage] * h, &xs));
         }
-        let x5: Vec<f64> = (0..nx).map(|i| x[i] + h * (0..6).map(|j| A[5][j] * k[j][i]).sum::<f64>()).collect();
+        let x5: Vec<f64> =
+            (0..nx).map(|i| x[i] + h * (0..6).map(|j| A[5][j] * k[j][i]).sum::<f64>()).collect();
         let err = (0..nx)
             .map(|i| {
                 let e = h * (0..7).map(|j| E[j] * k[j][i]).sum::<f64>();
@@ -356,6 +431,8 @@ pub fn hint(status: &Status) -> &'static str {
         Status::NonFinite(_) => {
             "a NaN or infinity appeared: the guess may leave the domain of a function (log, sqrt, division); give `guess` lines"
         }
-        Status::MaxPasses => "the tolerance was not met within the mesh passes: loosen --tol or give a better guess",
+        Status::MaxPasses => {
+            "the tolerance was not met within the mesh passes: loosen --tol or give a better guess"
+        }
     }
 }

@@ -41,7 +41,11 @@ pub struct StaticSolution {
 /// Symmetric eigenvalues by cyclic Jacobi rotations (small matrices).
 fn eigenvalues(mut a: Vec<f64>, n: usize) -> Vec<f64> {
     for _ in 0..100 {
-        let off: f64 = (0..n).flat_map(|i| (0..n).map(move |j| (i, j))).filter(|(i, j)| i != j).map(|(i, j)| a[i * n + j].powi(2)).sum();
+        let off: f64 = (0..n)
+            .flat_map(|i| (0..n).map(move |j| (i, j)))
+            .filter(|(i, j)| i != j)
+            .map(|(i, j)| a[i * n + j].powi(2))
+            .sum();
         if off < 1e-24 {
             break;
         }
@@ -161,11 +165,14 @@ pub fn solve_static(c: &Compiled) -> Option<StaticSolution> {
                 *x -= dx;
             }
         }
-        if ok && !found.iter().any(|g| g.iter().zip(&w).all(|(a, b)| (a - b).abs() < 1e-6 * (1.0 + a.abs()))) {
+        if ok && !found.iter().any(|g| g.iter().zip(&w).all(|(a, b)| (a - b).abs() < 1e-6 * (1.0 + a.abs())))
+        {
             found.push(w);
         }
     }
-    found.sort_by(|a, b| a.iter().zip(b).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(std::cmp::Ordering::Equal));
+    found.sort_by(|a, b| {
+        a.iter().zip(b).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(std::cmp::Ordering::Equal)
+    });
     let sign = if p.maximize { -1.0 } else { 1.0 };
     let mut candidates = Vec::new();
     for w in &found {
@@ -206,7 +213,12 @@ pub fn solve_static(c: &Compiled) -> Option<StaticSolution> {
         };
         candidates.push(Candidate {
             point: p.variables.iter().zip(w).map(|(v, x)| (v.0.clone(), *x)).collect(),
-            multipliers: d.multipliers.iter().zip(&w[nv..]).map(|(m, x)| (arena.sym_name(*m).to_string(), *x)).collect(),
+            multipliers: d
+                .multipliers
+                .iter()
+                .zip(&w[nv..])
+                .map(|(m, x)| (arena.sym_name(*m).to_string(), *x))
+                .collect(),
             objective: sign * out[dim + dim * dim],
             kind,
         });

@@ -111,7 +111,8 @@ fn latex_output_compiles_with_amsmath() {
     let dir = std::env::temp_dir().join(format!("ocp-latex-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut files: Vec<_> = std::fs::read_dir(root.join("examples")).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut files: Vec<_> =
+        std::fs::read_dir(root.join("examples")).unwrap().map(|e| e.unwrap().path()).collect();
     files.push(root.join("tests/data/unicode.ocp"));
     for path in files {
         let o = ocp(&["compile", path.to_str().unwrap(), "--emit", "latex"]);

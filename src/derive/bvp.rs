@@ -163,3 +163,25 @@ pub fn build(
         nonsmooth,
     })
 }
+
+impl Bvp {
+    /// The same BVP with kinks smoothed at scale `eps` (see [`Arena::smooth`]), for
+    /// continuation on nonsmooth control laws.
+    pub fn smoothed(&self, arena: &mut Arena, eps: f64) -> Bvp {
+        let mut b = self.clone();
+        b.rhs = self.rhs.iter().map(|&f| arena.smooth(f, eps)).collect();
+        b.algebraic = self.algebraic.iter().map(|&f| arena.smooth(f, eps)).collect();
+        b.residuals = self.residuals.iter().map(|&f| arena.smooth(f, eps)).collect();
+        b.jacobians = BvpJacobians {
+            rhs_z: jacobian(arena, &b.rhs, &b.unknowns),
+            rhs_q: jacobian(arena, &b.rhs, &b.params),
+            alg_z: jacobian(arena, &b.algebraic, &b.unknowns),
+            alg_q: jacobian(arena, &b.algebraic, &b.params),
+            bc_za: jacobian(arena, &b.residuals, &b.left),
+            bc_zb: jacobian(arena, &b.residuals, &b.right),
+            bc_q: jacobian(arena, &b.residuals, &b.params),
+        };
+        b.nonsmooth = false;
+        b
+    }
+}

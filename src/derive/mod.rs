@@ -248,7 +248,13 @@ fn boundary_conditions(
                 let lhs = x0;
                 let rhs = c.value;
                 let residual = arena.sub(lhs, rhs);
-                out.push(BoundaryCondition { kind: BcKind::Initial(k), lhs, rhs, residual, bvp_residual: residual });
+                out.push(BoundaryCondition {
+                    kind: BcKind::Initial(k),
+                    lhs,
+                    rhs,
+                    residual,
+                    bvp_residual: residual,
+                });
             }
             None => {
                 let p0 = arena.var(st.costate_at_t0);
@@ -263,7 +269,13 @@ fn boundary_conditions(
             Some(c) => {
                 let lhs = arena.var(st.at_tf);
                 let residual = arena.sub(lhs, c.value);
-                let bc = BoundaryCondition { kind: BcKind::Final(k), lhs, rhs: c.value, residual, bvp_residual: residual };
+                let bc = BoundaryCondition {
+                    kind: BcKind::Final(k),
+                    lhs,
+                    rhs: c.value,
+                    residual,
+                    bvp_residual: residual,
+                };
                 out.push(bc);
             }
             None => {

@@ -61,7 +61,8 @@ impl CompiledBvp {
         outs.extend(flat(&j.bc_zb));
         outs.extend(flat(&j.bc_q));
         let bc = Tape::compile(arena, &bc_inputs, &consts, &outs)?;
-        let regs = vec![0.0; rhs.n_registers().max(bc.n_registers()).max(alg.as_ref().map_or(0, Tape::n_registers))];
+        let regs =
+            vec![0.0; rhs.n_registers().max(bc.n_registers()).max(alg.as_ref().map_or(0, Tape::n_registers))];
         let out = vec![0.0; rhs.n_outputs().max(bc.n_outputs()).max(alg.as_ref().map_or(0, Tape::n_outputs))];
         let ends = (bvp.interval_values.0, bvp.interval_values.1.unwrap_or(1.0));
         Ok(CompiledBvp {
@@ -94,19 +95,29 @@ impl CompiledBvp {
                 self.input[1 + nd..1 + w].copy_from_slice(&u);
                 tape.eval(&self.input, &mut self.regs, &mut self.out);
                 let g = self.out[..m].to_vec();
-                let gu: Vec<f64> = (0..m).flat_map(|i| (0..m).map(move |j| (i, j))).map(|(i, j)| self.out[m + i * w + nd + j]).collect();
+                let gu: Vec<f64> = (0..m)
+                    .flat_map(|i| (0..m).map(move |j| (i, j)))
+                    .map(|(i, j)| self.out[m + i * w + nd + j])
+                    .collect();
                 let norm = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
                 if !norm.is_finite() {
                     break;
                 }
                 if norm < 1e-13 * (1.0 + u.iter().fold(0.0f64, |a, v| a.max(v.abs()))) {
                     // Converged: the implicit-function derivatives at the solution.
-                    let gz: Vec<f64> = (0..m).flat_map(|i| (0..nd).map(move |j| (i, j))).map(|(i, j)| self.out[m + i * w + j]).collect();
+                    let gz: Vec<f64> = (0..m)
+                        .flat_map(|i| (0..nd).map(move |j| (i, j)))
+                        .map(|(i, j)| self.out[m + i * w + j])
+                        .collect();
                     let gq = self.out[m + m * w..m + m * w + m * k].to_vec();
                     let du_dz = dense::solve_many(&gu, m, &gz, nd)?;
                     let du_dq = dense::solve_many(&gu, m, &gq, k)?;
                     self.u_last.copy_from_slice(&u);
-                    return Some((u, du_dz.into_iter().map(|v| -v).collect(), du_dq.into_iter().map(|v| -v).collect()));
+                    return Some((
+                        u,
+                        du_dz.into_iter().map(|v| -v).collect(),
+                        du_dq.into_iter().map(|v| -v).collect(),
+                    ));
                 }
                 let delta = dense::solve_many(&gu, m, &g, 1)?;
                 for (ui, d) in u.iter_mut().zip(delta) {
@@ -174,7 +185,14 @@ impl Functions for CompiledBvp {
         }
     }
 
-    fn bc(&mut self, ya: &[f64], yb: &[f64], q: &[f64], r: &mut [f64], jac: Option<(&mut [f64], &mut [f64], &mut [f64])>) {
+    fn bc(
+        &mut self,
+        ya: &[f64],
+        yb: &[f64],
+        q: &[f64],
+        r: &mut [f64],
+        jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+    ) {
         let (nd, m, k) = (self.nd, self.m, self.k);
         let w = nd + m;
         let nr = nd + k;

@@ -212,7 +212,11 @@ mod tests {
     #[test]
     fn tape_matches_tree_evaluation() {
         let mut a = Arena::new();
-        let srcs = ["x*sin(y)^2 + sqrt(x^2 + 1)/y", "exp(-x)*atan2(y, x) - x^-3 + x^1.5", "min(x, y)*sign(x - y) + abs(x)"];
+        let srcs = [
+            "x*sin(y)^2 + sqrt(x^2 + 1)/y",
+            "exp(-x)*atan2(y, x) - x^-3 + x^1.5",
+            "min(x, y)*sign(x - y) + abs(x)",
+        ];
         let exprs: Vec<ExprId> = srcs.iter().map(|s| lower_free(s, &mut a).unwrap()).collect();
         let (x, y) = (a.symbol("x"), a.symbol("y"));
         let tape = Tape::compile(&a, &[x, y], &FxHashMap::default(), &exprs).unwrap();

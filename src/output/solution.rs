@@ -26,13 +26,25 @@ pub fn summary_text(s: &OcpSolution) -> String {
     let v = &s.verification;
     let _ = writeln!(o, "verification     re-integrated states miss x(tf) by {:.3e}", v.reintegration_miss);
     if let Some(d) = v.hamiltonian_drift {
-        let _ = writeln!(o, "                 H varies by {d:.3e} along the solution (autonomous: should be constant)");
+        let _ = writeln!(
+            o,
+            "                 H varies by {d:.3e} along the solution (autonomous: should be constant)"
+        );
     }
     if let Some(c) = v.free_time_condition {
         let _ = writeln!(o, "                 free-time condition H(tf) + dh/dtf = {c:.3e}");
     }
+    if let Some(eps) = s.smoothing {
+        let _ = writeln!(
+            o,
+            "smoothing        the exact nonsmooth law did not converge; this is the solution with kinks smoothed at eps = {eps:e}"
+        );
+    }
     if s.nonsmooth {
-        let _ = writeln!(o, "note             the control law is nonsmooth (clamped or bang-bang): expect more nodes near switches");
+        let _ = writeln!(
+            o,
+            "note             the control law is nonsmooth (clamped or bang-bang): expect more nodes near switches"
+        );
     }
     if r.status != Status::Converged {
         let _ = writeln!(o, "hint             {}", hint(&r.status));
@@ -61,6 +73,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "bc_residual": r.bc_residual,
         "solve_seconds": s.solve_seconds,
         "nonsmooth": s.nonsmooth,
+        "smoothing": s.smoothing,
         "verification": {
             "reintegration_miss": v.reintegration_miss,
             "hamiltonian_drift": v.hamiltonian_drift,
@@ -94,13 +107,25 @@ pub fn trajectory_json(s: &OcpSolution) -> Value {
 pub fn static_text(s: &crate::solve_static::StaticSolution) -> String {
     let mut o = String::new();
     let status = if s.candidates.is_empty() { "no stationary point found" } else { "converged" };
-    let _ = writeln!(o, "status           {status} ({} stationary points from {} starts)", s.candidates.len(), s.starts);
+    let _ = writeln!(
+        o,
+        "status           {status} ({} stationary points from {} starts)",
+        s.candidates.len(),
+        s.starts
+    );
     for (i, c) in s.candidates.iter().enumerate() {
         let pt: Vec<String> = c.point.iter().map(|(n, v)| format!("{n} = {v:.10}")).collect();
         let mu: Vec<String> = c.multipliers.iter().map(|(n, v)| format!("{n} = {v:.10}")).collect();
         let mark = if Some(i) == s.optimum { "  <- optimum" } else { "" };
-        let kind = serde_json::to_value(&c.kind).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
-        let _ = writeln!(o, "{kind:<17}{}; {}; objective {:.10}{mark}", pt.join(", "), mu.join(", "), c.objective);
+        let kind =
+            serde_json::to_value(&c.kind).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+        let _ = writeln!(
+            o,
+            "{kind:<17}{}; {}; objective {:.10}{mark}",
+            pt.join(", "),
+            mu.join(", "),
+            c.objective
+        );
     }
     let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
     o

@@ -94,7 +94,13 @@ impl System {
     }
 
     /// Collocation and boundary residuals at `x = [y_0, …, y_{m-1}, q]`.
-    fn residual(&mut self, fns: &mut dyn Functions, x: &[f64], out: &mut [f64], jac: bool) -> Result<(), String> {
+    fn residual(
+        &mut self,
+        fns: &mut dyn Functions,
+        x: &[f64],
+        out: &mut [f64],
+        jac: bool,
+    ) -> Result<(), String> {
         let (n, k, m) = (self.n, self.k, self.m);
         let q = &x[m * n..];
         for i in 0..m {
@@ -175,8 +181,11 @@ impl System {
             for a in 0..n {
                 for b in 0..n {
                     let id = if a == b { 1.0 } else { 0.0 };
-                    let dy_i = -id - h / 6.0 * (ji[a * n + b] + 2.0 * jm[a * n + b]) - h * h / 12.0 * prod_i[a * n + b];
-                    let dy_j = id - h / 6.0 * (jj[a * n + b] + 2.0 * jm[a * n + b]) + h * h / 12.0 * prod_j[a * n + b];
+                    let dy_i = -id
+                        - h / 6.0 * (ji[a * n + b] + 2.0 * jm[a * n + b])
+                        - h * h / 12.0 * prod_i[a * n + b];
+                    let dy_j = id - h / 6.0 * (jj[a * n + b] + 2.0 * jm[a * n + b])
+                        + h * h / 12.0 * prod_j[a * n + b];
                     self.vals.push(dy_i);
                     self.vals.push(dy_j);
                 }
@@ -213,7 +222,8 @@ impl System {
         let (Some((sym, argsort)), Some(lu_sym)) = (&self.symbolic, &self.lu_symbolic) else {
             return Err(Status::Singular);
         };
-        let a = SparseColMat::new_from_argsort(sym.clone(), argsort, &self.vals).map_err(|_| Status::Singular)?;
+        let a =
+            SparseColMat::new_from_argsort(sym.clone(), argsort, &self.vals).map_err(|_| Status::Singular)?;
         let lu = Lu::try_new_with_symbolic(lu_sym.clone(), a.as_ref()).map_err(|_| Status::Singular)?;
         Ok(lu)
     }

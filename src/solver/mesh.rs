@@ -27,14 +27,16 @@ impl Spline<'_> {
         let h = self.s[i + 1] - self.s[i];
         let x = (t - self.s[i]) / h;
         let (x2, x3) = (x * x, x * x * x);
-        let (h00, h10, h01, h11) = (2.0 * x3 - 3.0 * x2 + 1.0, x3 - 2.0 * x2 + x, -2.0 * x3 + 3.0 * x2, x3 - x2);
+        let (h00, h10, h01, h11) =
+            (2.0 * x3 - 3.0 * x2 + 1.0, x3 - 2.0 * x2 + x, -2.0 * x3 + 3.0 * x2, x3 - x2);
         let (y0, y1) = (&self.y[i * n..(i + 1) * n], &self.y[(i + 1) * n..(i + 2) * n]);
         let (f0, f1) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
         for a in 0..n {
             y[a] = h00 * y0[a] + h10 * h * f0[a] + h01 * y1[a] + h11 * h * f1[a];
         }
         if let Some(dy) = dy {
-            let (d00, d10, d01, d11) = (6.0 * x2 - 6.0 * x, 3.0 * x2 - 4.0 * x + 1.0, -6.0 * x2 + 6.0 * x, 3.0 * x2 - 2.0 * x);
+            let (d00, d10, d01, d11) =
+                (6.0 * x2 - 6.0 * x, 3.0 * x2 - 4.0 * x + 1.0, -6.0 * x2 + 6.0 * x, 3.0 * x2 - 2.0 * x);
             for a in 0..n {
                 dy[a] = (d00 * y0[a] + d01 * y1[a]) / h + d10 * f0[a] + d11 * f1[a];
             }

@@ -24,7 +24,14 @@ pub trait Functions {
     /// `f(s, y, q)`; with `jac`, also `df/dy` (n×n) and `df/dq` (n×k).
     fn rhs(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>);
     /// The `n + k` boundary residuals; with `jac`, also their derivatives by `y(a)`, `y(b)`, `q`.
-    fn bc(&mut self, ya: &[f64], yb: &[f64], q: &[f64], r: &mut [f64], jac: Option<(&mut [f64], &mut [f64], &mut [f64])>);
+    fn bc(
+        &mut self,
+        ya: &[f64],
+        yb: &[f64],
+        q: &[f64],
+        r: &mut [f64],
+        jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+    );
 }
 
 #[derive(Clone, Debug)]
@@ -142,7 +149,12 @@ pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opt
         let mut sys = System::new(n, fns.k(), &sol.s);
         let outcome = sys.newton(fns, &mut sol, opts, &mut report);
         if let Err(status) = outcome {
-            report.log.push(format!("pass {}: {} nodes, Newton stopped: {}", pass + 1, sol.nodes(), status.name()));
+            report.log.push(format!(
+                "pass {}: {} nodes, Newton stopped: {}",
+                pass + 1,
+                sol.nodes(),
+                status.name()
+            ));
             report.status = status;
             report.solution = sol;
             return report;
@@ -200,7 +212,14 @@ mod tests {
         fn k(&self) -> usize {
             1
         }
-        fn rhs(&mut self, _s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>) {
+        fn rhs(
+            &mut self,
+            _s: f64,
+            y: &[f64],
+            q: &[f64],
+            f: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64])>,
+        ) {
             // On [0, 1] with s = b*tau.
             let b = q[0];
             f[0] = b * y[1];
@@ -210,7 +229,14 @@ mod tests {
                 jq.copy_from_slice(&[y[1], -y[0]]);
             }
         }
-        fn bc(&mut self, ya: &[f64], yb: &[f64], _q: &[f64], r: &mut [f64], jac: Option<(&mut [f64], &mut [f64], &mut [f64])>) {
+        fn bc(
+            &mut self,
+            ya: &[f64],
+            yb: &[f64],
+            _q: &[f64],
+            r: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+        ) {
             r[0] = ya[0];
             r[1] = yb[0] - 1.0;
             r[2] = yb[1];

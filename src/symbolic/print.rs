@@ -234,7 +234,10 @@ pub fn latex_name(name: &str) -> String {
             return format!("\\{}", GREEK_CHAR_NAMES[i]);
         }
         if let Some(i) = "ΓΔΘΛΞΠΣΦΨΩ".chars().position(|g| g == c) {
-            return format!("\\{}", ["Gamma", "Delta", "Theta", "Lambda", "Xi", "Pi", "Sigma", "Phi", "Psi", "Omega"][i]);
+            return format!(
+                "\\{}",
+                ["Gamma", "Delta", "Theta", "Lambda", "Xi", "Pi", "Sigma", "Phi", "Psi", "Omega"][i]
+            );
         }
         if c == 'ℓ' {
             return "\\ell".into();

@@ -1,0 +1,130 @@
+//! `ocp solve` on the bundled examples: the numbers the lecture and the reference data give.
+
+use ocp::solve::{OcpSolution, SolveOptions, solve_ocp};
+use ocp::solver::Status;
+use std::path::Path;
+
+fn compiled(name: &str) -> ocp::Compiled {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join(format!("{name}.ocp"));
+    let (c, diags) = ocp::compile(&std::fs::read_to_string(path).unwrap());
+    c.unwrap_or_else(|| panic!("{name}: {diags:?}"))
+}
+
+fn solve(name: &str, tol: f64) -> OcpSolution {
+    let s = solve_ocp(&compiled(name), &SolveOptions { tol, ..SolveOptions::default() }).unwrap();
+    assert_eq!(s.report.status, Status::Converged, "{name}: {:?}", s.report.log);
+    s
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs()
+}
+
+#[test]
+fn double_integrator_final_time_and_cost() {
+    let s = solve("double_integrator", 1e-8);
+    let tf = 1800f64.powf(0.2); // (1800 b/alpha)^(1/5)
+    assert!(rel(s.final_time, tf) < 1e-7, "tf = {}", s.final_time);
+    assert!(rel(s.final_time, 4.477694927) < 1e-7);
+    assert!(rel(s.cost, 16.70812655) < 1e-7, "J = {}", s.cost);
+    assert!(s.verification.free_time_condition.unwrap().abs() < 1e-8);
+}
+
+#[test]
+fn pendulum_matches_the_lecture_and_the_reference_trajectory() {
+    let s = solve("pendulum", 1e-8);
+    assert!(rel(s.final_time, 3.6473730) < 1e-6, "tf = {}", s.final_time);
+    assert!(rel(s.cost, 2630.87712) < 1e-6, "J = {}", s.cost);
+    // The free-time condition forces |u| = sqrt(600) at both ends.
+    let u = s.trajectory.names.iter().position(|n| n == "u").unwrap();
+    let rows = &s.trajectory.rows;
+    for row in [&rows[0], &rows[rows.len() - 1]] {
+        assert!((row[u].abs() - 600f64.sqrt()).abs() < 1e-5, "u = {}", row[u]);
+    }
+    // Whole trajectory against scipy's solution (../shared/data): interpolate ours linearly.
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/pendulum_reference.csv");
+    let Ok(text) = std::fs::read_to_string(&data) else {
+        eprintln!("skipped the trajectory comparison: {} not found", data.display());
+        return;
+    };
+    let t = &s.trajectory.t;
+    let mut worst: f64 = 0.0;
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        let i = t.partition_point(|&x| x < v[0]).clamp(1, t.len() - 1);
+        let w = (v[0] - t[i - 1]) / (t[i] - t[i - 1]);
+        for col in 0..4 {
+            let ours = rows[i - 1][col] * (1.0 - w) + rows[i][col] * w;
+            worst = worst.max((ours - v[col + 1]).abs());
+        }
+    }
+    assert!(worst < 1e-4, "max |Δ state| = {worst}");
+}
+
+#[test]
+fn minimum_energy_is_linear_and_solves_in_one_newton_iteration() {
+    let s = solve("min_energy", 1e-8);
+    assert_eq!(s.report.newton_iterations, 1);
+    assert!((s.cost - 6.0).abs() < 1e-10, "J = {}", s.cost);
+    let u = s.trajectory.names.iter().position(|n| n == "u").unwrap();
+    for (t, row) in s.trajectory.t.iter().zip(&s.trajectory.rows) {
+        assert!((row[u] - (6.0 - 12.0 * t)).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn free_time_free_state_by_hand() {
+    let s = solve("free_time_free_state", 1e-8);
+    assert!((s.final_time - 4.0).abs() < 1e-6 && (s.cost - 9.0).abs() < 1e-6, "{} {}", s.final_time, s.cost);
+}
+
+#[test]
+fn minimum_time_bang_bang() {
+    let s = solve("min_time", 1e-6);
+    assert!((s.final_time - 2.0).abs() < 1e-5, "tf = {}", s.final_time);
+}
+
+#[test]
+fn every_example_solves() {
+    for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples")).unwrap() {
+        let name = entry.unwrap().path().file_stem().unwrap().to_string_lossy().to_string();
+        let c = compiled(&name);
+        match &c.problem {
+            ocp::model::Problem::Ocp(_) => {
+                let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
+                assert_eq!(s.report.status, Status::Converged, "{name}: {:?}", s.report.log);
+                assert!(
+                    s.verification.reintegration_miss < 1e-4,
+                    "{name}: miss {}",
+                    s.verification.reintegration_miss
+                );
+            }
+            ocp::model::Problem::Static(_) => {
+                let s = ocp::solve_static::solve_static(&c).unwrap();
+                assert!(s.optimum.is_some(), "{name}");
+            }
+        }
+    }
+}
+
+#[test]
+fn circle_minimum_and_maximum() {
+    let s = ocp::solve_static::solve_static(&compiled("circle")).unwrap();
+    assert_eq!(s.candidates.len(), 2);
+    let opt = &s.candidates[s.optimum.unwrap()];
+    assert_eq!(opt.kind, ocp::solve_static::PointKind::Minimum);
+    assert!((opt.point[0].1 + 1.0).abs() < 1e-10 && (opt.point[1].1 + 1.0).abs() < 1e-10);
+    assert!((opt.multipliers[0].1 - 0.5).abs() < 1e-10);
+    let max = s.candidates.iter().find(|c| c.kind == ocp::solve_static::PointKind::Maximum).unwrap();
+    assert!((max.point[0].1 - 1.0).abs() < 1e-10 && (max.multipliers[0].1 + 0.5).abs() < 1e-10);
+}
+
+#[test]
+fn a_bad_guess_gets_an_honest_status() {
+    let src = "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n";
+    let (c, _) = ocp::compile(src);
+    let s = solve_ocp(&c.unwrap(), &SolveOptions::default()).unwrap();
+    // Zero costates and v = 0 make the Newton matrix singular: said so, with a hint.
+    assert_ne!(s.report.status, Status::Converged);
+    assert!(!ocp::solve::hint(&s.report.status).is_empty());
+}
