@@ -132,3 +132,55 @@ fn latex_output_compiles_with_amsmath() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn solve_reports_json_and_writes_the_trajectory() {
+    let dir = std::env::temp_dir().join(format!("ocp-solve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("di.csv");
+    let o = ocp(&[
+        "solve",
+        "examples/double_integrator.ocp",
+        "--tol",
+        "1e-8",
+        "--json",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["status"], "converged");
+    for key in [
+        "final_time",
+        "cost",
+        "newton_iterations",
+        "mesh_nodes",
+        "max_residual",
+        "bc_residual",
+        "solve_seconds",
+        "verification",
+    ] {
+        assert!(!j[key].is_null(), "missing {key}");
+    }
+    assert!((j["final_time"].as_f64().unwrap() - 4.477694927).abs() < 1e-6);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.starts_with("t,x1,x2,u,p_x1,p_x2\n"), "{}", &text[..40]);
+    let o = ocp(&["solve", "examples/circle.ocp", "--json"]);
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["optimum"]["kind"], "minimum");
+    assert_eq!(j["candidates"].as_array().unwrap().len(), 2);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_failed_solve_exits_non_zero_with_a_hint() {
+    let dir = std::env::temp_dir().join(format!("ocp-fail-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("bad.ocp");
+    std::fs::write(&f, "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n").unwrap();
+    let o = ocp(&["solve", f.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let out = stdout(&o);
+    assert!(out.contains("status") && out.contains("hint") && out.contains("tried"), "{out}");
+    std::fs::remove_dir_all(&dir).ok();
+}
