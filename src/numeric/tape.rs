@@ -1,6 +1,6 @@
 //! A flat instruction tape compiled from the expression DAG.
 
-use crate::symbolic::{Arena, ExprId, Func, Node, Sym};
+use crate::symbolic::{Arena, ExprId, Func, Node, Sym, apply};
 use rustc_hash::FxHashMap;
 
 #[derive(Copy, Clone, Debug)]
@@ -114,35 +114,6 @@ impl Builder<'_> {
     }
 }
 
-fn call(f: Func, a: f64, b: f64) -> f64 {
-    match f {
-        Func::Sin => a.sin(),
-        Func::Cos => a.cos(),
-        Func::Tan => a.tan(),
-        Func::Asin => a.asin(),
-        Func::Acos => a.acos(),
-        Func::Atan => a.atan(),
-        Func::Atan2 => a.atan2(b),
-        Func::Sinh => a.sinh(),
-        Func::Cosh => a.cosh(),
-        Func::Tanh => a.tanh(),
-        Func::Exp => a.exp(),
-        Func::Log => a.ln(),
-        Func::Abs => a.abs(),
-        Func::Min => a.min(b),
-        Func::Max => a.max(b),
-        Func::Sign => {
-            if a > 0.0 {
-                1.0
-            } else if a < 0.0 {
-                -1.0
-            } else {
-                0.0
-            }
-        }
-    }
-}
-
 impl Tape {
     /// Compiles `outputs` as functions of `inputs`; other symbols take their value from
     /// `constants`.
@@ -192,8 +163,8 @@ impl Tape {
                 Op::Sqrt(a) => r(a).sqrt(),
                 Op::PowI(a, n) => r(a).powi(n),
                 Op::PowF(a, b) => r(a).powf(r(b)),
-                Op::Call1(f, a) => call(f, r(a), 0.0),
-                Op::Call2(f, a, b) => call(f, r(a), r(b)),
+                Op::Call1(f, a) => apply(f, &[r(a)]),
+                Op::Call2(f, a, b) => apply(f, &[r(a), r(b)]),
             };
             regs[i] = v;
         }

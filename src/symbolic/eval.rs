@@ -4,7 +4,7 @@ use super::{Arena, ExprId, Func, Node, Sym};
 use rustc_hash::FxHashMap;
 
 /// The value of a function at numeric arguments.
-pub(crate) fn apply(f: Func, v: &[f64]) -> f64 {
+pub fn apply(f: Func, v: &[f64]) -> f64 {
     let a = v[0];
     match f {
         Func::Sin => a.sin(),

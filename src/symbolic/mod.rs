@@ -15,7 +15,7 @@ mod order;
 pub mod print;
 mod subs;
 
-pub use eval::eval;
+pub use eval::{apply, eval};
 pub use print::{Latex, Text};
 
 use rustc_hash::FxHashMap;

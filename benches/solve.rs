@@ -1,0 +1,36 @@
+//! Solve times for the examples and a scaling series (`cargo bench --bench solve`).
+
+use ocp::solve::{SolveOptions, solve_ocp};
+
+fn main() {
+    divan::main();
+}
+
+fn compiled(name: &str) -> ocp::Compiled {
+    let src = std::fs::read_to_string(format!("{}/examples/{name}.ocp", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    ocp::compile(&src).0.unwrap()
+}
+
+/// At the lecture's settings (50 nodes, solve_bvp's default tol 1e-3) and at tol 1e-6.
+#[divan::bench(args = [1e-3, 1e-6], sample_count = 20)]
+fn pendulum(bencher: divan::Bencher, tol: f64) {
+    let c = compiled("pendulum");
+    let opts = SolveOptions { tol, ..SolveOptions::default() };
+    bencher.bench(|| solve_ocp(&c, &opts).unwrap().cost);
+}
+
+#[divan::bench(args = ["double_integrator", "min_energy", "two_controls", "circle_target"], sample_count = 20)]
+fn example(bencher: divan::Bencher, name: &str) {
+    let c = compiled(name);
+    let opts = SolveOptions::default();
+    bencher.bench(|| solve_ocp(&c, &opts).unwrap().cost);
+}
+
+/// The linear minimum-energy double integrator on N uniform nodes: one Newton iteration,
+/// so this measures assembly + sparse LU + residual estimate as N grows.
+#[divan::bench(args = [1_000, 10_000, 100_000], sample_count = 5)]
+fn scaling(bencher: divan::Bencher, nodes: usize) {
+    let c = compiled("min_energy");
+    let opts = SolveOptions { tol: 1e-3, nodes, max_nodes: nodes * 4, ..SolveOptions::default() };
+    bencher.bench(|| solve_ocp(&c, &opts).unwrap().report.solution.nodes());
+}
