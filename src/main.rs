@@ -44,6 +44,12 @@ enum Command {
         /// Write the trajectory (t, states, controls, costates) as CSV or JSON.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Resample the written trajectory at N uniform times (default: the final mesh).
+        #[arg(long)]
+        samples: Option<usize>,
+        /// Plot states, controls and costates against time (.svg or .png).
+        #[arg(long)]
+        plot: Option<PathBuf>,
         /// Print the summary as JSON on standard output.
         #[arg(long)]
         json: bool,
@@ -94,8 +100,17 @@ fn run(cli: Cli) -> ExitCode {
     let Some(compiled) = compiled.filter(|_| !has_errors(&diags)) else {
         return ExitCode::from(1);
     };
-    if let Command::Solve { tol, nodes, max_nodes, out, json, quiet, verbose, .. } = &cli.command {
-        return solve(&compiled, *tol, *nodes, *max_nodes, out.as_deref(), *json, *quiet, *verbose);
+    if let Command::Solve { tol, nodes, max_nodes, out, samples, plot, json, quiet, verbose, .. } =
+        &cli.command
+    {
+        let opts = ocp::solve::SolveOptions {
+            tol: *tol,
+            nodes: *nodes,
+            max_nodes: *max_nodes,
+            verbose: *verbose,
+            samples: *samples,
+        };
+        return solve(&compiled, &opts, out.as_deref(), plot.as_deref(), *json, *quiet);
     }
     if let Some(emit) = emit {
         let format = match emit {
@@ -114,25 +129,29 @@ fn run(cli: Cli) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-#[allow(clippy::too_many_arguments)]
 fn solve(
     compiled: &ocp::Compiled,
-    tol: f64,
-    nodes: usize,
-    max_nodes: usize,
+    opts: &ocp::solve::SolveOptions,
     out: Option<&Path>,
+    plot: Option<&Path>,
     json: bool,
     quiet: bool,
-    verbose: bool,
 ) -> ExitCode {
     use ocp::output::solution;
-    if !(tol > 0.0 && tol.is_finite()) || nodes < 2 || max_nodes < nodes {
-        eprintln!("error: need --tol > 0, --nodes >= 2 and --max-nodes >= --nodes");
+    if !(opts.tol > 0.0 && opts.tol.is_finite())
+        || opts.nodes < 2
+        || opts.max_nodes < opts.nodes
+        || opts.samples.is_some_and(|k| k < 2)
+    {
+        eprintln!("error: need --tol > 0, --nodes >= 2, --max-nodes >= --nodes and --samples >= 2");
         return ExitCode::from(2);
     }
-    let opts = ocp::solve::SolveOptions { tol, nodes, max_nodes, verbose };
+    if let Some(p) = plot.filter(|p| !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png"))) {
+        eprintln!("error: {}: --plot needs a .svg or .png file", p.display());
+        return ExitCode::from(2);
+    }
     let result = match &compiled.problem {
-        ocp::model::Problem::Ocp(_) => ocp::solve::solve_ocp(compiled, &opts),
+        ocp::model::Problem::Ocp(_) => ocp::solve::solve_ocp(compiled, opts),
         ocp::model::Problem::Static(_) => {
             let Some(s) = ocp::solve_static::solve_static(compiled) else {
                 eprintln!("error: the necessary conditions cannot be evaluated");
@@ -160,6 +179,12 @@ fn solve(
         };
         if let Err(e) = std::fs::write(path, text) {
             eprintln!("error: cannot write {}: {e}", path.display());
+            return ExitCode::from(2);
+        }
+    }
+    if let Some(path) = plot {
+        if let Err(e) = ocp::output::plot::plot(&s, path) {
+            eprintln!("error: cannot plot: {e}");
             return ExitCode::from(2);
         }
     }

@@ -17,11 +17,13 @@ pub struct SolveOptions {
     pub nodes: usize,
     pub max_nodes: usize,
     pub verbose: bool,
+    /// Resample the reported trajectory at this many uniform times (else: the final mesh).
+    pub samples: Option<usize>,
 }
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        SolveOptions { tol: 1e-6, nodes: 50, max_nodes: 100_000, verbose: false }
+        SolveOptions { tol: 1e-6, nodes: 50, max_nodes: 100_000, verbose: false, samples: None }
     }
 }
 
@@ -31,6 +33,8 @@ pub struct Trajectory {
     pub t: Vec<f64>,
     /// Column names: states, controls, costates.
     pub names: Vec<String>,
+    pub n_states: usize,
+    pub n_controls: usize,
     /// One row per node, in the order of `names`.
     pub rows: Vec<Vec<f64>>,
 }
@@ -241,6 +245,26 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
     }
     let spline = sol.spline();
     let mut zmid = vec![0.0; sol.n];
+    let (t_out, rows_out) = match opts.samples.filter(|&k| k >= 2) {
+        None => (t.clone(), rows.clone()),
+        Some(k) => {
+            let (s0, s1) = (sol.s[0], sol.s[sol.nodes() - 1]);
+            let mut ts = Vec::with_capacity(k);
+            let mut rs = Vec::with_capacity(k);
+            for j in 0..k {
+                let si = s0 + (s1 - s0) * j as f64 / (k - 1) as f64;
+                spline.eval(si, &mut zmid, None);
+                let input = input_at(&mut fns, si, &zmid);
+                let (u, _, _, _) = point.eval(&input);
+                let mut row: Vec<f64> = zmid[..nx].to_vec();
+                row.extend_from_slice(u);
+                row.extend_from_slice(&zmid[nx..2 * nx]);
+                ts.push(time_of(si));
+                rs.push(row);
+            }
+            (ts, rs)
+        }
+    };
     let mut running = 0.0;
     for i in 0..sol.nodes().saturating_sub(1) {
         let sm = 0.5 * (sol.s[i] + sol.s[i + 1]);
@@ -282,7 +306,13 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
         final_time,
         cost,
         parameters,
-        trajectory: Trajectory { t, names, rows },
+        trajectory: Trajectory {
+            t: t_out,
+            names,
+            rows: rows_out,
+            n_states: nx,
+            n_controls: d.controls.len(),
+        },
         verification: Verification { reintegration_miss, hamiltonian_drift, free_time_condition },
         solve_seconds,
         nonsmooth,

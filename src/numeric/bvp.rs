@@ -25,6 +25,8 @@ pub struct CompiledBvp {
     u_last: Vec<f64>,
     /// The interval `[a, b]`, where the boundary values are taken.
     ends: (f64, f64),
+    /// Per residual: depends only on the left (true) or the right (false) end, if separated.
+    sides: Option<Vec<bool>>,
 }
 
 fn flat(rows: &[Vec<ExprId>]) -> Vec<ExprId> {
@@ -65,6 +67,18 @@ impl CompiledBvp {
             vec![0.0; rhs.n_registers().max(bc.n_registers()).max(alg.as_ref().map_or(0, Tape::n_registers))];
         let out = vec![0.0; rhs.n_outputs().max(bc.n_outputs()).max(alg.as_ref().map_or(0, Tape::n_outputs))];
         let ends = (bvp.interval_values.0, bvp.interval_values.1.unwrap_or(1.0));
+        let zero_row = |row: &Vec<ExprId>| row.iter().all(|&e| arena.is_zero(e));
+        let sides: Option<Vec<bool>> = j
+            .bc_za
+            .iter()
+            .zip(&j.bc_zb)
+            .map(|(a, b)| match (zero_row(a), zero_row(b)) {
+                (false, true) => Some(true),
+                (true, false) => Some(false),
+                (true, true) => Some(true),
+                (false, false) => None,
+            })
+            .collect();
         Ok(CompiledBvp {
             nd,
             m,
@@ -77,6 +91,7 @@ impl CompiledBvp {
             out,
             u_last: vec![0.0; m],
             ends,
+            sides,
         })
     }
 
@@ -136,6 +151,10 @@ impl Functions for CompiledBvp {
 
     fn k(&self) -> usize {
         self.k
+    }
+
+    fn separated(&self) -> Option<Vec<bool>> {
+        self.sides.clone()
     }
 
     fn rhs(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>) {

@@ -4,6 +4,7 @@
 
 mod json;
 mod latex;
+pub mod plot;
 pub mod solution;
 mod text;
 

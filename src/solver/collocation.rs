@@ -1,5 +1,6 @@
 //! The collocation equations on one mesh, their sparse Jacobian, and damped Newton.
 
+use super::banded::Banded;
 use super::{Functions, Options, Report, Solution, Status};
 use faer::Mat;
 use faer::linalg::solvers::Solve;
@@ -34,12 +35,32 @@ pub(super) struct System {
     bc_ja: Vec<f64>,
     bc_jb: Vec<f64>,
     bc_jq: Vec<f64>,
+    banded: Option<BandLayout>,
+}
+
+/// The collocation matrix with the parameters as constant states (`z_i = (y_i, q_i)`, with
+/// `q_{i+1} - q_i = 0` per interval) and rows ordered left conditions, intervals, right
+/// conditions: banded.
+struct BandLayout {
+    /// Band slot of each Jacobian value, in pattern order.
+    slots: Vec<usize>,
+    /// Slots of the continuity entries (-1, +1).
+    continuity: Vec<(usize, f64)>,
+    /// New row of each old residual row.
+    row_of: Vec<usize>,
+    kl: usize,
+    ku: usize,
+}
+
+enum Factor {
+    Sparse(Lu<usize, f64>),
+    Banded(Banded),
 }
 
 impl System {
-    pub fn new(n: usize, k: usize, s: &[f64]) -> Self {
+    pub fn new(n: usize, k: usize, s: &[f64], sides: Option<Vec<bool>>) -> Self {
         let m = s.len();
-        System {
+        let mut sys = System {
             n,
             k,
             m,
@@ -57,7 +78,67 @@ impl System {
             bc_ja: vec![0.0; (n + k) * n],
             bc_jb: vec![0.0; (n + k) * n],
             bc_jq: vec![0.0; (n + k) * k],
+            banded: None,
+        };
+        if let Some(sides) = sides.filter(|v| v.len() == n + k) {
+            sys.banded = Some(sys.band_layout(&sides));
         }
+        sys
+    }
+
+    fn band_layout(&self, left: &[bool]) -> BandLayout {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let w = n + k;
+        let n_l = left.iter().filter(|l| **l).count();
+        let (kl, ku) = (n_l + w - 1, 2 * w - 1 - n_l.min(w));
+        let probe = Banded::new(m * w, kl, ku);
+        let mut row_of = vec![0; m * n + k];
+        for i in 0..m - 1 {
+            for a in 0..n {
+                row_of[i * n + a] = n_l + i * w + a;
+            }
+        }
+        let (mut li, mut ri) = (0, 0);
+        for (j, &is_left) in left.iter().enumerate() {
+            row_of[(m - 1) * n + j] = if is_left {
+                li += 1;
+                li - 1
+            } else {
+                ri += 1;
+                n_l + (m - 1) * w + ri - 1
+            };
+        }
+        let slots = self
+            .pattern()
+            .iter()
+            .map(|p| {
+                let (r, c) = (p.row, p.col);
+                let new_row = row_of[r];
+                let new_col = if c < m * n {
+                    (c / n) * w + c % n
+                } else {
+                    let qc = c - m * n;
+                    let node = if r < (m - 1) * n {
+                        r / n
+                    } else if left[r - (m - 1) * n] {
+                        0
+                    } else {
+                        m - 1
+                    };
+                    node * w + n + qc
+                };
+                probe.index(new_row, new_col).unwrap_or(usize::MAX)
+            })
+            .collect();
+        let mut continuity = Vec::new();
+        for i in 0..m - 1 {
+            for c in 0..k {
+                let row = n_l + i * w + n + c;
+                continuity.push((probe.index(row, i * w + n + c).unwrap_or(usize::MAX), -1.0));
+                continuity.push((probe.index(row, (i + 1) * w + n + c).unwrap_or(usize::MAX), 1.0));
+            }
+        }
+        BandLayout { slots, continuity, row_of, kl, ku }
     }
 
     fn dim(&self) -> usize {
@@ -210,7 +291,25 @@ impl System {
         }
     }
 
-    fn factor(&mut self) -> Result<Lu<usize, f64>, Status> {
+    fn factor(&mut self) -> Result<Factor, Status> {
+        if let Some(layout) = &self.banded {
+            let (m, w) = (self.m, self.n + self.k);
+            let mut band = Banded::new(m * w, layout.kl, layout.ku);
+            for (&slot, &v) in layout.slots.iter().zip(&self.vals) {
+                if slot == usize::MAX {
+                    if v != 0.0 {
+                        return Err(Status::Singular);
+                    }
+                    continue;
+                }
+                band.add(slot, v);
+            }
+            for &(slot, v) in &layout.continuity {
+                band.add(slot, v);
+            }
+            band.factor().map_err(|_| Status::Singular)?;
+            return Ok(Factor::Banded(band));
+        }
         if self.symbolic.is_none() {
             let dim = self.dim();
             let pairs = self.pattern();
@@ -225,7 +324,35 @@ impl System {
         let a =
             SparseColMat::new_from_argsort(sym.clone(), argsort, &self.vals).map_err(|_| Status::Singular)?;
         let lu = Lu::try_new_with_symbolic(lu_sym.clone(), a.as_ref()).map_err(|_| Status::Singular)?;
-        Ok(lu)
+        Ok(Factor::Sparse(lu))
+    }
+
+    /// The Newton correction `J⁻¹ r` in the solver's layout `[y_0, …, y_{m-1}, q]`.
+    fn solve(&self, f: &Factor, r: &[f64]) -> Vec<f64> {
+        let dim = self.dim();
+        match f {
+            Factor::Sparse(lu) => {
+                let mut b = Mat::<f64>::from_fn(dim, 1, |i, _| r[i]);
+                lu.solve_in_place(b.as_mut());
+                (0..dim).map(|i| b[(i, 0)]).collect()
+            }
+            Factor::Banded(band) => {
+                let (n, k, m) = (self.n, self.k, self.m);
+                let w = n + k;
+                let Some(layout) = &self.banded else { return vec![f64::NAN; dim] };
+                let mut b = vec![0.0; m * w];
+                for (old, &new) in layout.row_of.iter().enumerate() {
+                    b[new] = r[old];
+                }
+                band.solve(&mut b);
+                let mut out = vec![0.0; dim];
+                for i in 0..m {
+                    out[i * n..(i + 1) * n].copy_from_slice(&b[i * w..i * w + n]);
+                }
+                out[m * n..].copy_from_slice(&b[n..w]);
+                out
+            }
+        }
     }
 
     fn converged(&self, res: &[f64], opts: &Options) -> bool {
@@ -268,12 +395,7 @@ impl System {
         let mut res = vec![0.0; dim];
         let mut trial_res = vec![0.0; dim];
         self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
-        let solve = |lu: &Lu<usize, f64>, r: &[f64]| -> Vec<f64> {
-            let mut b = Mat::<f64>::from_fn(dim, 1, |i, _| r[i]);
-            lu.solve_in_place(b.as_mut());
-            (0..dim).map(|i| b[(i, 0)]).collect()
-        };
-        let mut lu: Option<Lu<usize, f64>> = None;
+        let mut lu: Option<Factor> = None;
         let mut step = Vec::new();
         let mut cost = 0.0;
         let mut jacobians = 0;
@@ -292,7 +414,7 @@ impl System {
                 let f = self.factor()?;
                 jacobians += 1;
                 report.jacobians += 1;
-                step = solve(&f, &res);
+                step = self.solve(&f, &res);
                 if step.iter().any(|v| !v.is_finite()) {
                     return Err(Status::Singular);
                 }
@@ -310,7 +432,7 @@ impl System {
                 }
                 match self.residual(fns, &trial, &mut trial_res, false) {
                     Ok(()) => {
-                        trial_step = solve(f, &trial_res);
+                        trial_step = self.solve(f, &trial_res);
                         trial_cost = trial_step.iter().map(|v| v * v).sum();
                     }
                     Err(_) => trial_cost = f64::INFINITY,

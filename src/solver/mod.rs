@@ -8,6 +8,7 @@
 //! Architecture invariant: the solver knows nothing of the language or of optimal control;
 //! it sees numbers through [`Functions`].
 
+mod banded;
 mod collocation;
 mod mesh;
 
@@ -32,6 +33,12 @@ pub trait Functions {
         r: &mut [f64],
         jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
     );
+    /// For separated boundary conditions, which residuals involve only `y(a)` (true) or only
+    /// `y(b)` (false), structurally. Then the Newton matrix is banded and solved as such;
+    /// otherwise (`None`) by general sparse LU.
+    fn separated(&self) -> Option<Vec<bool>> {
+        None
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -146,7 +153,7 @@ pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opt
     };
     for pass in 0..opts.max_passes {
         report.mesh_passes = pass + 1;
-        let mut sys = System::new(n, fns.k(), &sol.s);
+        let mut sys = System::new(n, fns.k(), &sol.s, fns.separated());
         let outcome = sys.newton(fns, &mut sol, opts, &mut report);
         if let Err(status) = outcome {
             report.log.push(format!(

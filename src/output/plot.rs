@@ -1,0 +1,93 @@
+//! `--plot`: panels of states, controls and costates against physical time (SVG or PNG).
+
+use crate::solve::OcpSolution;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
+
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+const COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    s: &OcpSolution,
+    title: &str,
+    cols: std::ops::Range<usize>,
+) -> Result<(), String> {
+    let tr = &s.trajectory;
+    let (t0, t1) = (tr.t[0], tr.t[tr.t.len() - 1]);
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for row in &tr.rows {
+        for &v in &row[cols.clone()] {
+            if v.is_finite() {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        }
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (-1.0, 1.0);
+    }
+    let pad = 0.05 * (hi - lo).max(1e-9);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(28)
+        .y_label_area_size(60)
+        .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+        .map_err(|e| e.to_string())?;
+    chart.configure_mesh().x_desc("t").draw().map_err(|e| e.to_string())?;
+    for (k, c) in cols.enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let points = tr.t.iter().zip(&tr.rows).map(|(&t, r)| (t, r[c]));
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(|e| e.to_string())?
+            .label(tr.names[c].clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &OcpSolution) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let tr = &s.trajectory;
+    let (nx, nu) = (tr.n_states, tr.n_controls);
+    let panels: Vec<(&str, std::ops::Range<usize>)> =
+        [("states", 0..nx), ("controls", nx..nx + nu), ("costates", nx + nu..2 * nx + nu)]
+            .into_iter()
+            .filter(|(_, r)| !r.is_empty())
+            .collect();
+    let areas = root.split_evenly((panels.len(), 1));
+    for (area, (title, cols)) in areas.iter().zip(panels) {
+        panel(area, s, title, cols)?;
+    }
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Writes the plot; the format follows the extension (`.svg` or `.png`).
+pub fn plot(s: &OcpSolution, path: &Path) -> Result<(), String> {
+    // Registering twice fails harmlessly.
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    let height = 300 * 3;
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("svg") => draw(SVGBackend::new(path, (900, height)).into_drawing_area(), s),
+        Some("png") => draw(BitMapBackend::new(path, (900, height)).into_drawing_area(), s),
+        _ => Err(format!("{}: the plot must be a .svg or .png file", path.display())),
+    }
+}
