@@ -103,8 +103,9 @@ impl Banded {
         for j in (0..n).rev() {
             b[j] /= self.at(j, j);
             let t = b[j];
-            for i in j.saturating_sub(kv)..j {
-                b[i] -= self.at(i, j) * t;
+            let top = j.saturating_sub(kv);
+            for (i, bi) in b[top..j].iter_mut().enumerate() {
+                *bi -= self.at(top + i, j) * t;
             }
         }
     }

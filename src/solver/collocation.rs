@@ -53,7 +53,7 @@ struct BandLayout {
 }
 
 enum Factor {
-    Sparse(Lu<usize, f64>),
+    Sparse(Box<Lu<usize, f64>>),
     Banded(Banded),
 }
 
@@ -324,7 +324,7 @@ impl System {
         let a =
             SparseColMat::new_from_argsort(sym.clone(), argsort, &self.vals).map_err(|_| Status::Singular)?;
         let lu = Lu::try_new_with_symbolic(lu_sym.clone(), a.as_ref()).map_err(|_| Status::Singular)?;
-        Ok(Factor::Sparse(lu))
+        Ok(Factor::Sparse(Box::new(lu)))
     }
 
     /// The Newton correction `J⁻¹ r` in the solver's layout `[y_0, …, y_{m-1}, q]`.
