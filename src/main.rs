@@ -182,11 +182,11 @@ fn solve(
             return ExitCode::from(2);
         }
     }
-    if let Some(path) = plot {
-        if let Err(e) = ocp::output::plot::plot(&s, path) {
-            eprintln!("error: cannot plot: {e}");
-            return ExitCode::from(2);
-        }
+    if let Some(path) = plot
+        && let Err(e) = ocp::output::plot::plot(&s, path)
+    {
+        eprintln!("error: cannot plot: {e}");
+        return ExitCode::from(2);
     }
     let converged = s.report.status == ocp::solver::Status::Converged;
     if json {
