@@ -184,3 +184,25 @@ fn a_failed_solve_exits_non_zero_with_a_hint() {
     assert!(out.contains("status") && out.contains("hint") && out.contains("tried"), "{out}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn solve_plots_svg_and_png() {
+    let dir = std::env::temp_dir().join(format!("ocp-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for ext in ["svg", "png"] {
+        let f = dir.join(format!("di.{ext}"));
+        let o = ocp(&["solve", "examples/double_integrator.ocp", "--quiet", "--plot", f.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let bytes = std::fs::read(&f).unwrap();
+        match ext {
+            "svg" => {
+                let text = String::from_utf8_lossy(&bytes);
+                assert!(text.contains("<svg") && text.contains("costates") && text.contains("p_x2"));
+            }
+            _ => assert_eq!(&bytes[1..4], b"PNG"),
+        }
+    }
+    let o = ocp(&["solve", "examples/double_integrator.ocp", "--plot", "x.pdf"]);
+    assert_eq!(o.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -15,6 +15,8 @@ pub struct CompiledBvp {
     nd: usize,
     m: usize,
     k: usize,
+    /// `f` alone (most evaluations) and `f` with its Jacobians.
+    rhs_value: Tape,
     rhs: Tape,
     alg: Option<Tape>,
     bc: Tape,
@@ -47,6 +49,7 @@ impl CompiledBvp {
         outs.extend(flat(&j.rhs_z));
         outs.extend(flat(&j.rhs_q));
         let rhs = Tape::compile(arena, &inputs, &consts, &outs)?;
+        let rhs_value = Tape::compile(arena, &inputs, &consts, &bvp.rhs)?;
         let alg = if m > 0 {
             let mut outs = bvp.algebraic.clone();
             outs.extend(flat(&j.alg_z));
@@ -83,6 +86,7 @@ impl CompiledBvp {
             nd,
             m,
             k,
+            rhs_value,
             rhs,
             alg,
             bc,
@@ -177,7 +181,8 @@ impl Functions for CompiledBvp {
             self.input[1 + nd..1 + w].copy_from_slice(u);
         }
         self.input[1 + w..].copy_from_slice(q);
-        self.rhs.eval(&self.input, &mut self.regs, &mut self.out);
+        let tape = if jac.is_some() { &self.rhs } else { &self.rhs_value };
+        tape.eval(&self.input, &mut self.regs, &mut self.out);
         f.copy_from_slice(&self.out[..nd]);
         if let Some((jz, jq)) = jac {
             let (oz, oq) = (nd, nd + nd * w);

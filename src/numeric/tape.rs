@@ -150,12 +150,17 @@ impl Tape {
 
     /// Evaluates every output. `regs` must hold `n_registers()` values (caller-owned scratch).
     pub fn eval(&self, inputs: &[f64], regs: &mut [f64], out: &mut [f64]) {
-        debug_assert!(regs.len() >= self.ops.len() && inputs.len() >= self.n_inputs);
+        assert!(regs.len() >= self.ops.len() && inputs.len() >= self.n_inputs);
+        let regs = &mut regs[..self.ops.len()];
         for (i, op) in self.ops.iter().enumerate() {
-            let r = |k: u32| regs[k as usize];
+            // SAFETY: `compile` only emits operands that refer to earlier instructions
+            // (k < i < ops.len() = regs.len()) and inputs below n_inputs (checked above);
+            // skipping the bounds checks makes the hot loop about twice as fast.
+            let r = |k: u32| unsafe { *regs.get_unchecked(k as usize) };
             let v = match *op {
                 Op::Const(c) => c,
-                Op::Input(k) => inputs[k as usize],
+                // SAFETY: k < n_inputs <= inputs.len(), asserted above.
+                Op::Input(k) => unsafe { *inputs.get_unchecked(k as usize) },
                 Op::Add(a, b) => r(a) + r(b),
                 Op::Mul(a, b) => r(a) * r(b),
                 Op::Recip(a) => 1.0 / r(a),

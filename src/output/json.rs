@@ -110,6 +110,13 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
             "left": syms(a, &b.left),
             "right": syms(a, &b.right),
             "residuals": exprs(a, &b.residuals),
+            "jacobians": {
+                "rhs_z": b.jacobians.rhs_z.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
+                "rhs_q": b.jacobians.rhs_q.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
+                "bc_za": b.jacobians.bc_za.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
+                "bc_zb": b.jacobians.bc_zb.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
+                "bc_q": b.jacobians.bc_q.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
+            },
             "nonsmooth": b.nonsmooth,
         },
     })

@@ -69,15 +69,21 @@ impl Banded {
                 }
             }
             let d = self.at(j, j);
-            for i in 1..=km {
-                *self.at_mut(j + i, j) /= d;
+            let (ld, kv) = (self.ld, self.kl + self.ku);
+            // Column j below the diagonal is contiguous, and so is each later column's
+            // matching segment: the update is an axpy per column.
+            let (head, tail) = self.a.split_at_mut((j + 1) * ld);
+            let l = &mut head[j * ld + kv + 1..j * ld + kv + 1 + km];
+            for v in l.iter_mut() {
+                *v /= d;
             }
             for c in j + 1..=ju {
-                let t = self.at(j, c);
+                let base = (c - j - 1) * ld + kv + j - c;
+                let t = tail[base];
                 if t != 0.0 {
-                    for i in 1..=km {
-                        let l = self.at(j + i, j);
-                        *self.at_mut(j + i, c) -= l * t;
+                    let seg = &mut tail[base + 1..base + 1 + km];
+                    for (x, &li) in seg.iter_mut().zip(l.iter()) {
+                        *x -= li * t;
                     }
                 }
             }
