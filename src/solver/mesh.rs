@@ -101,3 +101,44 @@ pub(super) fn refine(sol: &Solution, rms: &[f64], tol: f64, max_nodes: usize) ->
     }
     Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n })
 }
+
+/// Equidistribution (as MIRKDC/BVP_SOLVER): the residual of the cubic collocation solution
+/// scales as h³, so interval i needs about `(rms_i / (θ tol))^(1/3)` pieces; the new mesh
+/// places that many nodes by inverting the cumulative monitor, which refines where the
+/// residual is large and coarsens where it is far below tol. Clamped to [N/2, 4N] nodes
+/// against oscillation; `None` beyond `max_nodes`.
+pub(super) fn equidistribute(sol: &Solution, rms: &[f64], tol: f64, max_nodes: usize) -> Option<Solution> {
+    const THETA: f64 = 0.4;
+    let m = sol.nodes();
+    let weights: Vec<f64> = rms.iter().map(|&r| (r / (THETA * tol)).powf(1.0 / 3.0).max(1e-3)).collect();
+    let total: f64 = weights.iter().sum();
+    let target = (total.ceil() as usize + 1).clamp(m.div_ceil(2).max(3), 4 * m);
+    if target > max_nodes {
+        return None;
+    }
+    // Invert the piecewise-linear cumulative monitor at equally spaced levels.
+    let mut cum = vec![0.0; m];
+    for i in 0..m - 1 {
+        cum[i + 1] = cum[i] + weights[i];
+    }
+    let mut s = Vec::with_capacity(target);
+    let mut i = 0;
+    for j in 0..target {
+        let level = total * j as f64 / (target - 1) as f64;
+        while i < m - 2 && cum[i + 1] < level {
+            i += 1;
+        }
+        let frac = ((level - cum[i]) / (cum[i + 1] - cum[i])).clamp(0.0, 1.0);
+        s.push(sol.s[i] + frac * (sol.s[i + 1] - sol.s[i]));
+    }
+    s[0] = sol.s[0];
+    s[target - 1] = sol.s[m - 1];
+    s.dedup();
+    let n = sol.n;
+    let spline = sol.spline();
+    let mut y = vec![0.0; s.len() * n];
+    for (j, &t) in s.iter().enumerate() {
+        spline.eval(t, &mut y[j * n..(j + 1) * n], None);
+    }
+    Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n })
+}

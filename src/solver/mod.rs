@@ -192,7 +192,14 @@ pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opt
             report.solution = sol;
             return report;
         }
-        match mesh::refine(&sol, &rms, opts.tol, opts.max_nodes) {
+        // solve_bvp's insertion rule first (the user's mesh may be far too coarse for the
+        // residual to mean much), equidistribution with coarsening after that.
+        let next = if pass == 0 {
+            mesh::refine(&sol, &rms, opts.tol, opts.max_nodes)
+        } else {
+            mesh::equidistribute(&sol, &rms, opts.tol, opts.max_nodes)
+        };
+        match next {
             Some(next) => sol = next,
             None => {
                 report.status = Status::MaxNodes;
