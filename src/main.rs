@@ -50,6 +50,10 @@ enum Command {
         /// Plot states, controls and costates against time (.svg or .png).
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Collocation order: 4 (Lobatto IIIA, as solve_bvp) or 6 (MIRK6); default 6 for
+        /// --tol <= 1e-7, else 4.
+        #[arg(long, value_parser = clap::value_parser!(u8).range(4..=6))]
+        method: Option<u8>,
         /// Print the summary as JSON on standard output.
         #[arg(long)]
         json: bool,
@@ -100,8 +104,9 @@ fn run(cli: Cli) -> ExitCode {
     let Some(compiled) = compiled.filter(|_| !has_errors(&diags)) else {
         return ExitCode::from(1);
     };
-    if let Command::Solve { tol, nodes, max_nodes, out, samples, plot, json, quiet, verbose, .. } =
-        &cli.command
+    if let Command::Solve {
+        tol, nodes, max_nodes, out, samples, plot, method, json, quiet, verbose, ..
+    } = &cli.command
     {
         let opts = ocp::solve::SolveOptions {
             tol: *tol,
@@ -109,7 +114,12 @@ fn run(cli: Cli) -> ExitCode {
             max_nodes: *max_nodes,
             verbose: *verbose,
             samples: *samples,
+            method: method.map(usize::from),
         };
+        if opts.method.is_some_and(|m| m != 4 && m != 6) {
+            eprintln!("error: --method is 4 (Lobatto IIIA) or 6 (MIRK6)");
+            return ExitCode::from(2);
+        }
         return solve(&compiled, &opts, out.as_deref(), plot.as_deref(), *json, *quiet);
     }
     if let Some(emit) = emit {

@@ -19,11 +19,19 @@ pub struct SolveOptions {
     pub verbose: bool,
     /// Resample the reported trajectory at this many uniform times (else: the final mesh).
     pub samples: Option<usize>,
+    /// Collocation order, 4 or 6; `None`: 6 for tight tolerances (≤ 1e-7), else 4.
+    pub method: Option<usize>,
+}
+
+impl SolveOptions {
+    pub fn order(&self) -> usize {
+        self.method.unwrap_or(if self.tol <= 1e-7 { 6 } else { 4 })
+    }
 }
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        SolveOptions { tol: 1e-6, nodes: 50, max_nodes: 100_000, verbose: false, samples: None }
+        SolveOptions { tol: 1e-6, nodes: 50, max_nodes: 100_000, verbose: false, samples: None, method: None }
     }
 }
 
@@ -60,6 +68,8 @@ pub struct OcpSolution {
     pub trajectory: Trajectory,
     pub verification: Verification,
     pub solve_seconds: f64,
+    /// The collocation order used.
+    pub order: usize,
     pub nonsmooth: bool,
     /// For a nonsmooth law that the exact solve could not finish: the smoothing scale of
     /// the reported solution.
@@ -192,6 +202,7 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
         bc_tol: opts.tol,
         max_nodes: opts.max_nodes,
         verbose: opts.verbose,
+        order: opts.order(),
         ..Options::default()
     };
     let start = Instant::now();
@@ -265,13 +276,18 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
             (ts, rs)
         }
     };
+    // Boole's rule on each interval (order 6, so the cost is as accurate as either method).
     let mut running = 0.0;
     for i in 0..sol.nodes().saturating_sub(1) {
-        let sm = 0.5 * (sol.s[i] + sol.s[i + 1]);
-        spline.eval(sm, &mut zmid, None);
-        let input = input_at(&mut fns, sm, &zmid);
-        let (_, _, gm, _) = point.eval(&input);
-        running += (t[i + 1] - t[i]) / 6.0 * (g_nodes[i] + 4.0 * gm + g_nodes[i + 1]);
+        let mut g = [0.0; 3];
+        for (j, frac) in [0.25, 0.5, 0.75].into_iter().enumerate() {
+            let si = sol.s[i] + frac * (sol.s[i + 1] - sol.s[i]);
+            spline.eval(si, &mut zmid, None);
+            let input = input_at(&mut fns, si, &zmid);
+            g[j] = point.eval(&input).2;
+        }
+        running += (t[i + 1] - t[i]) / 90.0
+            * (7.0 * g_nodes[i] + 32.0 * g[0] + 12.0 * g[1] + 32.0 * g[2] + 7.0 * g_nodes[i + 1]);
     }
     let mut bvals: FxHashMap<Sym, f64> = values.clone();
     let last = sol.nodes() - 1;
@@ -315,6 +331,7 @@ pub fn solve_ocp(c: &Compiled, opts: &SolveOptions) -> Result<OcpSolution, Solve
         },
         verification: Verification { reintegration_miss, hamiltonian_drift, free_time_condition },
         solve_seconds,
+        order: opts.order(),
         nonsmooth,
         smoothing,
         report,

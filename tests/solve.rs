@@ -47,18 +47,40 @@ fn pendulum_matches_the_lecture_and_the_reference_trajectory() {
         eprintln!("skipped the trajectory comparison: {} not found", data.display());
         return;
     };
-    let t = &s.trajectory.t;
+    // The reference has 201 uniform times on [0, tf]: resample our continuous solution there.
+    let opts = SolveOptions { tol: 1e-8, samples: Some(201), ..SolveOptions::default() };
+    let dense = solve_ocp(&compiled("pendulum"), &opts).unwrap();
     let mut worst: f64 = 0.0;
-    for line in text.lines().skip(1) {
+    for (line, (t, row)) in text.lines().skip(1).zip(dense.trajectory.t.iter().zip(&dense.trajectory.rows)) {
         let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
-        let i = t.partition_point(|&x| x < v[0]).clamp(1, t.len() - 1);
-        let w = (v[0] - t[i - 1]) / (t[i] - t[i - 1]);
+        assert!((t - v[0]).abs() < 1e-8, "times {t} vs {}", v[0]);
         for col in 0..4 {
-            let ours = rows[i - 1][col] * (1.0 - w) + rows[i][col] * w;
-            worst = worst.max((ours - v[col + 1]).abs());
+            worst = worst.max((row[col] - v[col + 1]).abs());
+        }
+        // Costates too (columns p1..p4 of the reference; ours after the control).
+        for col in 0..4 {
+            let rel = (row[5 + col] - v[6 + col]).abs() / (1.0 + v[6 + col].abs());
+            assert!(rel < 1e-6, "costate {col} at t = {t}: {} vs {}", row[5 + col], v[6 + col]);
         }
     }
-    assert!(worst < 1e-4, "max |Δ state| = {worst}");
+    assert!(worst < 1e-6, "max |Δ state| = {worst}");
+}
+
+#[test]
+fn sixth_order_is_the_default_for_tight_tolerances_and_needs_fewer_nodes() {
+    let c = compiled("pendulum");
+    let four =
+        solve_ocp(&c, &SolveOptions { tol: 1e-8, method: Some(4), ..SolveOptions::default() }).unwrap();
+    let six = solve_ocp(&c, &SolveOptions { tol: 1e-8, ..SolveOptions::default() }).unwrap();
+    assert_eq!(six.order, 6);
+    assert_eq!(four.report.status, Status::Converged);
+    assert!(rel(four.final_time, six.final_time) < 1e-9 && rel(four.cost, six.cost) < 1e-9);
+    assert!(
+        six.report.solution.nodes() * 3 < four.report.solution.nodes(),
+        "{} vs {}",
+        six.report.solution.nodes(),
+        four.report.solution.nodes()
+    );
 }
 
 #[test]

@@ -18,6 +18,8 @@ pub fn summary_text(s: &OcpSolution) -> String {
     for (name, v) in s.parameters.iter().filter(|(n, _)| n.starts_with("nu")) {
         let _ = writeln!(o, "{name:<17}{v:.10}");
     }
+    let method = if s.order == 6 { "MIRK6 (order 6)" } else { "Lobatto IIIA (order 4)" };
+    let _ = writeln!(o, "method           {method}");
     let _ = writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
     let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
     let _ = writeln!(o, "max residual     {:.3e}", r.max_residual);
@@ -72,6 +74,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "max_residual": r.max_residual,
         "bc_residual": r.bc_residual,
         "solve_seconds": s.solve_seconds,
+        "order": s.order,
         "nonsmooth": s.nonsmooth,
         "smoothing": s.smoothing,
         "verification": {

@@ -36,6 +36,29 @@ pub(super) struct System {
     bc_jb: Vec<f64>,
     bc_jq: Vec<f64>,
     banded: Option<BandLayout>,
+    /// 4: Lobatto IIIA (Hermite–Simpson); 6: MIRK6.
+    order: usize,
+    /// MIRK6: the interior stages K3, K4, K5 of each interval (n each), and the interval's
+    /// Jacobian blocks dΦ/dy_i, dΦ/dy_{i+1} (n×n) and dΦ/dq (n×k).
+    stages: Vec<f64>,
+    blk_a: Vec<f64>,
+    blk_b: Vec<f64>,
+    blk_c: Vec<f64>,
+}
+
+/// MIRK6 (the 5-stage, order-6 mono-implicit Runge–Kutta scheme of BVP_SOLVER's MIRK563):
+/// stages at 0, 1, 1/4, 3/4, 1/2 with Boole's weights.
+pub(super) mod mirk6 {
+    pub const C: [f64; 3] = [0.25, 0.75, 0.5];
+    pub const V: [f64; 3] = [5.0 / 32.0, 27.0 / 32.0, 0.5];
+    /// Coefficients of K1, K2, K3, K4 in the arguments of stages 3, 4, 5.
+    pub const X: [[f64; 4]; 3] = [
+        [9.0 / 64.0, -3.0 / 64.0, 0.0, 0.0],
+        [3.0 / 64.0, -9.0 / 64.0, 0.0, 0.0],
+        [-5.0 / 24.0, 5.0 / 24.0, 2.0 / 3.0, -2.0 / 3.0],
+    ];
+    /// Weights of K1, K2, K3, K4, K5.
+    pub const B: [f64; 5] = [7.0 / 90.0, 7.0 / 90.0, 16.0 / 45.0, 16.0 / 45.0, 2.0 / 15.0];
 }
 
 /// The collocation matrix with the parameters as constant states (`z_i = (y_i, q_i)`, with
@@ -58,7 +81,7 @@ enum Factor {
 }
 
 impl System {
-    pub fn new(n: usize, k: usize, s: &[f64], sides: Option<Vec<bool>>) -> Self {
+    pub fn new(n: usize, k: usize, s: &[f64], sides: Option<Vec<bool>>, order: usize) -> Self {
         let m = s.len();
         let mut sys = System {
             n,
@@ -79,6 +102,11 @@ impl System {
             bc_jb: vec![0.0; (n + k) * n],
             bc_jq: vec![0.0; (n + k) * k],
             banded: None,
+            order,
+            stages: if order == 6 { vec![0.0; (m - 1) * 3 * n] } else { Vec::new() },
+            blk_a: if order == 6 { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
+            blk_b: if order == 6 { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
+            blk_c: if order == 6 { vec![0.0; (m - 1) * n * k] } else { Vec::new() },
         };
         if let Some(sides) = sides.filter(|v| v.len() == n + k) {
             sys.banded = Some(sys.band_layout(&sides));
@@ -197,7 +225,15 @@ impl System {
                 return Err(format!("the right-hand side at s = {}", self.s[i]));
             }
         }
+        if self.order == 6 {
+            for i in 0..m - 1 {
+                self.mirk6_interval(fns, x, out, i, jac)?;
+            }
+        }
         for i in 0..m - 1 {
+            if self.order == 6 {
+                break;
+            }
             let h = self.s[i + 1] - self.s[i];
             let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
             let (fi, fj) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
@@ -233,10 +269,164 @@ impl System {
         Ok(())
     }
 
+    /// One MIRK6 interval: the stages, the residual Φ_i and (with `jac`) its blocks.
+    fn mirk6_interval(
+        &mut self,
+        fns: &mut dyn Functions,
+        x: &[f64],
+        out: &mut [f64],
+        i: usize,
+        jac: bool,
+    ) -> Result<(), String> {
+        use mirk6::{B, C, V, X};
+        let (n, k, m) = (self.n, self.k, self.m);
+        let q = &x[m * n..];
+        let h = self.s[i + 1] - self.s[i];
+        let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
+        // K[0], K[1]: the node values; K[2..5]: stages 3, 4, 5.
+        let mut kv: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n]);
+        kv[0].copy_from_slice(&self.f[i * n..(i + 1) * n]);
+        kv[1].copy_from_slice(&self.f[(i + 1) * n..(i + 2) * n]);
+        // dK/dy_i, dK/dy_j (n×n) and dK/dq (n×k) for all five.
+        let mut dki: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n * n]);
+        let mut dkj: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n * n]);
+        let mut dkq: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n * k]);
+        if jac {
+            dki[0].copy_from_slice(&self.jn[i * n * n..(i + 1) * n * n]);
+            dkj[1].copy_from_slice(&self.jn[(i + 1) * n * n..(i + 2) * n * n]);
+            dkq[0].copy_from_slice(&self.kn[i * n * k..(i + 1) * n * k]);
+            dkq[1].copy_from_slice(&self.kn[(i + 1) * n * k..(i + 2) * n * k]);
+        }
+        let mut arg = vec![0.0; n];
+        let mut jz = vec![0.0; n * n];
+        let mut jq = vec![0.0; n * k];
+        for st in 0..3 {
+            let r = st + 2;
+            for a in 0..n {
+                let mut v = (1.0 - V[st]) * yi[a] + V[st] * yj[a];
+                for (c, xc) in X[st].iter().enumerate() {
+                    v += h * xc * kv[c][a];
+                }
+                arg[a] = v;
+            }
+            let t = self.s[i] + C[st] * h;
+            let mut out_k = vec![0.0; n];
+            if jac {
+                fns.rhs(t, &arg, q, &mut out_k, Some((&mut jz, &mut jq)));
+            } else {
+                fns.rhs(t, &arg, q, &mut out_k, None);
+            }
+            if out_k.iter().any(|v| !v.is_finite()) {
+                return Err(format!("the right-hand side at s = {t}"));
+            }
+            kv[r] = out_k;
+            if jac {
+                // d arg = (1 - v) dy_i + v dy_j + h Σ x_c dK_c; dK_r = J d arg (+ dq part).
+                let mut dai = vec![0.0; n * n];
+                let mut daj = vec![0.0; n * n];
+                let mut daq = vec![0.0; n * k];
+                for a in 0..n {
+                    dai[a * n + a] += 1.0 - V[st];
+                    daj[a * n + a] += V[st];
+                }
+                for (c, xc) in X[st].iter().enumerate() {
+                    if *xc == 0.0 {
+                        continue;
+                    }
+                    for e in 0..n * n {
+                        dai[e] += h * xc * dki[c][e];
+                        daj[e] += h * xc * dkj[c][e];
+                    }
+                    for e in 0..n * k {
+                        daq[e] += h * xc * dkq[c][e];
+                    }
+                }
+                for a in 0..n {
+                    for b in 0..n {
+                        let (mut vi, mut vj) = (0.0, 0.0);
+                        for c in 0..n {
+                            vi += jz[a * n + c] * dai[c * n + b];
+                            vj += jz[a * n + c] * daj[c * n + b];
+                        }
+                        dki[r][a * n + b] = vi;
+                        dkj[r][a * n + b] = vj;
+                    }
+                    for cq in 0..k {
+                        let mut v = jq[a * k + cq];
+                        for c in 0..n {
+                            v += jz[a * n + c] * daq[c * k + cq];
+                        }
+                        dkq[r][a * k + cq] = v;
+                    }
+                }
+            }
+        }
+        for a in 0..n {
+            let mut sum = 0.0;
+            for (r, b) in B.iter().enumerate() {
+                sum += b * kv[r][a];
+            }
+            out[i * n + a] = yj[a] - yi[a] - h * sum;
+            self.fm[i * n + a] = kv[4][a];
+        }
+        let st = &mut self.stages[i * 3 * n..(i + 1) * 3 * n];
+        st[..n].copy_from_slice(&kv[2]);
+        st[n..2 * n].copy_from_slice(&kv[3]);
+        st[2 * n..].copy_from_slice(&kv[4]);
+        if jac {
+            let (ba, bb, bc) = (
+                &mut self.blk_a[i * n * n..(i + 1) * n * n],
+                &mut self.blk_b[i * n * n..(i + 1) * n * n],
+                &mut self.blk_c[i * n * k..(i + 1) * n * k],
+            );
+            for e in 0..n * n {
+                let (mut si, mut sj) = (0.0, 0.0);
+                for (r, b) in B.iter().enumerate() {
+                    si += b * dki[r][e];
+                    sj += b * dkj[r][e];
+                }
+                let id = if e / n == e % n { 1.0 } else { 0.0 };
+                ba[e] = -id - h * si;
+                bb[e] = id - h * sj;
+            }
+            for e in 0..n * k {
+                let mut sq = 0.0;
+                for (r, b) in B.iter().enumerate() {
+                    sq += b * dkq[r][e];
+                }
+                bc[e] = -h * sq;
+            }
+        }
+        Ok(())
+    }
+
     /// Fills the Jacobian values (after `residual` with `jac = true`) in pattern order.
     fn jacobian_values(&mut self) {
         let (n, k, m) = (self.n, self.k, self.m);
         self.vals.clear();
+        if self.order == 6 {
+            for i in 0..m - 1 {
+                for a in 0..n {
+                    for b in 0..n {
+                        self.vals.push(self.blk_a[i * n * n + a * n + b]);
+                        self.vals.push(self.blk_b[i * n * n + a * n + b]);
+                    }
+                    for c in 0..k {
+                        self.vals.push(self.blk_c[i * n * k + a * k + c]);
+                    }
+                }
+            }
+            for a in 0..n + k {
+                for b in 0..n {
+                    self.vals.push(self.bc_ja[a * n + b]);
+                    self.vals.push(self.bc_jb[a * n + b]);
+                }
+                for c in 0..k {
+                    self.vals.push(self.bc_jq[a * k + c]);
+                }
+            }
+            return;
+        }
         let mut prod_i = vec![0.0; n * n];
         let mut prod_j = vec![0.0; n * n];
         for i in 0..m - 1 {
@@ -489,6 +679,7 @@ impl System {
         sol.y.copy_from_slice(&x[..mn]);
         sol.q.copy_from_slice(&x[mn..]);
         sol.f.copy_from_slice(&self.f);
+        sol.stages = self.stages.clone();
         if done { Ok(()) } else { Err(Status::NewtonFailed) }
     }
 }

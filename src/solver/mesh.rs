@@ -9,6 +9,42 @@ pub struct Spline<'a> {
     pub y: &'a [f64],
     pub f: &'a [f64],
     pub n: usize,
+    /// MIRK6 stages (K3, K4, K5 per interval); empty for the cubic Hermite interpolant.
+    pub stages: &'a [f64],
+}
+
+/// `∫_0^τ L_j` and `L_j(τ)` for the Lagrange basis on 0, 1/4, 1/2, 3/4, 1 (MIRK6's stage
+/// times), in the order K1 (0), K2 (1), K3 (1/4), K4 (3/4), K5 (1/2).
+fn quartic_basis(tau: f64) -> ([f64; 5], [f64; 5]) {
+    const NODES: [f64; 5] = [0.0, 1.0, 0.25, 0.75, 0.5];
+    let mut integral = [0.0; 5];
+    let mut value = [0.0; 5];
+    for j in 0..5 {
+        // Monomial coefficients of L_j.
+        let mut coef = vec![1.0];
+        let mut denom = 1.0;
+        for (m, &tm) in NODES.iter().enumerate() {
+            if m == j {
+                continue;
+            }
+            let mut next = vec![0.0; coef.len() + 1];
+            for (p, &c) in coef.iter().enumerate() {
+                next[p + 1] += c;
+                next[p] -= c * tm;
+            }
+            coef = next;
+            denom *= NODES[j] - tm;
+        }
+        let (mut v, mut int, mut pw) = (0.0, 0.0, 1.0);
+        for (p, &c) in coef.iter().enumerate() {
+            v += c * pw;
+            pw *= tau;
+            int += c * pw / (p + 1) as f64;
+        }
+        value[j] = v / denom;
+        integral[j] = int / denom;
+    }
+    (integral, value)
 }
 
 impl Spline<'_> {
@@ -26,6 +62,27 @@ impl Spline<'_> {
         let i = self.interval(t);
         let h = self.s[i + 1] - self.s[i];
         let x = (t - self.s[i]) / h;
+        if !self.stages.is_empty() {
+            // MIRK6: S' is the quartic through the five stages, S = y_i + h ∫ S'.
+            let (int, val) = quartic_basis(x);
+            let st = &self.stages[i * 3 * n..(i + 1) * 3 * n];
+            let ks: [&[f64]; 5] = [
+                &self.f[i * n..(i + 1) * n],
+                &self.f[(i + 1) * n..(i + 2) * n],
+                &st[..n],
+                &st[n..2 * n],
+                &st[2 * n..],
+            ];
+            for a in 0..n {
+                y[a] = self.y[i * n + a] + h * (0..5).map(|j| int[j] * ks[j][a]).sum::<f64>();
+            }
+            if let Some(dy) = dy {
+                for a in 0..n {
+                    dy[a] = (0..5).map(|j| val[j] * ks[j][a]).sum();
+                }
+            }
+            return;
+        }
         let (x2, x3) = (x * x, x * x * x);
         let (h00, h10, h01, h11) =
             (2.0 * x3 - 3.0 * x2 + 1.0, x3 - 2.0 * x2 + x, -2.0 * x3 + 3.0 * x2, x3 - x2);
@@ -99,18 +156,27 @@ pub(super) fn refine(sol: &Solution, rms: &[f64], tol: f64, max_nodes: usize) ->
     for (j, &t) in s.iter().enumerate() {
         spline.eval(t, &mut y[j * n..(j + 1) * n], None);
     }
-    Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n })
+    Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n, stages: Vec::new() })
 }
 
-/// Equidistribution (as MIRKDC/BVP_SOLVER): the residual of the cubic collocation solution
-/// scales as h³, so interval i needs about `(rms_i / (θ tol))^(1/3)` pieces; the new mesh
+/// Equidistribution (as MIRKDC/BVP_SOLVER): the defect of the continuous solution scales as
+/// h^(p-1) for a method of order p, so interval i needs about `(rms_i / (θ tol))^(1/(p-1))`
+/// pieces; the new mesh
 /// places that many nodes by inverting the cumulative monitor, which refines where the
 /// residual is large and coarsens where it is far below tol. Clamped to [N/2, 4N] nodes
 /// against oscillation; `None` beyond `max_nodes`.
-pub(super) fn equidistribute(sol: &Solution, rms: &[f64], tol: f64, max_nodes: usize) -> Option<Solution> {
+pub(super) fn equidistribute(
+    sol: &Solution,
+    rms: &[f64],
+    tol: f64,
+    max_nodes: usize,
+    order: usize,
+) -> Option<Solution> {
     const THETA: f64 = 0.4;
     let m = sol.nodes();
-    let weights: Vec<f64> = rms.iter().map(|&r| (r / (THETA * tol)).powf(1.0 / 3.0).max(1e-3)).collect();
+    // The defect of the continuous solution scales as h^(order - 1).
+    let exponent = 1.0 / (order as f64 - 1.0);
+    let weights: Vec<f64> = rms.iter().map(|&r| (r / (THETA * tol)).powf(exponent).max(1e-3)).collect();
     let total: f64 = weights.iter().sum();
     let target = (total.ceil() as usize + 1).clamp(m.div_ceil(2).max(3), 4 * m);
     if target > max_nodes {
@@ -140,5 +206,5 @@ pub(super) fn equidistribute(sol: &Solution, rms: &[f64], tol: f64, max_nodes: u
     for (j, &t) in s.iter().enumerate() {
         spline.eval(t, &mut y[j * n..(j + 1) * n], None);
     }
-    Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n })
+    Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n, stages: Vec::new() })
 }

@@ -55,6 +55,8 @@ pub struct Options {
     pub max_passes: usize,
     /// Log each mesh pass and Newton iteration.
     pub verbose: bool,
+    /// 4: 3-stage Lobatto IIIA (Hermite–Simpson, as solve_bvp); 6: MIRK6.
+    pub order: usize,
 }
 
 impl Default for Options {
@@ -67,6 +69,7 @@ impl Default for Options {
             max_jacobians: 12,
             max_passes: 30,
             verbose: false,
+            order: 4,
         }
     }
 }
@@ -107,6 +110,8 @@ pub struct Solution {
     pub f: Vec<f64>,
     pub q: Vec<f64>,
     pub n: usize,
+    /// MIRK6 only: the interior stages of each interval (for the continuous solution).
+    pub stages: Vec<f64>,
 }
 
 impl Solution {
@@ -119,7 +124,7 @@ impl Solution {
     }
 
     pub fn spline(&self) -> Spline<'_> {
-        Spline { s: &self.s, y: &self.y, f: &self.f, n: self.n }
+        Spline { s: &self.s, y: &self.y, f: &self.f, n: self.n, stages: &self.stages }
     }
 }
 
@@ -140,7 +145,7 @@ pub struct Report {
 /// Solves the BVP from an initial mesh and guess (`y` node-major).
 pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opts: &Options) -> Report {
     let n = fns.n();
-    let mut sol = Solution { f: vec![0.0; y.len()], s, y, q, n };
+    let mut sol = Solution { f: vec![0.0; y.len()], s, y, q, n, stages: Vec::new() };
     let mut report = Report {
         status: Status::MaxPasses,
         solution: sol.clone(),
@@ -153,7 +158,7 @@ pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opt
     };
     for pass in 0..opts.max_passes {
         report.mesh_passes = pass + 1;
-        let mut sys = System::new(n, fns.k(), &sol.s, fns.separated());
+        let mut sys = System::new(n, fns.k(), &sol.s, fns.separated(), opts.order);
         let outcome = sys.newton(fns, &mut sol, opts, &mut report);
         if let Err(status) = outcome {
             report.log.push(format!(
@@ -197,7 +202,7 @@ pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opt
         let next = if pass == 0 {
             mesh::refine(&sol, &rms, opts.tol, opts.max_nodes)
         } else {
-            mesh::equidistribute(&sol, &rms, opts.tol, opts.max_nodes)
+            mesh::equidistribute(&sol, &rms, opts.tol, opts.max_nodes, opts.order)
         };
         match next {
             Some(next) => sol = next,
@@ -260,6 +265,29 @@ mod tests {
                 jq.copy_from_slice(&[0.0, 0.0, 0.0]);
             }
         }
+    }
+
+    #[test]
+    fn sixth_order_needs_fewer_nodes_for_the_same_accuracy() {
+        let run = |order: usize| {
+            let m = 6;
+            let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
+            let y: Vec<f64> = s.iter().flat_map(|&t| [t, 1.0 - t]).collect();
+            let opts = Options { tol: 1e-10, bc_tol: 1e-12, order, ..Options::default() };
+            let r = solve(&mut Oscillator, s, y, vec![1.0], &opts);
+            assert_eq!(r.status, Status::Converged, "order {order}: {:?}", r.log);
+            let err = (r.solution.q[0] - std::f64::consts::FRAC_PI_2).abs();
+            // The continuous solution is accurate between the nodes too.
+            let mut v = [0.0; 2];
+            r.solution.spline().eval(0.37, &mut v, None);
+            let off = (v[0] - (0.37 * r.solution.q[0]).sin()).abs();
+            (r.solution.nodes(), err, off)
+        };
+        let (n4, e4, o4) = run(4);
+        let (n6, e6, o6) = run(6);
+        assert!(e4 < 1e-9 && e6 < 1e-9, "{e4} {e6}");
+        assert!(o4 < 1e-9 && o6 < 1e-9, "{o4} {o6}");
+        assert!(n6 * 2 < n4, "order 6 used {n6} nodes, order 4 {n4}");
     }
 
     #[test]
