@@ -29,6 +29,9 @@ pub struct CompiledBvp {
     ends: (f64, f64),
     /// Per residual: depends only on the left (true) or the right (false) end, if separated.
     sides: Option<Vec<bool>>,
+    /// Names of the differential unknowns and parameters, and the residuals as text.
+    names: Vec<String>,
+    bc_texts: Vec<String>,
 }
 
 fn flat(rows: &[Vec<ExprId>]) -> Vec<ExprId> {
@@ -96,6 +99,12 @@ impl CompiledBvp {
             u_last: vec![0.0; m],
             ends,
             sides,
+            names: bvp.unknowns[..nd]
+                .iter()
+                .chain(&bvp.params)
+                .map(|&s| arena.sym_name(s).to_string())
+                .collect(),
+            bc_texts: bvp.residuals.iter().map(|&r| arena.text(r)).collect(),
         })
     }
 
@@ -159,6 +168,17 @@ impl Functions for CompiledBvp {
 
     fn separated(&self) -> Option<Vec<bool>> {
         self.sides.clone()
+    }
+
+    fn unknown_name(&self, i: usize) -> String {
+        self.names.get(i).map_or_else(|| format!("unknown {}", i + 1), |n| format!("`{n}`"))
+    }
+
+    fn bc_name(&self, j: usize) -> String {
+        match self.bc_texts.get(j) {
+            Some(t) => format!("boundary condition ({}) `{t} = 0`", j + 1),
+            None => format!("boundary condition ({})", j + 1),
+        }
     }
 
     fn rhs(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>) {

@@ -44,6 +44,8 @@ pub(super) struct System {
     blk_a: Vec<f64>,
     blk_b: Vec<f64>,
     blk_c: Vec<f64>,
+    /// Where the banded factorisation found no pivot (a column of the unknown vector).
+    failed_pivot: Option<usize>,
 }
 
 /// MIRK6 (the 5-stage, order-6 mono-implicit Runge–Kutta scheme of BVP_SOLVER's MIRK563):
@@ -107,6 +109,7 @@ impl System {
             blk_a: if order == 6 { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
             blk_b: if order == 6 { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
             blk_c: if order == 6 { vec![0.0; (m - 1) * n * k] } else { Vec::new() },
+            failed_pivot: None,
         };
         if let Some(sides) = sides.filter(|v| v.len() == n + k) {
             sys.banded = Some(sys.band_layout(&sides));
@@ -497,7 +500,10 @@ impl System {
             for &(slot, v) in &layout.continuity {
                 band.add(slot, v);
             }
-            band.factor().map_err(|_| Status::Singular)?;
+            if let Err(col) = band.factor() {
+                self.failed_pivot = Some(col);
+                return Err(Status::Singular);
+            }
             return Ok(Factor::Banded(band));
         }
         if self.symbolic.is_none() {
@@ -515,6 +521,36 @@ impl System {
             SparseColMat::new_from_argsort(sym.clone(), argsort, &self.vals).map_err(|_| Status::Singular)?;
         let lu = Lu::try_new_with_symbolic(lu_sym.clone(), a.as_ref()).map_err(|_| Status::Singular)?;
         Ok(Factor::Sparse(Box::new(lu)))
+    }
+
+    /// Which equations or unknowns make the Newton matrix singular, in words.
+    fn singular_detail(&self, fns: &dyn Functions) -> String {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let mut parts = Vec::new();
+        for a in 0..n + k {
+            let zero = self.bc_ja[a * n..(a + 1) * n].iter().all(|v| *v == 0.0)
+                && self.bc_jb[a * n..(a + 1) * n].iter().all(|v| *v == 0.0)
+                && self.bc_jq[a * k..(a + 1) * k].iter().all(|v| *v == 0.0);
+            if zero {
+                parts.push(format!("{} does not depend on any unknown at this guess", fns.bc_name(a)));
+            }
+        }
+        for c in 0..k {
+            let in_bc = (0..n + k).any(|a| self.bc_jq[a * k + c] != 0.0);
+            let in_rhs = (0..m).any(|i| (0..n).any(|a| self.kn[i * n * k + a * k + c] != 0.0));
+            if !in_bc && !in_rhs {
+                parts.push(format!("{} enters no equation at this guess", fns.unknown_name(n + c)));
+            }
+        }
+        if let Some(col) = self.failed_pivot {
+            let w = n + k;
+            let (node, comp) = (col / w, col % w);
+            parts.push(format!(
+                "elimination found no pivot for {} at node {node} of {m}",
+                fns.unknown_name(comp)
+            ));
+        }
+        if parts.is_empty() { "the Newton matrix is singular".into() } else { parts.join("; ") }
     }
 
     /// The Newton correction `J⁻¹ r` in the solver's layout `[y_0, …, y_{m-1}, q]`.
@@ -601,7 +637,13 @@ impl System {
                 }
                 self.residual(fns, &x, &mut res, true).map_err(Status::NonFinite)?;
                 self.jacobian_values();
-                let f = self.factor()?;
+                let f = match self.factor() {
+                    Ok(f) => f,
+                    Err(status) => {
+                        report.log.push(format!("singular Newton matrix: {}", self.singular_detail(fns)));
+                        return Err(status);
+                    }
+                };
                 jacobians += 1;
                 report.jacobians += 1;
                 step = self.solve(&f, &res);

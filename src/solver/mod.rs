@@ -39,6 +39,14 @@ pub trait Functions {
     fn separated(&self) -> Option<Vec<bool>> {
         None
     }
+    /// A name for differential unknown `i < n` or parameter `n + c`, for messages.
+    fn unknown_name(&self, i: usize) -> String {
+        format!("unknown {}", i + 1)
+    }
+    /// A name for boundary residual `j`, for messages.
+    fn bc_name(&self, j: usize) -> String {
+        format!("boundary condition ({})", j + 1)
+    }
 }
 
 #[derive(Clone, Debug)]
