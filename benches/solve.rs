@@ -34,3 +34,18 @@ fn scaling(bencher: divan::Bencher, nodes: usize) {
     let opts = SolveOptions { tol: 1e-3, nodes, max_nodes: nodes * 4, ..SolveOptions::default() };
     bencher.bench(|| solve_ocp(&c, &opts).unwrap().report.solution.nodes());
 }
+
+/// One Newton iteration (Jacobian assembly, factorisation, damped step) on the pendulum's
+/// lecture mesh (n = 8 + tf, N = 50), plus the one residual estimate of the mesh pass.
+#[divan::bench(args = [4, 6], sample_count = 50)]
+fn newton_iteration(bencher: divan::Bencher, order: usize) {
+    let c = compiled("pendulum");
+    let ocp::derive::Derived::Ocp(d) = &c.derived else { unreachable!() };
+    let guess = [5.0, 1.5, -0.2, 0.1, -10.0, -5.0, 5.0, 10.0];
+    let nodes = 50;
+    let s: Vec<f64> = (0..nodes).map(|i| i as f64 / (nodes - 1) as f64).collect();
+    let y: Vec<f64> = (0..nodes).flat_map(|_| guess).collect();
+    let opts = ocp::solver::Options { max_iterations: 1, max_passes: 1, order, ..ocp::solver::Options::default() };
+    let mut fns = ocp::numeric::CompiledBvp::new(&c.arena, &d.bvp).unwrap();
+    bencher.bench_local(|| ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts).newton_iterations);
+}
