@@ -45,7 +45,10 @@ fn newton_iteration(bencher: divan::Bencher, order: usize) {
     let nodes = 50;
     let s: Vec<f64> = (0..nodes).map(|i| i as f64 / (nodes - 1) as f64).collect();
     let y: Vec<f64> = (0..nodes).flat_map(|_| guess).collect();
-    let opts = ocp::solver::Options { max_iterations: 1, max_passes: 1, order, ..ocp::solver::Options::default() };
+    let opts =
+        ocp::solver::Options { max_iterations: 1, max_passes: 1, order, ..ocp::solver::Options::default() };
     let mut fns = ocp::numeric::CompiledBvp::new(&c.arena, &d.bvp).unwrap();
-    bencher.bench_local(|| ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts).newton_iterations);
+    bencher.bench_local(|| {
+        ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts).newton_iterations
+    });
 }

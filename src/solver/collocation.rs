@@ -11,6 +11,13 @@ use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
 const SIGMA: f64 = 0.2;
 const BACKTRACKS: usize = 4;
 
+/// The squared norm of a Newton correction with component scaling: each component relative
+/// to the size of its unknown (`1 + |x_i|`), so costates in the thousands and states near one
+/// weigh alike in the line search (NLEQ-ERR's scaled level function).
+fn scaled_norm2(step: &[f64], x: &[f64]) -> f64 {
+    step.iter().zip(x).map(|(d, v)| (d / (1.0 + v.abs())).powi(2)).sum()
+}
+
 /// Whether a Newton correction no longer changes `x` beyond roundoff.
 fn settled(step: &[f64], x: &[f64]) -> bool {
     step.iter().zip(x).all(|(d, v)| d.abs() <= 1e-12 * (1.0 + v.abs()))
@@ -46,6 +53,45 @@ pub(super) struct System {
     blk_c: Vec<f64>,
     /// Where the banded factorisation found no pivot (a column of the unknown vector).
     failed_pivot: Option<usize>,
+    scratch: Mirk6Scratch,
+}
+
+/// Work space of one MIRK6 interval, reused across intervals and iterations.
+#[derive(Default)]
+struct Mirk6Scratch {
+    kv: Vec<f64>,
+    dki: Vec<f64>,
+    dkj: Vec<f64>,
+    dkq: Vec<f64>,
+    arg: Vec<f64>,
+    out_k: Vec<f64>,
+    jz: Vec<f64>,
+    jq: Vec<f64>,
+    dai: Vec<f64>,
+    daj: Vec<f64>,
+    daq: Vec<f64>,
+}
+
+impl Mirk6Scratch {
+    fn resize(&mut self, n: usize, k: usize) {
+        for (v, len) in [
+            (&mut self.kv, 5 * n),
+            (&mut self.dki, 5 * n * n),
+            (&mut self.dkj, 5 * n * n),
+            (&mut self.dkq, 5 * n * k),
+            (&mut self.arg, n),
+            (&mut self.out_k, n),
+            (&mut self.jz, n * n),
+            (&mut self.jq, n * k),
+            (&mut self.dai, n * n),
+            (&mut self.daj, n * n),
+            (&mut self.daq, n * k),
+        ] {
+            if v.len() != len {
+                v.resize(len, 0.0);
+            }
+        }
+    }
 }
 
 /// MIRK6 (the 5-stage, order-6 mono-implicit Runge–Kutta scheme of BVP_SOLVER's MIRK563):
@@ -110,6 +156,7 @@ impl System {
             blk_b: if order == 6 { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
             blk_c: if order == 6 { vec![0.0; (m - 1) * n * k] } else { Vec::new() },
             failed_pivot: None,
+            scratch: Mirk6Scratch::default(),
         };
         if let Some(sides) = sides.filter(|v| v.len() == n + k) {
             sys.banded = Some(sys.band_layout(&sides));
@@ -281,85 +328,99 @@ impl System {
         i: usize,
         jac: bool,
     ) -> Result<(), String> {
+        // Caller-owned scratch, taken out for the duration so `self` stays borrowable.
+        let mut w = std::mem::take(&mut self.scratch);
+        let r = self.mirk6_with(fns, x, out, i, jac, &mut w);
+        self.scratch = w;
+        r
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn mirk6_with(
+        &mut self,
+        fns: &mut dyn Functions,
+        x: &[f64],
+        out: &mut [f64],
+        i: usize,
+        jac: bool,
+        w: &mut Mirk6Scratch,
+    ) -> Result<(), String> {
         use mirk6::{B, C, V, X};
         let (n, k, m) = (self.n, self.k, self.m);
+        let (nn, nk) = (n * n, n * k);
+        w.resize(n, k);
         let q = &x[m * n..];
         let h = self.s[i + 1] - self.s[i];
         let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
-        // K[0], K[1]: the node values; K[2..5]: stages 3, 4, 5.
-        let mut kv: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n]);
-        kv[0].copy_from_slice(&self.f[i * n..(i + 1) * n]);
-        kv[1].copy_from_slice(&self.f[(i + 1) * n..(i + 2) * n]);
-        // dK/dy_i, dK/dy_j (n×n) and dK/dq (n×k) for all five.
-        let mut dki: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n * n]);
-        let mut dkj: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n * n]);
-        let mut dkq: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n * k]);
+        // Stage r's value is kv[r*n..], its derivatives dki/dkj[r*nn..] and dkq[r*nk..];
+        // r = 0, 1 are the node values, 2, 3, 4 the stages at 1/4, 3/4, 1/2.
+        w.kv[..n].copy_from_slice(&self.f[i * n..(i + 1) * n]);
+        w.kv[n..2 * n].copy_from_slice(&self.f[(i + 1) * n..(i + 2) * n]);
         if jac {
-            dki[0].copy_from_slice(&self.jn[i * n * n..(i + 1) * n * n]);
-            dkj[1].copy_from_slice(&self.jn[(i + 1) * n * n..(i + 2) * n * n]);
-            dkq[0].copy_from_slice(&self.kn[i * n * k..(i + 1) * n * k]);
-            dkq[1].copy_from_slice(&self.kn[(i + 1) * n * k..(i + 2) * n * k]);
+            w.dki.fill(0.0);
+            w.dkj.fill(0.0);
+            w.dkq.fill(0.0);
+            w.dki[..nn].copy_from_slice(&self.jn[i * nn..(i + 1) * nn]);
+            w.dkj[nn..2 * nn].copy_from_slice(&self.jn[(i + 1) * nn..(i + 2) * nn]);
+            w.dkq[..nk].copy_from_slice(&self.kn[i * nk..(i + 1) * nk]);
+            w.dkq[nk..2 * nk].copy_from_slice(&self.kn[(i + 1) * nk..(i + 2) * nk]);
         }
-        let mut arg = vec![0.0; n];
-        let mut jz = vec![0.0; n * n];
-        let mut jq = vec![0.0; n * k];
         for st in 0..3 {
             let r = st + 2;
             for a in 0..n {
                 let mut v = (1.0 - V[st]) * yi[a] + V[st] * yj[a];
                 for (c, xc) in X[st].iter().enumerate() {
-                    v += h * xc * kv[c][a];
+                    v += h * xc * w.kv[c * n + a];
                 }
-                arg[a] = v;
+                w.arg[a] = v;
             }
             let t = self.s[i] + C[st] * h;
-            let mut out_k = vec![0.0; n];
             if jac {
-                fns.rhs(t, &arg, q, &mut out_k, Some((&mut jz, &mut jq)));
+                fns.rhs(t, &w.arg, q, &mut w.out_k, Some((&mut w.jz, &mut w.jq)));
             } else {
-                fns.rhs(t, &arg, q, &mut out_k, None);
+                fns.rhs(t, &w.arg, q, &mut w.out_k, None);
             }
-            if out_k.iter().any(|v| !v.is_finite()) {
+            if w.out_k.iter().any(|v| !v.is_finite()) {
                 return Err(format!("the right-hand side at s = {t}"));
             }
-            kv[r] = out_k;
+            w.kv[r * n..(r + 1) * n].copy_from_slice(&w.out_k);
             if jac {
-                // d arg = (1 - v) dy_i + v dy_j + h Σ x_c dK_c; dK_r = J d arg (+ dq part).
-                let mut dai = vec![0.0; n * n];
-                let mut daj = vec![0.0; n * n];
-                let mut daq = vec![0.0; n * k];
+                // d arg = (1 - v) dy_i + v dy_j + h Σ x_c dK_c; dK_r = J d arg (+ the q part).
+                w.dai.fill(0.0);
+                w.daj.fill(0.0);
+                w.daq.fill(0.0);
                 for a in 0..n {
-                    dai[a * n + a] += 1.0 - V[st];
-                    daj[a * n + a] += V[st];
+                    w.dai[a * n + a] += 1.0 - V[st];
+                    w.daj[a * n + a] += V[st];
                 }
                 for (c, xc) in X[st].iter().enumerate() {
                     if *xc == 0.0 {
                         continue;
                     }
-                    for e in 0..n * n {
-                        dai[e] += h * xc * dki[c][e];
-                        daj[e] += h * xc * dkj[c][e];
+                    for e in 0..nn {
+                        w.dai[e] += h * xc * w.dki[c * nn + e];
+                        w.daj[e] += h * xc * w.dkj[c * nn + e];
                     }
-                    for e in 0..n * k {
-                        daq[e] += h * xc * dkq[c][e];
+                    for e in 0..nk {
+                        w.daq[e] += h * xc * w.dkq[c * nk + e];
                     }
                 }
                 for a in 0..n {
                     for b in 0..n {
                         let (mut vi, mut vj) = (0.0, 0.0);
                         for c in 0..n {
-                            vi += jz[a * n + c] * dai[c * n + b];
-                            vj += jz[a * n + c] * daj[c * n + b];
+                            vi += w.jz[a * n + c] * w.dai[c * n + b];
+                            vj += w.jz[a * n + c] * w.daj[c * n + b];
                         }
-                        dki[r][a * n + b] = vi;
-                        dkj[r][a * n + b] = vj;
+                        w.dki[r * nn + a * n + b] = vi;
+                        w.dkj[r * nn + a * n + b] = vj;
                     }
                     for cq in 0..k {
-                        let mut v = jq[a * k + cq];
+                        let mut v = w.jq[a * k + cq];
                         for c in 0..n {
-                            v += jz[a * n + c] * daq[c * k + cq];
+                            v += w.jz[a * n + c] * w.daq[c * k + cq];
                         }
-                        dkq[r][a * k + cq] = v;
+                        w.dkq[r * nk + a * k + cq] = v;
                     }
                 }
             }
@@ -367,35 +428,32 @@ impl System {
         for a in 0..n {
             let mut sum = 0.0;
             for (r, b) in B.iter().enumerate() {
-                sum += b * kv[r][a];
+                sum += b * w.kv[r * n + a];
             }
             out[i * n + a] = yj[a] - yi[a] - h * sum;
-            self.fm[i * n + a] = kv[4][a];
+            self.fm[i * n + a] = w.kv[4 * n + a];
         }
-        let st = &mut self.stages[i * 3 * n..(i + 1) * 3 * n];
-        st[..n].copy_from_slice(&kv[2]);
-        st[n..2 * n].copy_from_slice(&kv[3]);
-        st[2 * n..].copy_from_slice(&kv[4]);
+        self.stages[i * 3 * n..(i + 1) * 3 * n].copy_from_slice(&w.kv[2 * n..5 * n]);
         if jac {
             let (ba, bb, bc) = (
-                &mut self.blk_a[i * n * n..(i + 1) * n * n],
-                &mut self.blk_b[i * n * n..(i + 1) * n * n],
-                &mut self.blk_c[i * n * k..(i + 1) * n * k],
+                &mut self.blk_a[i * nn..(i + 1) * nn],
+                &mut self.blk_b[i * nn..(i + 1) * nn],
+                &mut self.blk_c[i * nk..(i + 1) * nk],
             );
-            for e in 0..n * n {
+            for e in 0..nn {
                 let (mut si, mut sj) = (0.0, 0.0);
                 for (r, b) in B.iter().enumerate() {
-                    si += b * dki[r][e];
-                    sj += b * dkj[r][e];
+                    si += b * w.dki[r * nn + e];
+                    sj += b * w.dkj[r * nn + e];
                 }
                 let id = if e / n == e % n { 1.0 } else { 0.0 };
                 ba[e] = -id - h * si;
                 bb[e] = id - h * sj;
             }
-            for e in 0..n * k {
+            for e in 0..nk {
                 let mut sq = 0.0;
                 for (r, b) in B.iter().enumerate() {
-                    sq += b * dkq[r][e];
+                    sq += b * w.dkq[r * nk + e];
                 }
                 bc[e] = -h * sq;
             }
@@ -650,7 +708,7 @@ impl System {
                 if step.iter().any(|v| !v.is_finite()) {
                     return Err(Status::Singular);
                 }
-                cost = step.iter().map(|v| v * v).sum();
+                cost = scaled_norm2(&step, &x);
                 lu = Some(f);
             }
             let Some(f) = &lu else { break };
@@ -665,7 +723,7 @@ impl System {
                 match self.residual(fns, &trial, &mut trial_res, false) {
                     Ok(()) => {
                         trial_step = self.solve(f, &trial_res);
-                        trial_cost = trial_step.iter().map(|v| v * v).sum();
+                        trial_cost = scaled_norm2(&trial_step, &x);
                     }
                     Err(_) => trial_cost = f64::INFINITY,
                 }
