@@ -450,12 +450,9 @@ impl System {
                 ba[e] = -id - h * si;
                 bb[e] = id - h * sj;
             }
-            for e in 0..nk {
-                let mut sq = 0.0;
-                for (r, b) in B.iter().enumerate() {
-                    sq += b * w.dkq[r * nk + e];
-                }
-                bc[e] = -h * sq;
+            for (e, v) in bc.iter_mut().enumerate() {
+                let sq: f64 = B.iter().enumerate().map(|(r, b)| b * w.dkq[r * nk + e]).sum();
+                *v = -h * sq;
             }
         }
         Ok(())
