@@ -474,15 +474,7 @@ impl System {
                     }
                 }
             }
-            for a in 0..n + k {
-                for b in 0..n {
-                    self.vals.push(self.bc_ja[a * n + b]);
-                    self.vals.push(self.bc_jb[a * n + b]);
-                }
-                for c in 0..k {
-                    self.vals.push(self.bc_jq[a * k + c]);
-                }
-            }
+            self.push_bc_values();
             return;
         }
         let mut prod_i = vec![0.0; n * n];
@@ -528,6 +520,12 @@ impl System {
                 }
             }
         }
+        self.push_bc_values();
+    }
+
+    /// The boundary rows of the Jacobian, in pattern order.
+    fn push_bc_values(&mut self) {
+        let (n, k) = (self.n, self.k);
         for a in 0..n + k {
             for b in 0..n {
                 self.vals.push(self.bc_ja[a * n + b]);

@@ -150,13 +150,7 @@ pub(super) fn refine(sol: &Solution, rms: &[f64], tol: f64, max_nodes: usize) ->
     if s.len() > max_nodes {
         return None;
     }
-    let n = sol.n;
-    let spline = sol.spline();
-    let mut y = vec![0.0; s.len() * n];
-    for (j, &t) in s.iter().enumerate() {
-        spline.eval(t, &mut y[j * n..(j + 1) * n], None);
-    }
-    Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n, stages: Vec::new() })
+    Some(resample(sol, s))
 }
 
 /// Equidistribution (as MIRKDC/BVP_SOLVER): the defect of the continuous solution scales as
@@ -200,11 +194,16 @@ pub(super) fn equidistribute(
     s[0] = sol.s[0];
     s[target - 1] = sol.s[m - 1];
     s.dedup();
+    Some(resample(sol, s))
+}
+
+/// The solution's continuous interpolant on a new mesh: the guess for the next pass.
+fn resample(sol: &Solution, s: Vec<f64>) -> Solution {
     let n = sol.n;
     let spline = sol.spline();
     let mut y = vec![0.0; s.len() * n];
     for (j, &t) in s.iter().enumerate() {
         spline.eval(t, &mut y[j * n..(j + 1) * n], None);
     }
-    Some(Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n, stages: Vec::new() })
+    Solution { f: vec![0.0; y.len()], s, y, q: sol.q.clone(), n, stages: Vec::new() }
 }
