@@ -45,6 +45,9 @@ pub struct Diagnostic {
     pub label: String,
     pub secondary: Vec<Label>,
     pub hints: Vec<String>,
+    /// The problem lacks a part (no objective, no dynamics for a state, …) rather than
+    /// having a wrong one: the REPL accepts statements while the problem is incomplete.
+    pub incomplete: bool,
 }
 
 impl Diagnostic {
@@ -56,7 +59,13 @@ impl Diagnostic {
             label: String::new(),
             secondary: Vec::new(),
             hints: Vec::new(),
+            incomplete: false,
         }
+    }
+
+    pub fn incomplete(mut self) -> Self {
+        self.incomplete = true;
+        self
     }
 
     pub fn warning(span: Span, message: impl Into<String>) -> Self {

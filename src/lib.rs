@@ -11,6 +11,7 @@ pub mod diagnostic;
 pub mod model;
 pub mod numeric;
 pub mod output;
+pub mod repl;
 pub mod solve;
 pub mod solve_static;
 pub mod solver;

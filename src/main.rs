@@ -29,6 +29,9 @@ enum Command {
     },
     /// Report diagnostics only.
     Check { file: PathBuf },
+    /// An interactive session (statements, :commands, a calculator); reads a script from
+    /// standard input when it is not a terminal.
+    Repl { file: Option<PathBuf> },
     /// Solve the boundary value problem and report the optimal trajectory.
     Solve {
         file: PathBuf,
@@ -83,7 +86,11 @@ fn report(diags: &[Diagnostic], path: &Path, src: &str) {
 }
 
 fn run(cli: Cli) -> ExitCode {
+    if let Command::Repl { file } = &cli.command {
+        return repl(file.as_deref());
+    }
     let (file, emit) = match &cli.command {
+        Command::Repl { .. } => return ExitCode::SUCCESS,
         Command::Compile { file, emit } => (file, Some(*emit)),
         Command::Check { file } => (file, None),
         Command::Solve { file, .. } => (file, None),
@@ -205,6 +212,116 @@ fn solve(
         print!("{}", solution::summary_text(&s));
     }
     if converged { ExitCode::SUCCESS } else { ExitCode::from(1) }
+}
+
+/// Completion of keywords, commands and the names in scope.
+struct ReplHelper {
+    words: Vec<String>,
+}
+
+impl rustyline::completion::Completer for ReplHelper {
+    type Candidate = String;
+
+    fn complete(
+        &self,
+        line: &str,
+        pos: usize,
+        _: &rustyline::Context<'_>,
+    ) -> rustyline::Result<(usize, Vec<String>)> {
+        let start =
+            line[..pos].rfind(|c: char| !(c.is_alphanumeric() || c == '_' || c == ':')).map_or(0, |i| i + 1);
+        let word = &line[start..pos];
+        let hits = self.words.iter().filter(|w| w.starts_with(word) && !word.is_empty()).cloned().collect();
+        Ok((start, hits))
+    }
+}
+
+impl rustyline::hint::Hinter for ReplHelper {
+    type Hint = String;
+}
+impl rustyline::highlight::Highlighter for ReplHelper {}
+impl rustyline::validate::Validator for ReplHelper {}
+impl rustyline::Helper for ReplHelper {}
+
+fn completion_words(session: &ocp::repl::Session) -> Vec<String> {
+    let mut words: Vec<String> = ocp::syntax::KEYWORDS.iter().map(|s| s.to_string()).collect();
+    words.extend(ocp::repl::COMMANDS.iter().filter(|(c, _)| c.starts_with(':')).map(|(c, _)| c.to_string()));
+    words
+        .extend(["diff", "simplify", "expand", "subs", "sin", "cos", "exp", "log", "sqrt"].map(String::from));
+    words.extend(session.names());
+    words
+}
+
+fn repl(file: Option<&Path>) -> ExitCode {
+    use std::io::BufRead;
+    let mut session = ocp::repl::Session::new();
+    if let Some(f) = file {
+        let reply = session.eval(&format!(":load {}", f.display()));
+        if reply.failed {
+            eprintln!("{}", reply.text);
+            return ExitCode::from(1);
+        }
+    }
+    if !std::io::stdin().is_terminal() {
+        // A script: no prompts, no echo; non-zero exit if any input failed.
+        let mut failed = false;
+        let mut pending = String::new();
+        for line in std::io::stdin().lock().lines() {
+            let Ok(line) = line else { break };
+            pending.push_str(&line);
+            if ocp::repl::is_incomplete(&pending) {
+                pending.push('\n');
+                continue;
+            }
+            let reply = session.eval(&pending);
+            pending.clear();
+            if !reply.text.is_empty() {
+                println!("{}", reply.text);
+            }
+            failed |= reply.failed;
+            if reply.quit {
+                break;
+            }
+        }
+        return if failed { ExitCode::from(1) } else { ExitCode::SUCCESS };
+    }
+    let Ok(mut editor) = rustyline::Editor::<ReplHelper, rustyline::history::DefaultHistory>::new() else {
+        eprintln!("error: cannot open the terminal");
+        return ExitCode::from(2);
+    };
+    let history = std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".ocp_history"));
+    if let Some(h) = &history {
+        let _ = editor.load_history(h);
+    }
+    println!("ocp {} — :help for commands, :quit to leave", env!("CARGO_PKG_VERSION"));
+    loop {
+        editor.set_helper(Some(ReplHelper { words: completion_words(&session) }));
+        let mut input = match editor.readline("ocp> ") {
+            Ok(l) => l,
+            Err(_) => break,
+        };
+        while ocp::repl::is_incomplete(&input) {
+            match editor.readline("...> ") {
+                Ok(more) => {
+                    input.push('\n');
+                    input.push_str(&more);
+                }
+                Err(_) => break,
+            }
+        }
+        let _ = editor.add_history_entry(input.as_str());
+        let reply = session.eval(&input);
+        if !reply.text.is_empty() {
+            println!("{}", reply.text);
+        }
+        if reply.quit {
+            break;
+        }
+    }
+    if let Some(h) = &history {
+        let _ = editor.save_history(h);
+    }
+    ExitCode::SUCCESS
 }
 
 fn main() -> ExitCode {

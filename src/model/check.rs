@@ -98,7 +98,10 @@ pub fn check(src: &str, stmts: &[Stmt], arena: &mut Arena) -> (Option<Problem>, 
     if stmts.is_empty() {
         let d = Diagnostic::error(Span::new(0, 0), "the file is empty")
             .with_label("no statements here")
-            .with_hint("a problem needs at least `time`, `state`, one dynamics line per state and `minimize`; see docs/language.md");
+            .with_hint(
+                "a problem needs at least `time`, `state`, one dynamics line per state and `minimize`
+            .incomplete(); see docs/language.md",
+            );
         return (None, vec![d]);
     }
     let mut c = Checker {
@@ -1056,7 +1059,8 @@ impl<'a> Checker<'a> {
         let Some((running, terminal, maximize, objective_span)) = self.objective else {
             let d = Diagnostic::error(first_span, "the problem has no objective")
                 .with_label("in this problem")
-                .with_hint("add a line such as `minimize integral(u^2)`");
+                .with_hint("add a line such as `minimize integral(u^2)`")
+                .incomplete();
             self.err(d);
             return None;
         };
@@ -1098,13 +1102,15 @@ impl<'a> Checker<'a> {
         let Some((time, time_name, _)) = self.time.clone() else {
             let d = Diagnostic::error(first_span, "the problem has no time interval")
                 .with_label("in this problem")
-                .with_hint("add `time t in [0, tf]` (free final time) or `time t in [0, 5]` (fixed)");
+                .with_hint("add `time t in [0, tf]` (free final time) or `time t in [0, 5]` (fixed)")
+                .incomplete();
             self.err(d);
             return None;
         };
         if self.states.is_empty() {
             let d = Diagnostic::error(first_span, "the problem has no states")
-                .with_hint("declare them with `state x1, x2`");
+                .with_hint("declare them with `state x1, x2`")
+                .incomplete();
             self.err(d);
             return None;
         }
@@ -1119,7 +1125,8 @@ impl<'a> Checker<'a> {
                     let d =
                         Diagnostic::error(st.span, format!("state `{}` has no dynamics equation", st.name))
                             .with_label("no dynamics")
-                            .with_hint(format!("add a line `{}' = …`", st.name));
+                            .with_hint(format!("add a line `{}' = …`", st.name))
+                            .incomplete();
                     self.diags.push(d);
                 }
             }

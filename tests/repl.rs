@@ -1,0 +1,124 @@
+//! Scripted REPL sessions: the transcript (inputs and replies) is snapshotted, with the
+//! machine-dependent solve times redacted.
+
+use ocp::repl::{Session, is_incomplete};
+use std::process::{Command, Stdio};
+
+fn transcript(script: &str) -> (String, bool) {
+    let mut s = Session::new();
+    let mut out = String::new();
+    let mut failed = false;
+    let mut pending = String::new();
+    for line in script.lines() {
+        pending.push_str(line);
+        if is_incomplete(&pending) {
+            pending.push('\n');
+            continue;
+        }
+        let reply = s.eval(&pending);
+        out.push_str(&format!("> {}\n", pending.replace('\n', "\n. ")));
+        for l in reply.text.lines() {
+            let l = if l.starts_with("solve time") { "solve time       [redacted]" } else { l };
+            out.push_str(l);
+            out.push('\n');
+        }
+        failed |= reply.failed;
+        pending.clear();
+        if reply.quit {
+            break;
+        }
+    }
+    (out, failed)
+}
+
+#[test]
+fn the_lecture_double_integrator_line_by_line() {
+    let dir = std::env::temp_dir().join(format!("ocp-repl-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let saved = dir.join("di.ocp");
+    let plot = dir.join("di.svg");
+    let script = format!(
+        "problem double_integrator
+constant alpha = 1, b = 1
+time t in [0, tf]
+state x1, x2
+control u
+x1' = x2
+x2' = u
+minimize 0.5*alpha*tf^2 + integral(0.5*b*u^2)
+x1(0) = 10, x2(0) = 0
+x1(tf) = 0, x2(tf) = 0
+:H
+:costates
+:control
+:bc
+x2' = x3
+x2' = u +
+  0
+:undo
+:show
+:check
+:set tol 1e-8
+:set method 6
+:set
+:solve
+:plot {plot}
+:save {saved}
+diff(sin(x)^2, x)
+simplify(x*x^2)
+expand((a + b)^2)
+subs(x^2 + y, x = 3)
+2*pi*alpha
+:help
+:nonsense
+:quit
+",
+        plot = plot.display(),
+        saved = saved.display()
+    );
+    let (out, failed) = transcript(&script);
+    assert!(failed, "the bad line must count as a failure");
+    assert!(out.contains("final time       4.4776949269"), "{out}");
+    let out = out.replace(&dir.display().to_string(), "<tmp>");
+    insta::assert_snapshot!(out);
+    // Saved problem compiles with `ocp compile` and derives the same control law.
+    let src = std::fs::read_to_string(&saved).unwrap();
+    let (c, _) = ocp::compile(&src);
+    let text = ocp::output::text(&c.unwrap());
+    assert!(text.contains("u = -p_x2/b"));
+    assert!(std::fs::read_to_string(&plot).unwrap().contains("<svg"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn load_compile_latex_reset() {
+    let script = ":load examples/circle.ocp\n:compile\n:latex\n:solve\n:reset\n:show\n:undo\n:show\n";
+    let (out, failed) = transcript(script);
+    assert!(!failed, "{out}");
+    assert!(out.contains("lambda1") && out.contains("\\begin{align*}") && out.contains("minimum"));
+    assert!(out.contains("empty problem"));
+}
+
+#[test]
+fn piped_standard_input_is_a_script() {
+    let run = |input: &str| {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_ocp"))
+            .arg("repl")
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        use std::io::Write;
+        child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+        child.wait_with_output().unwrap()
+    };
+    let ok = run(":load examples/min_energy.ocp\n:solve\n");
+    assert!(ok.status.success());
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert!(text.contains("cost J           6.0000000000") && !text.contains("ocp>"), "{text}");
+    let bad = run("state x\nx' = y\n:quit\n");
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stdout).contains("undefined name `y`"));
+}
