@@ -99,9 +99,9 @@ pub fn check(src: &str, stmts: &[Stmt], arena: &mut Arena) -> (Option<Problem>, 
         let d = Diagnostic::error(Span::new(0, 0), "the file is empty")
             .with_label("no statements here")
             .with_hint(
-                "a problem needs at least `time`, `state`, one dynamics line per state and `minimize`
-            .incomplete(); see docs/language.md",
-            );
+                "a problem needs at least `time`, `state`, one dynamics line per state and `minimize`; see docs/language.md",
+            )
+            .incomplete();
         return (None, vec![d]);
     }
     let mut c = Checker {
