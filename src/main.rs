@@ -273,7 +273,15 @@ fn repl(file: Option<&Path>) -> ExitCode {
                 pending.push('\n');
                 continue;
             }
-            let reply = session.eval(&pending);
+            let reply =
+                match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| session.eval(&pending))) {
+                    Ok(r) => r,
+                    Err(_) => ocp::repl::Reply {
+                        text: "internal error (please report this input)".into(),
+                        failed: true,
+                        quit: false,
+                    },
+                };
             pending.clear();
             if !reply.text.is_empty() {
                 println!("{}", reply.text);
@@ -310,7 +318,15 @@ fn repl(file: Option<&Path>) -> ExitCode {
             }
         }
         let _ = editor.add_history_entry(input.as_str());
-        let reply = session.eval(&input);
+        // Nothing typed may end the session: a bug in a command is reported, not fatal.
+        let reply = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| session.eval(&input))) {
+            Ok(r) => r,
+            Err(_) => ocp::repl::Reply {
+                text: "internal error (please report this input)".into(),
+                failed: true,
+                quit: false,
+            },
+        };
         if !reply.text.is_empty() {
             println!("{}", reply.text);
         }

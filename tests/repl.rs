@@ -97,6 +97,9 @@ fn load_compile_latex_reset() {
     assert!(!failed, "{out}");
     assert!(out.contains("lambda1") && out.contains("\\begin{align*}") && out.contains("minimum"));
     assert!(out.contains("empty problem"));
+    insta::assert_snapshot!(
+        out.lines().filter(|l| !l.starts_with("solve time")).collect::<Vec<_>>().join("\n")
+    );
 }
 
 #[test]
@@ -121,4 +124,36 @@ fn piped_standard_input_is_a_script() {
     let bad = run("state x\nx' = y\n:quit\n");
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stdout).contains("undefined name `y`"));
+}
+
+/// The README's REPL transcript stays true: each input shown gives the lines shown.
+#[test]
+fn readme_transcript() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let start = readme.find("$ ocp repl < session.txt").expect("README transcript");
+    let block = &readme[start..readme[start..].find("```").map(|e| start + e).unwrap()];
+    let mut s = Session::new();
+    assert!(!s.eval(":load examples/double_integrator.ocp").failed);
+    let mut expected: Vec<(String, Vec<String>)> = Vec::new();
+    for line in block.lines().skip(1) {
+        if let Some(input) = line.strip_prefix("> ") {
+            expected.push((input.to_string(), Vec::new()));
+        } else if let Some(last) = expected.last_mut()
+            && line.trim() != "…"
+            && !line.trim().is_empty()
+        {
+            last.1.push(line.to_string());
+        }
+    }
+    assert!(expected.len() >= 3);
+    for (input, lines) in expected {
+        let reply = s.eval(&input);
+        for l in lines {
+            assert!(
+                reply.text.contains(l.trim_end()),
+                "README: `{input}` should print `{l}`, got:\n{}",
+                reply.text
+            );
+        }
+    }
 }
