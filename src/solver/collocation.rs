@@ -276,14 +276,13 @@ impl System {
             }
         }
         if self.order == 6 {
-            for i in 0..m - 1 {
-                self.mirk6_interval(fns, x, out, i, jac)?;
-            }
+            // Caller-owned scratch, taken out for the loop so `self` stays borrowable.
+            let mut w = std::mem::take(&mut self.scratch);
+            let r = (0..m - 1).try_for_each(|i| self.mirk6_interval(fns, x, out, i, jac, &mut w));
+            self.scratch = w;
+            r?;
         }
-        for i in 0..m - 1 {
-            if self.order == 6 {
-                break;
-            }
+        for i in (0..m - 1).filter(|_| self.order != 6) {
             let h = self.s[i + 1] - self.s[i];
             let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
             let (fi, fj) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
@@ -320,23 +319,8 @@ impl System {
     }
 
     /// One MIRK6 interval: the stages, the residual Φ_i and (with `jac`) its blocks.
-    fn mirk6_interval(
-        &mut self,
-        fns: &mut dyn Functions,
-        x: &[f64],
-        out: &mut [f64],
-        i: usize,
-        jac: bool,
-    ) -> Result<(), String> {
-        // Caller-owned scratch, taken out for the duration so `self` stays borrowable.
-        let mut w = std::mem::take(&mut self.scratch);
-        let r = self.mirk6_with(fns, x, out, i, jac, &mut w);
-        self.scratch = w;
-        r
-    }
-
     #[allow(clippy::too_many_arguments)]
-    fn mirk6_with(
+    fn mirk6_interval(
         &mut self,
         fns: &mut dyn Functions,
         x: &[f64],
