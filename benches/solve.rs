@@ -1,29 +1,39 @@
 //! Solve times for the examples and a scaling series (`cargo bench --bench solve`).
 
 use ocp::solve::{SolveOptions, solve_ocp};
+use ocp::{Compiled, CompiledOcp, Order};
 
 fn main() {
     divan::main();
 }
 
-fn compiled(name: &str) -> ocp::Compiled {
+fn compiled(name: &str) -> CompiledOcp {
     let src = std::fs::read_to_string(format!("{}/examples/{name}.ocp", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    ocp::compile(&src).0.unwrap()
+    match ocp::compile(&src).0 {
+        Some(Compiled::Ocp(c)) => c,
+        _ => panic!("{name}: not an optimal control problem"),
+    }
+}
+
+fn options(tol: f64) -> SolveOptions {
+    let mut o = SolveOptions::default();
+    o.set_tol(tol).unwrap();
+    o
 }
 
 /// At the lecture's settings (50 nodes, solve_bvp's default tol 1e-3) and at tol 1e-6.
 #[divan::bench(args = [1e-3, 1e-6], sample_count = 20)]
 fn pendulum(bencher: divan::Bencher, tol: f64) {
     let c = compiled("pendulum");
-    let opts = SolveOptions { tol, ..SolveOptions::default() };
-    bencher.bench(|| solve_ocp(&c, &opts).unwrap().cost);
+    let opts = options(tol);
+    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().cost);
 }
 
-#[divan::bench(args = ["double_integrator", "min_energy", "two_controls", "circle_target"], sample_count = 20)]
+#[divan::bench(args = ["double_integrator", "min_energy", "two_controls", "circle_target", "nonlinear_control"], sample_count = 20)]
 fn example(bencher: divan::Bencher, name: &str) {
     let c = compiled(name);
     let opts = SolveOptions::default();
-    bencher.bench(|| solve_ocp(&c, &opts).unwrap().cost);
+    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().cost);
 }
 
 /// The linear minimum-energy double integrator on N uniform nodes: one Newton iteration,
@@ -31,16 +41,17 @@ fn example(bencher: divan::Bencher, name: &str) {
 #[divan::bench(args = [1_000, 10_000, 100_000], sample_count = 5)]
 fn scaling(bencher: divan::Bencher, nodes: usize) {
     let c = compiled("min_energy");
-    let opts = SolveOptions { tol: 1e-3, nodes, max_nodes: nodes * 4, ..SolveOptions::default() };
-    bencher.bench(|| solve_ocp(&c, &opts).unwrap().report.solution.nodes());
+    let mut opts = options(1e-3);
+    opts.set_max_nodes(nodes * 4).unwrap().set_nodes(nodes).unwrap();
+    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().report.solution.nodes());
 }
 
 /// One Newton iteration (Jacobian assembly, factorisation, damped step) on the pendulum's
 /// lecture mesh (n = 8 + tf, N = 50), plus the one residual estimate of the mesh pass.
-#[divan::bench(args = [4, 6], sample_count = 50)]
-fn newton_iteration(bencher: divan::Bencher, order: usize) {
+#[divan::bench(args = [Order::Four, Order::Six], sample_count = 50)]
+fn newton_iteration(bencher: divan::Bencher, order: Order) {
     let c = compiled("pendulum");
-    let ocp::derive::Derived::Ocp(d) = &c.derived else { unreachable!() };
+    let d = c.indirect.as_ref().unwrap();
     let guess = [5.0, 1.5, -0.2, 0.1, -10.0, -5.0, 5.0, 10.0];
     let nodes = 50;
     let s: Vec<f64> = (0..nodes).map(|i| i as f64 / (nodes - 1) as f64).collect();
@@ -49,6 +60,6 @@ fn newton_iteration(bencher: divan::Bencher, order: usize) {
         ocp::solver::Options { max_iterations: 1, max_passes: 1, order, ..ocp::solver::Options::default() };
     let mut fns = ocp::numeric::CompiledBvp::new(&c.arena, &d.bvp).unwrap();
     bencher.bench_local(|| {
-        ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts).newton_iterations
+        ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts, &mut ()).newton_iterations
     });
 }

@@ -33,7 +33,7 @@ fn diagnose(bytes: &[u8]) -> (String, Vec<ocp::diagnostic::Diagnostic>) {
     if let Some(d) = bad {
         return (src, vec![d]);
     }
-    let (_, diags) = ocp::compile(&src);
+    let diags = ocp::diagnostics(&src);
     (src, diags)
 }
 

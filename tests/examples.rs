@@ -130,7 +130,7 @@ fn printed_expressions_read_back() {
         for s in strings {
             // Same symbol order as the compilation, so the canonical order is the same.
             let mut a = ocp::symbolic::Arena::new();
-            for n in c.arena.symbol_names() {
+            for n in c.arena().symbol_names() {
                 a.symbol(n);
             }
             let e = ocp::model::lower_free(&s, &mut a)

@@ -1,21 +1,30 @@
 //! Scripted REPL sessions: the transcript (inputs and replies) is snapshotted, with the
 //! machine-dependent solve times redacted.
 
-use ocp::repl::{Session, is_incomplete};
+use ocp::repl::{Assembler, Effect, Line, Reply, Session};
 use std::process::{Command, Stdio};
+
+/// Evaluates an input and carries out its file effect, as the shell does.
+fn eval(s: &mut Session, input: &str) -> Reply {
+    let mut reply = s.eval(input);
+    match reply.effect.take() {
+        None => reply,
+        Some(Effect::Write { path, contents, done }) => {
+            std::fs::write(&path, contents).unwrap();
+            Reply { text: done, ..reply }
+        }
+        Some(Effect::Read { path }) => s.loaded(&path, &std::fs::read(&path).unwrap()),
+    }
+}
 
 fn transcript(script: &str) -> (String, bool) {
     let mut s = Session::new();
     let mut out = String::new();
     let mut failed = false;
-    let mut pending = String::new();
+    let mut lines = Assembler::new();
     for line in script.lines() {
-        pending.push_str(line);
-        if is_incomplete(&pending) {
-            pending.push('\n');
-            continue;
-        }
-        let reply = s.eval(&pending);
+        let Line::Input(pending) = lines.push(line) else { continue };
+        let reply = eval(&mut s, &pending);
         out.push_str(&format!("> {}\n", pending.replace('\n', "\n. ")));
         for l in reply.text.lines() {
             let l = if l.starts_with("solve time") { "solve time       [redacted]" } else { l };
@@ -23,7 +32,6 @@ fn transcript(script: &str) -> (String, bool) {
             out.push('\n');
         }
         failed |= reply.failed;
-        pending.clear();
         if reply.quit {
             break;
         }
@@ -59,7 +67,7 @@ x2' = u +
 :show
 :check
 :set tol 1e-8
-:set method 6
+:set order 6
 :set
 :solve
 :plot {plot}
@@ -133,7 +141,7 @@ fn readme_transcript() {
     let start = readme.find("$ ocp repl < session.txt").expect("README transcript");
     let block = &readme[start..readme[start..].find("```").map(|e| start + e).unwrap()];
     let mut s = Session::new();
-    assert!(!s.eval(":load examples/double_integrator.ocp").failed);
+    assert!(!eval(&mut s, ":load examples/double_integrator.ocp").failed);
     let mut expected: Vec<(String, Vec<String>)> = Vec::new();
     for line in block.lines().skip(1) {
         if let Some(input) = line.strip_prefix("> ") {
@@ -147,7 +155,7 @@ fn readme_transcript() {
     }
     assert!(expected.len() >= 3);
     for (input, lines) in expected {
-        let reply = s.eval(&input);
+        let reply = eval(&mut s, &input);
         for l in lines {
             assert!(
                 reply.text.contains(l.trim_end()),

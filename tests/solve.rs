@@ -1,17 +1,41 @@
 //! `ocp solve` on the bundled examples: the numbers the lecture and the reference data give.
 
-use ocp::solve::{OcpSolution, SolveOptions, solve_ocp};
-use ocp::solver::Status;
+use ocp::solve::{OcpSolution, PointKind, SolveOptions, solve_static};
+use ocp::{Compiled, CompiledOcp, Order, Status};
 use std::path::Path;
 
-fn compiled(name: &str) -> ocp::Compiled {
+fn compiled(name: &str) -> Compiled {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join(format!("{name}.ocp"));
     let (c, diags) = ocp::compile(&std::fs::read_to_string(path).unwrap());
     c.unwrap_or_else(|| panic!("{name}: {diags:?}"))
 }
 
+fn ocp_problem(name: &str) -> CompiledOcp {
+    match compiled(name) {
+        Compiled::Ocp(c) => c,
+        Compiled::Static(_) => panic!("{name} is a static problem"),
+    }
+}
+
+fn options(tol: f64) -> SolveOptions {
+    let mut o = SolveOptions::default();
+    o.set_tol(tol).unwrap();
+    o
+}
+
+fn solve_ocp(c: &CompiledOcp, opts: &SolveOptions) -> Result<OcpSolution, ocp::SolveError> {
+    ocp::solve::solve_ocp(c, opts, &mut ())
+}
+
+fn static_solution(name: &str) -> ocp::StaticSolution {
+    match compiled(name) {
+        Compiled::Static(c) => solve_static(&c).unwrap(),
+        Compiled::Ocp(_) => panic!("{name} is an optimal control problem"),
+    }
+}
+
 fn solve(name: &str, tol: f64) -> OcpSolution {
-    let s = solve_ocp(&compiled(name), &SolveOptions { tol, ..SolveOptions::default() }).unwrap();
+    let s = solve_ocp(&ocp_problem(name), &options(tol)).unwrap();
     assert_eq!(s.report.status, Status::Converged, "{name}: {:?}", s.report.log);
     s
 }
@@ -48,8 +72,9 @@ fn pendulum_matches_the_lecture_and_the_reference_trajectory() {
         return;
     };
     // The reference has 201 uniform times on [0, tf]: resample our continuous solution there.
-    let opts = SolveOptions { tol: 1e-8, samples: Some(201), ..SolveOptions::default() };
-    let dense = solve_ocp(&compiled("pendulum"), &opts).unwrap();
+    let mut opts = options(1e-8);
+    opts.set_samples(Some(201)).unwrap();
+    let dense = solve_ocp(&ocp_problem("pendulum"), &opts).unwrap();
     let mut worst: f64 = 0.0;
     for (line, (t, row)) in text.lines().skip(1).zip(dense.trajectory.t.iter().zip(&dense.trajectory.rows)) {
         let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
@@ -68,11 +93,10 @@ fn pendulum_matches_the_lecture_and_the_reference_trajectory() {
 
 #[test]
 fn sixth_order_is_the_default_for_tight_tolerances_and_needs_fewer_nodes() {
-    let c = compiled("pendulum");
-    let four =
-        solve_ocp(&c, &SolveOptions { tol: 1e-8, method: Some(4), ..SolveOptions::default() }).unwrap();
-    let six = solve_ocp(&c, &SolveOptions { tol: 1e-8, ..SolveOptions::default() }).unwrap();
-    assert_eq!(six.order, 6);
+    let c = ocp_problem("pendulum");
+    let four = solve_ocp(&c, options(1e-8).set_order(Some(Order::Four))).unwrap();
+    let six = solve_ocp(&c, &options(1e-8)).unwrap();
+    assert_eq!(six.order, Order::Six);
     assert_eq!(four.report.status, Status::Converged);
     assert!(rel(four.final_time, six.final_time) < 1e-9 && rel(four.cost, six.cost) < 1e-9);
     assert!(
@@ -110,9 +134,8 @@ fn minimum_time_bang_bang() {
 fn every_example_solves() {
     for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples")).unwrap() {
         let name = entry.unwrap().path().file_stem().unwrap().to_string_lossy().to_string();
-        let c = compiled(&name);
-        match &c.problem {
-            ocp::model::Problem::Ocp(_) => {
+        match compiled(&name) {
+            Compiled::Ocp(c) => {
                 let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
                 assert_eq!(s.report.status, Status::Converged, "{name}: {:?}", s.report.log);
                 assert!(
@@ -121,8 +144,8 @@ fn every_example_solves() {
                     s.verification.reintegration_miss
                 );
             }
-            ocp::model::Problem::Static(_) => {
-                let s = ocp::solve_static::solve_static(&c).unwrap();
+            Compiled::Static(c) => {
+                let s = solve_static(&c).unwrap();
                 assert!(s.optimum.is_some(), "{name}");
             }
         }
@@ -131,21 +154,21 @@ fn every_example_solves() {
 
 #[test]
 fn circle_minimum_and_maximum() {
-    let s = ocp::solve_static::solve_static(&compiled("circle")).unwrap();
+    let s = static_solution("circle");
     assert_eq!(s.candidates.len(), 2);
     let opt = &s.candidates[s.optimum.unwrap()];
-    assert_eq!(opt.kind, ocp::solve_static::PointKind::Minimum);
+    assert_eq!(opt.kind, PointKind::Minimum);
     assert!((opt.point[0].1 + 1.0).abs() < 1e-10 && (opt.point[1].1 + 1.0).abs() < 1e-10);
     assert!((opt.multipliers[0].1 - 0.5).abs() < 1e-10);
-    let max = s.candidates.iter().find(|c| c.kind == ocp::solve_static::PointKind::Maximum).unwrap();
+    let max = s.candidates.iter().find(|c| c.kind == PointKind::Maximum).unwrap();
     assert!((max.point[0].1 - 1.0).abs() < 1e-10 && (max.multipliers[0].1 + 0.5).abs() < 1e-10);
 }
 
 #[test]
 fn a_bad_guess_gets_an_honest_status() {
     let src = "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n";
-    let (c, _) = ocp::compile(src);
-    let s = solve_ocp(&c.unwrap(), &SolveOptions::default()).unwrap();
+    let Some(Compiled::Ocp(c)) = ocp::compile(src).0 else { panic!("does not compile") };
+    let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
     // Zero costates and v = 0 make the Newton matrix singular: said so, with a hint.
     assert_ne!(s.report.status, Status::Converged);
     assert!(!ocp::solve::hint(&s.report.status).is_empty());

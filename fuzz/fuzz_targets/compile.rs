@@ -11,6 +11,7 @@ fuzz_target!(|data: &[u8]| {
     let (compiled, diags) = ocp::compile(&src);
     let _ = ocp::diagnostic::render(&diags, "fuzz.ocp", &src);
     if let Some(c) = compiled {
+        let _ = ocp::diagnostic::render(c.derivation_diagnostics(), "fuzz.ocp", &src);
         let _ = ocp::output::text(&c);
         let _ = ocp::output::latex(&c);
         let _ = ocp::output::json(&c);

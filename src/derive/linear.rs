@@ -44,25 +44,13 @@ pub fn solve(arena: &mut Arena, mut a: Vec<Vec<ExprId>>, mut b: Vec<ExprId>) -> 
     Some(x)
 }
 
-/// Whether a small numeric symmetric matrix is positive definite (Cholesky).
+/// Whether a small numeric symmetric matrix is positive definite (nalgebra's Cholesky).
 pub fn positive_definite(m: &[Vec<f64>]) -> bool {
     let n = m.len();
-    let mut l = vec![vec![0.0; n]; n];
-    for i in 0..n {
-        for j in 0..=i {
-            let s: f64 = (0..j).map(|k| l[i][k] * l[j][k]).sum();
-            if i == j {
-                let d = m[i][i] - s;
-                if d <= 0.0 || !d.is_finite() {
-                    return false;
-                }
-                l[i][i] = d.sqrt();
-            } else {
-                l[i][j] = (m[i][j] - s) / l[j][j];
-            }
-        }
+    if m.iter().flatten().any(|v| !v.is_finite()) {
+        return false;
     }
-    true
+    nalgebra::Cholesky::new(nalgebra::DMatrix::from_fn(n, n, |i, j| m[i][j])).is_some()
 }
 
 #[cfg(test)]

@@ -13,7 +13,7 @@ pub use bvp::{Bvp, BvpJacobians};
 pub use control::{ControlInfo, LawKind};
 
 use crate::diagnostic::Diagnostic;
-use crate::model::{FinalTime, Ocp, Problem, StaticProblem};
+use crate::model::{FinalTime, Ocp, StaticProblem};
 use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 use serde::Serialize;
@@ -112,21 +112,6 @@ pub struct StaticDerivation {
     pub unknowns: Vec<Sym>,
     /// Its Jacobian (rows: conditions; columns: unknowns), for the solver.
     pub jacobian: Vec<Vec<ExprId>>,
-}
-
-// One value per compilation: the size difference of the variants does not matter.
-#[allow(clippy::large_enum_variant)]
-#[derive(Clone, Debug)]
-pub enum Derived {
-    Ocp(Derivation),
-    Static(StaticDerivation),
-}
-
-pub fn derive(problem: &Problem, arena: &mut Arena) -> Result<Derived, Vec<Diagnostic>> {
-    match problem {
-        Problem::Ocp(p) => derive_ocp(p, arena).map(Derived::Ocp),
-        Problem::Static(p) => Ok(Derived::Static(derive_static(p, arena))),
-    }
 }
 
 fn constant_values(p: &Ocp, arena: &mut Arena) -> FxHashMap<Sym, f64> {

@@ -2,7 +2,7 @@
 //! subexpressions computed once, no allocation and no tree walking when evaluated).
 
 mod bvp;
-pub mod dense;
+pub(crate) mod dense;
 mod tape;
 
 pub use bvp::CompiledBvp;

@@ -1,16 +1,21 @@
 //! The derivation as one JSON object; expressions are strings in `.ocp` syntax.
 
-use crate::Compiled;
-use crate::derive::{BcKind, Derivation, Derived, StaticDerivation};
-use crate::model::{FinalTime, Ocp, Problem, StaticProblem};
+use crate::derive::{BcKind, Derivation, StaticDerivation};
+use crate::model::{FinalTime, Ocp, StaticProblem};
+use crate::pipeline::{Compiled, CompiledOcp};
 use crate::symbolic::{Arena, ExprId, Sym};
 use serde_json::{Map, Value, json};
 
 pub fn json(c: &Compiled) -> String {
-    let v = match (&c.problem, &c.derived) {
-        (Problem::Ocp(p), Derived::Ocp(d)) => ocp(&c.arena, p, d),
-        (Problem::Static(p), Derived::Static(d)) => static_problem(&c.arena, p, d),
-        _ => Value::Null,
+    let v = match c {
+        Compiled::Ocp(CompiledOcp { arena, problem, indirect: Ok(d) }) => ocp(arena, problem, d),
+        Compiled::Ocp(CompiledOcp { arena, problem, indirect: Err(why) }) => {
+            let mut v = problem_fields(arena, problem);
+            let reasons: Vec<Value> = why.iter().map(|d| Value::String(d.message.clone())).collect();
+            v["indirect_unavailable"] = Value::Array(reasons);
+            v
+        }
+        Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
     };
     serde_json::to_string_pretty(&v).unwrap_or_default()
 }
@@ -31,7 +36,7 @@ fn exprs(a: &Arena, e: &[ExprId]) -> Value {
     Value::Array(e.iter().map(|&e| Value::String(a.text(e))).collect())
 }
 
-fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
+fn problem_fields(a: &Arena, p: &Ocp) -> Value {
     let final_time = match &p.tf {
         FinalTime::Free { name, .. } => json!({ "free": true, "name": name, "value": null }),
         FinalTime::Fixed { value, label, .. } => {
@@ -46,6 +51,22 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
             json!({ "name": c.name, "bounds": bounds })
         })
         .collect();
+    json!({
+        "problem": p.name,
+        "kind": "optimal_control",
+        "states": p.states.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
+        "controls": controls.iter().map(|c| c["name"].clone()).collect::<Vec<_>>(),
+        "control_bounds": map(controls.iter().map(|c| (c["name"].as_str().unwrap_or("").to_string(), c["bounds"].clone()))),
+        "costates": p.states.iter().map(|s| a.sym_name(s.costate).to_string()).collect::<Vec<_>>(),
+        "constants": constants(a, &p.constants),
+        "time": { "name": p.time_name, "t0": p.t0_value },
+        "final_time": final_time,
+        "cost": { "terminal": a.text(p.terminal), "running": a.text(p.running), "maximize": p.maximize },
+        "dynamics": map(p.states.iter().zip(&p.dynamics).map(|(s, &f)| (s.name.clone(), Value::String(a.text(f))))),
+    })
+}
+
+fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
     let law = map(d
         .controls
         .iter()
@@ -77,18 +98,8 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
         map(b.algebraic.iter().enumerate().map(|(k, &g)| {
             (a.sym_name(b.unknowns[b.n_differential + k]).to_string(), Value::String(a.text(g)))
         }));
-    json!({
-        "problem": p.name,
-        "kind": "optimal_control",
-        "states": p.states.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
-        "controls": controls.iter().map(|c| c["name"].clone()).collect::<Vec<_>>(),
-        "control_bounds": map(controls.iter().map(|c| (c["name"].as_str().unwrap_or("").to_string(), c["bounds"].clone()))),
-        "costates": p.states.iter().map(|s| a.sym_name(s.costate).to_string()).collect::<Vec<_>>(),
-        "constants": constants(a, &p.constants),
-        "time": { "name": p.time_name, "t0": p.t0_value },
-        "final_time": final_time,
-        "cost": { "terminal": a.text(p.terminal), "running": a.text(p.running), "maximize": p.maximize },
-        "dynamics": map(p.states.iter().zip(&p.dynamics).map(|(s, &f)| (s.name.clone(), Value::String(a.text(f))))),
+    let mut v = problem_fields(a, p);
+    let derived = json!({
         "case": d.case,
         "hamiltonian": a.text(d.hamiltonian),
         "costate_equations": map(p.states.iter().zip(&d.costate_equations).map(|(s, &e)| (s.name.clone(), Value::String(a.text(e))))),
@@ -119,7 +130,11 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
             },
             "nonsmooth": b.nonsmooth,
         },
-    })
+    });
+    if let (Value::Object(all), Value::Object(more)) = (&mut v, derived) {
+        all.extend(more);
+    }
+    v
 }
 
 fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> Value {

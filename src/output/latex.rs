@@ -1,17 +1,49 @@
 //! The derivation as a LaTeX fragment (needs only amsmath).
 
-use crate::Compiled;
-use crate::derive::{BcKind, Derivation, Derived, LawKind, StaticDerivation};
-use crate::model::{FinalTime, Ocp, Problem, StaticProblem};
+use crate::derive::{BcKind, Derivation, LawKind, StaticDerivation};
+use crate::model::{FinalTime, Ocp, StaticProblem};
+use crate::pipeline::{Compiled, CompiledOcp};
 use crate::symbolic::{Arena, print::latex_name};
 use std::fmt::Write;
 
 pub fn latex(c: &Compiled) -> String {
-    match (&c.problem, &c.derived) {
-        (Problem::Ocp(p), Derived::Ocp(d)) => ocp(&c.arena, p, d),
-        (Problem::Static(p), Derived::Static(d)) => static_problem(&c.arena, p, d),
-        _ => String::new(),
+    match c {
+        Compiled::Ocp(CompiledOcp { arena, problem, indirect }) => {
+            let mut o = problem_paragraph(arena, problem);
+            match indirect {
+                Ok(d) => derivation(&mut o, arena, problem, d),
+                Err(why) => {
+                    let _ = writeln!(o, "\n\\paragraph{{Indirect method}} Unavailable:");
+                    let _ = writeln!(o, "\\begin{{itemize}}");
+                    for d in why {
+                        let _ = writeln!(o, "  \\item {}", escape(&d.message));
+                    }
+                    let _ = writeln!(o, "\\end{{itemize}}");
+                }
+            }
+            o
+        }
+        Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
     }
+}
+
+/// Plain text in LaTeX: the characters that are commands or specials there.
+fn escape(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for ch in s.chars() {
+        match ch {
+            '\\' => o.push_str("\\textbackslash{}"),
+            '&' | '%' | '$' | '#' | '_' | '{' | '}' => {
+                o.push('\\');
+                o.push(ch);
+            }
+            '^' => o.push_str("\\^{}"),
+            '~' => o.push_str("\\~{}"),
+            '`' => o.push('\''),
+            _ => o.push(ch),
+        }
+    }
+    o
 }
 
 fn align(o: &mut String, lines: &[String]) {
@@ -22,7 +54,7 @@ fn partial(of: &str, by: &str) -> String {
     format!("\\frac{{\\partial {of}}}{{\\partial {by}}}")
 }
 
-fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+fn problem_paragraph(a: &Arena, p: &Ocp) -> String {
     let mut o = String::new();
     let t0 = latex_name(&p.t0_label);
     let tf = match &p.tf {
@@ -57,9 +89,19 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
             p.constants.iter().map(|c| format!("{} = {}", latex_name(&c.name), a.latex(c.expr))).collect();
         let _ = writeln!(o, "Constants: ${}$.", cs.join(",\\ "));
     }
+    o
+}
+
+fn derivation(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation) {
+    let t0 = latex_name(&p.t0_label);
+    let tf = match &p.tf {
+        FinalTime::Free { name, .. } => latex_name(name),
+        FinalTime::Fixed { expr, .. } => a.latex(*expr),
+    };
+    let t = latex_name(&p.time_name);
     let _ = writeln!(o, "\n\\paragraph{{Case}} {}.\n", d.case.describe());
     let _ = writeln!(o, "\\paragraph{{Hamiltonian}}");
-    align(&mut o, &[format!("H &= {}", a.latex(d.hamiltonian))]);
+    align(o, &[format!("H &= {}", a.latex(d.hamiltonian))]);
     let _ = writeln!(o, "\n\\paragraph{{Costate equations}}");
     let lines: Vec<String> = p
         .states
@@ -74,7 +116,7 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
             )
         })
         .collect();
-    align(&mut o, &lines);
+    align(o, &lines);
     if !d.controls.is_empty() {
         let _ = writeln!(o, "\n\\paragraph{{Optimality condition and control law}}");
         let mut lines = Vec::new();
@@ -95,7 +137,7 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
                 (_, None) => lines.push(format!("&\\text{{{} is an algebraic unknown}}", c.name)),
             }
         }
-        align(&mut o, &lines);
+        align(o, &lines);
         for c in &d.controls {
             let _ = writeln!(o, "{}.", c.note.replace('_', "\\_").replace('^', "\\^{}"));
         }
@@ -118,7 +160,7 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
             _ => format!("{} &= {}", a.latex(bc.lhs), a.latex(bc.rhs)),
         })
         .collect();
-    align(&mut o, &lines);
+    align(o, &lines);
     if manifold {
         let nus: Vec<String> = d.multipliers.iter().map(|&s| latex_name(a.sym_name(s))).collect();
         let _ = writeln!(o, "with $\\Phi = h + \\nu^T \\psi$ and multipliers ${}$.", nus.join(", "));
@@ -139,7 +181,7 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     for &g in &b.algebraic {
         lines.push(format!("0 &= {}", a.latex(g)));
     }
-    align(&mut o, &lines);
+    align(o, &lines);
     if let Some((r, _)) = &b.dummy {
         let _ = writeln!(
             o,
@@ -147,7 +189,6 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
             r = latex_name(a.sym_name(*r))
         );
     }
-    o
 }
 
 fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> String {

@@ -1,4 +1,5 @@
-//! Presentation of a derivation: plain text (the textbook's sections), LaTeX and JSON.
+//! Presentation: of a derivation (plain text in the textbook's sections, LaTeX, JSON), of a
+//! solution (summaries, trajectories) and plots, all as strings or bytes; nothing is written.
 //!
 //! Architecture invariant: output only reads a [`Compiled`]; it derives nothing itself.
 
@@ -6,15 +7,16 @@ mod json;
 mod latex;
 pub mod plot;
 pub mod solution;
-mod text;
+pub mod text;
 
 pub use json::json;
 pub use latex::latex;
-pub use text::text;
+pub use plot::PlotFormat;
+pub use text::{Section, text};
 
-use crate::Compiled;
 use crate::derive::{BcKind, Derivation};
 use crate::model::{FinalTime, Ocp};
+use crate::pipeline::Compiled;
 use crate::symbolic::Arena;
 
 /// The left side of a boundary condition as the textbook names it.

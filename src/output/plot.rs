@@ -3,7 +3,6 @@
 use crate::solve::OcpSolution;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use std::path::Path;
 
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 const COLORS: [RGBColor; 8] = [
@@ -80,14 +79,51 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &OcpSolution) -> Re
     root.present().map_err(|e| e.to_string())
 }
 
-/// Writes the plot; the format follows the extension (`.svg` or `.png`).
-pub fn plot(s: &OcpSolution, path: &Path) -> Result<(), String> {
+/// The image formats of `--plot`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum PlotFormat {
+    Svg,
+    Png,
+}
+
+impl PlotFormat {
+    /// The format a file name asks for by its extension.
+    pub fn from_path(path: &str) -> Option<Self> {
+        match std::path::Path::new(path).extension().and_then(|e| e.to_str()) {
+            Some("svg") => Some(PlotFormat::Svg),
+            Some("png") => Some(PlotFormat::Png),
+            _ => None,
+        }
+    }
+}
+
+const WIDTH: u32 = 900;
+const HEIGHT: u32 = 900;
+
+/// The plot as the bytes of an SVG or PNG file.
+pub fn plot(s: &OcpSolution, format: PlotFormat) -> Result<Vec<u8>, String> {
+    if s.trajectory.t.len() < 2 {
+        return Err("the solution has fewer than two points to plot".into());
+    }
     // Registering twice fails harmlessly.
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
-    let height = 300 * 3;
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("svg") => draw(SVGBackend::new(path, (900, height)).into_drawing_area(), s),
-        Some("png") => draw(BitMapBackend::new(path, (900, height)).into_drawing_area(), s),
-        _ => Err(format!("{}: the plot must be a .svg or .png file", path.display())),
+    match format {
+        PlotFormat::Svg => {
+            let mut svg = String::new();
+            draw(SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area(), s)?;
+            Ok(svg.into_bytes())
+        }
+        PlotFormat::Png => {
+            let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
+            draw(BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area(), s)?;
+            let mut out = Vec::new();
+            let mut encoder = png::Encoder::new(&mut out, WIDTH, HEIGHT);
+            encoder.set_color(png::ColorType::Rgb);
+            encoder.set_depth(png::BitDepth::Eight);
+            let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
+            writer.write_image_data(&rgb).map_err(|e| e.to_string())?;
+            writer.finish().map_err(|e| e.to_string())?;
+            Ok(out)
+        }
     }
 }

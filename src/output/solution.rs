@@ -1,6 +1,6 @@
 //! Presentation of a solve: the human summary, the JSON summary, the trajectory as CSV/JSON.
 
-use crate::solve::{OcpSolution, hint};
+use crate::solve::{OcpSolution, StaticSolution, hint};
 use crate::solver::Status;
 use serde_json::{Value, json};
 use std::fmt::Write;
@@ -18,7 +18,7 @@ pub fn summary_text(s: &OcpSolution) -> String {
     for (name, v) in s.parameters.iter().filter(|(n, _)| n.starts_with("nu")) {
         let _ = writeln!(o, "{name:<17}{v:.10}");
     }
-    let method = if s.order == 6 { "MIRK6 (order 6)" } else { "Lobatto IIIA (order 4)" };
+    let method = s.order.describe();
     let _ = writeln!(o, "method           {method}");
     let _ = writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
     let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
@@ -74,7 +74,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "max_residual": r.max_residual,
         "bc_residual": r.bc_residual,
         "solve_seconds": s.solve_seconds,
-        "order": s.order,
+        "order": s.order.value(),
         "nonsmooth": s.nonsmooth,
         "smoothing": s.smoothing,
         "verification": {
@@ -107,7 +107,7 @@ pub fn trajectory_json(s: &OcpSolution) -> Value {
     Value::Object(cols)
 }
 
-pub fn static_text(s: &crate::solve_static::StaticSolution) -> String {
+pub fn static_text(s: &StaticSolution) -> String {
     let mut o = String::new();
     let status = if s.candidates.is_empty() { "no stationary point found" } else { "converged" };
     let _ = writeln!(
@@ -134,7 +134,7 @@ pub fn static_text(s: &crate::solve_static::StaticSolution) -> String {
     o
 }
 
-pub fn static_json(s: &crate::solve_static::StaticSolution) -> Value {
+pub fn static_json(s: &StaticSolution) -> Value {
     let cand: Vec<Value> = s
         .candidates
         .iter()

@@ -1,18 +1,83 @@
 //! The derivation as plain text, in the textbook's sections.
 
 use super::{bc_origin, cost_text, time_text};
-use crate::Compiled;
-use crate::derive::{BcKind, Derivation, Derived, LawKind, StaticDerivation};
-use crate::model::{Ocp, Problem, StaticProblem};
+use crate::derive::{BcKind, Derivation, LawKind, StaticDerivation};
+use crate::diagnostic::Diagnostic;
+use crate::model::{Ocp, StaticProblem};
+use crate::pipeline::{Compiled, CompiledOcp};
 use crate::symbolic::Arena;
 use std::fmt::Write;
 
+/// The sections of an optimal control problem's derivation, in the textbook's order.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Section {
+    Problem,
+    Case,
+    Hamiltonian,
+    Costates,
+    Control,
+    Boundary,
+    Bvp,
+}
+
+impl Section {
+    pub const ALL: [Section; 7] = [
+        Section::Problem,
+        Section::Case,
+        Section::Hamiltonian,
+        Section::Costates,
+        Section::Control,
+        Section::Boundary,
+        Section::Bvp,
+    ];
+}
+
 pub fn text(c: &Compiled) -> String {
-    match (&c.problem, &c.derived) {
-        (Problem::Ocp(p), Derived::Ocp(d)) => ocp(&c.arena, p, d),
-        (Problem::Static(p), Derived::Static(d)) => static_problem(&c.arena, p, d),
-        _ => String::new(),
+    match c {
+        Compiled::Ocp(c) => {
+            let mut parts: Vec<String> = Vec::new();
+            for s in Section::ALL {
+                match section(c, s) {
+                    Ok(t) if !t.is_empty() => parts.push(t),
+                    Ok(_) => {}
+                    Err(why) => {
+                        parts.push(unavailable(why));
+                        break;
+                    }
+                }
+            }
+            parts.join("\n")
+        }
+        Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
     }
+}
+
+/// One section of an optimal control problem's derivation (empty when it has nothing to
+/// show, as the control section of a problem without controls); the reasons when it needs
+/// the indirect derivation and that is unavailable.
+pub fn section(c: &CompiledOcp, s: Section) -> Result<String, &[Diagnostic]> {
+    let (a, p) = (&c.arena, &c.problem);
+    if s == Section::Problem {
+        return Ok(problem(a, p));
+    }
+    let d = c.indirect.as_ref().map_err(Vec::as_slice)?;
+    Ok(match s {
+        Section::Problem => problem(a, p),
+        Section::Case => format!("Case\n  {}\n", d.case.describe()),
+        Section::Hamiltonian => format!("Hamiltonian\n  H = {}\n", a.text(d.hamiltonian)),
+        Section::Costates => costates(a, p, d),
+        Section::Control => control(a, d),
+        Section::Boundary => boundary(a, p, d),
+        Section::Bvp => bvp(a, p, d),
+    })
+}
+
+fn unavailable(why: &[Diagnostic]) -> String {
+    let mut o = String::from("Indirect method\n  unavailable:\n");
+    for d in why {
+        let _ = writeln!(o, "  - {}", d.message);
+    }
+    o
 }
 
 fn names<T>(items: &[T], f: impl Fn(&T) -> String) -> String {
@@ -23,9 +88,8 @@ fn constants(a: &Arena, cs: &[crate::model::Constant]) -> String {
     names(cs, |c| format!("{} = {}", c.name, a.text(c.expr)))
 }
 
-fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+fn problem(a: &Arena, p: &Ocp) -> String {
     let mut o = String::new();
-    let tf = p.tf.label();
     let _ = writeln!(o, "Problem{}", p.name.as_ref().map_or(String::new(), |n| format!(" {n}")));
     let sense = if p.maximize { "maximize (as minimize of -J)" } else { "minimize" };
     let _ = writeln!(o, "  {sense:<11}J = {}", cost_text(a, p));
@@ -45,18 +109,21 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
         let head = if k == 0 { "dynamics" } else { "" };
         let _ = writeln!(o, "  {head:<11}{}' = {}", st.name, a.text(f));
     }
+    o
+}
 
-    let _ = writeln!(o, "\nCase\n  {}", d.case.describe());
-
-    let _ = writeln!(o, "\nHamiltonian\n  H = {}", a.text(d.hamiltonian));
-
-    let _ = writeln!(o, "\nCostate equations");
+fn costates(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+    let mut o = String::from("Costate equations\n");
     for (st, &e) in p.states.iter().zip(&d.costate_equations) {
         let _ = writeln!(o, "  p_{}' = -dH/d{} = {}", st.name, st.name, a.text(e));
     }
+    o
+}
 
+fn control(a: &Arena, d: &Derivation) -> String {
+    let mut o = String::new();
     if !d.controls.is_empty() {
-        let _ = writeln!(o, "\nOptimality condition and control law");
+        let _ = writeln!(o, "Optimality condition and control law");
         for c in &d.controls {
             let _ = writeln!(o, "  0 = dH/d{} = {}", c.name, a.text(c.dh_du));
         }
@@ -85,8 +152,11 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
             }
         }
     }
+    o
+}
 
-    let _ = writeln!(o, "\nBoundary conditions");
+fn boundary(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+    let mut o = String::from("Boundary conditions\n");
     for (j, bc) in d.boundary_conditions.iter().enumerate() {
         let line = match &bc.kind {
             BcKind::Manifold(k) => format!(
@@ -105,7 +175,12 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
         };
         let _ = writeln!(o, "  ({}) {line}", j + 1);
     }
+    o
+}
 
+fn bvp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+    let mut o = String::new();
+    let tf = p.tf.label();
     let b = &d.bvp;
     let interval = if b.rescaled {
         let shift = if p.t0_label == "0" { String::new() } else { format!(" - {}", p.t0_label) };
@@ -115,7 +190,7 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     } else {
         format!("in {} on [{}, {}]", p.time_name, a.text(b.interval.0), a.text(b.interval.1))
     };
-    let _ = writeln!(o, "\nBVP ({interval})");
+    let _ = writeln!(o, "BVP ({interval})");
     let _ = writeln!(o, "  unknowns    {}", names(&b.unknowns, |s| a.sym_name(*s).to_string()));
     if !b.params.is_empty() {
         let _ = writeln!(o, "  parameters  {}", names(&b.params, |s| a.sym_name(*s).to_string()));

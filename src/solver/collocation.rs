@@ -1,7 +1,7 @@
 //! The collocation equations on one mesh, their sparse Jacobian, and damped Newton.
 
 use super::banded::Banded;
-use super::{Functions, Options, Report, Solution, Status};
+use super::{Event, Functions, Observer, Options, Order, Report, Solution, Status};
 use faer::Mat;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
@@ -44,7 +44,7 @@ pub(super) struct System {
     bc_jq: Vec<f64>,
     banded: Option<BandLayout>,
     /// 4: Lobatto IIIA (Hermite–Simpson); 6: MIRK6.
-    order: usize,
+    order: Order,
     /// MIRK6: the interior stages K3, K4, K5 of each interval (n each), and the interval's
     /// Jacobian blocks dΦ/dy_i, dΦ/dy_{i+1} (n×n) and dΦ/dq (n×k).
     stages: Vec<f64>,
@@ -129,7 +129,7 @@ enum Factor {
 }
 
 impl System {
-    pub fn new(n: usize, k: usize, s: &[f64], sides: Option<Vec<bool>>, order: usize) -> Self {
+    pub fn new(n: usize, k: usize, s: &[f64], sides: Option<Vec<bool>>, order: Order) -> Self {
         let m = s.len();
         let mut sys = System {
             n,
@@ -151,10 +151,10 @@ impl System {
             bc_jq: vec![0.0; (n + k) * k],
             banded: None,
             order,
-            stages: if order == 6 { vec![0.0; (m - 1) * 3 * n] } else { Vec::new() },
-            blk_a: if order == 6 { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
-            blk_b: if order == 6 { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
-            blk_c: if order == 6 { vec![0.0; (m - 1) * n * k] } else { Vec::new() },
+            stages: if order == Order::Six { vec![0.0; (m - 1) * 3 * n] } else { Vec::new() },
+            blk_a: if order == Order::Six { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
+            blk_b: if order == Order::Six { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
+            blk_c: if order == Order::Six { vec![0.0; (m - 1) * n * k] } else { Vec::new() },
             failed_pivot: None,
             scratch: Mirk6Scratch::default(),
         };
@@ -275,14 +275,14 @@ impl System {
                 return Err(format!("the right-hand side at s = {}", self.s[i]));
             }
         }
-        if self.order == 6 {
+        if self.order == Order::Six {
             // Caller-owned scratch, taken out for the loop so `self` stays borrowable.
             let mut w = std::mem::take(&mut self.scratch);
             let r = (0..m - 1).try_for_each(|i| self.mirk6_interval(fns, x, out, i, jac, &mut w));
             self.scratch = w;
             r?;
         }
-        for i in (0..m - 1).filter(|_| self.order != 6) {
+        for i in (0..m - 1).filter(|_| self.order != Order::Six) {
             let h = self.s[i + 1] - self.s[i];
             let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
             let (fi, fj) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
@@ -446,7 +446,7 @@ impl System {
     fn jacobian_values(&mut self) {
         let (n, k, m) = (self.n, self.k, self.m);
         self.vals.clear();
-        if self.order == 6 {
+        if self.order == Order::Six {
             for i in 0..m - 1 {
                 for a in 0..n {
                     for b in 0..n {
@@ -651,6 +651,7 @@ impl System {
         sol: &mut Solution,
         opts: &Options,
         report: &mut Report,
+        observer: &mut dyn Observer,
     ) -> Result<(), Status> {
         let dim = self.dim();
         let mn = self.m * self.n;
@@ -730,17 +731,14 @@ impl System {
             x = trial;
             std::mem::swap(&mut res, &mut trial_res);
             report.newton_iterations += 1;
-            if opts.verbose {
-                let norm = res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs()));
-                let q: Vec<String> = x[mn..].iter().map(|v| format!("{v:.6}")).collect();
-                eprintln!(
-                    "  newton {:>2}: |F| = {norm:.3e}, |step| = {:.3e}, damping {alpha}, {} nodes{}",
-                    report.newton_iterations,
-                    trial_cost.sqrt(),
-                    self.m,
-                    if q.is_empty() { String::new() } else { format!(", parameters [{}]", q.join(", ")) }
-                );
-            }
+            observer.event(&Event::Newton {
+                iteration: report.newton_iterations,
+                residual: res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs())),
+                step: trial_cost.sqrt(),
+                damping: alpha,
+                nodes: self.m,
+                parameters: &x[mn..],
+            });
             // Near roundoff the residual test can be out of reach on fine meshes; a Newton
             // correction that no longer changes x is convergence too.
             let settled = settled(&trial_step, &x);

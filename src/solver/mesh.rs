@@ -164,12 +164,12 @@ pub(super) fn equidistribute(
     rms: &[f64],
     tol: f64,
     max_nodes: usize,
-    order: usize,
+    order: super::Order,
 ) -> Option<Solution> {
     const THETA: f64 = 0.4;
     let m = sol.nodes();
     // The defect of the continuous solution scales as h^(order - 1).
-    let exponent = 1.0 / (order as f64 - 1.0);
+    let exponent = 1.0 / (order.value() as f64 - 1.0);
     let weights: Vec<f64> = rms.iter().map(|&r| (r / (THETA * tol)).powf(exponent).max(1e-3)).collect();
     let total: f64 = weights.iter().sum();
     let target = (total.ceil() as usize + 1).clamp(m.div_ceil(2).max(3), 4 * m);

@@ -1,9 +1,11 @@
 //! The collocation BVP solver: `y' = f(s, y, q)` on `[a, b]` with `bc(y(a), y(b), q) = 0`.
 //!
-//! 3-stage Lobatto IIIA (Hermite–Simpson, as `scipy.integrate.solve_bvp`), analytic
-//! Jacobians from the caller, damped Newton with an affine-invariant test and Jacobian reuse,
-//! faer sparse LU with the symbolic analysis reused on each mesh, residual control with mesh
-//! refinement.
+//! Two methods ([`Order`]): 3-stage Lobatto IIIA (Hermite–Simpson, order 4, as
+//! `scipy.integrate.solve_bvp`) and MIRK6 (order 6). Analytic Jacobians from the caller;
+//! damped Newton with an affine-invariant test and Jacobian reuse; banded LU for separated
+//! boundary conditions, else faer sparse LU with the symbolic analysis reused on each mesh;
+//! residual control with mesh refinement and equidistribution. Progress goes to an
+//! [`Observer`]; the solver never prints.
 //!
 //! Architecture invariant: the solver knows nothing of the language or of optimal control;
 //! it sees numbers through [`Functions`].
@@ -61,10 +63,67 @@ pub struct Options {
     /// Jacobian evaluations per mesh.
     pub max_jacobians: usize,
     pub max_passes: usize,
-    /// Log each mesh pass and Newton iteration.
-    pub verbose: bool,
-    /// 4: 3-stage Lobatto IIIA (Hermite–Simpson, as solve_bvp); 6: MIRK6.
-    pub order: usize,
+    pub order: Order,
+}
+
+/// The collocation method, named by its order.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Order {
+    /// 3-stage Lobatto IIIA (Hermite–Simpson), as solve_bvp.
+    Four,
+    /// MIRK6 with its continuous order-6 interpolant.
+    Six,
+}
+
+impl Order {
+    pub fn value(self) -> usize {
+        match self {
+            Order::Four => 4,
+            Order::Six => 6,
+        }
+    }
+
+    /// `"4"` or `"6"`.
+    pub fn name_short(self) -> &'static str {
+        match self {
+            Order::Four => "4",
+            Order::Six => "6",
+        }
+    }
+
+    pub fn describe(self) -> &'static str {
+        match self {
+            Order::Four => "Lobatto IIIA (order 4)",
+            Order::Six => "MIRK6 (order 6)",
+        }
+    }
+}
+
+impl std::fmt::Display for Order {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name_short())
+    }
+}
+
+/// What the solver reports while it works. Only the shell renders it (a verbose log, a
+/// progress line); the library never prints.
+#[derive(Clone, Debug)]
+pub enum Event<'a> {
+    /// A Newton iteration on the current mesh.
+    Newton { iteration: usize, residual: f64, step: f64, damping: f64, nodes: usize, parameters: &'a [f64] },
+    /// The end of a mesh pass.
+    MeshPass { pass: usize, nodes: usize, max_residual: f64, bc_residual: f64 },
+    /// A stage of a driver (a continuation step, a fallback), in words.
+    Stage(&'a str),
+}
+
+pub trait Observer {
+    fn event(&mut self, event: &Event<'_>);
+}
+
+/// Observes nothing.
+impl Observer for () {
+    fn event(&mut self, _: &Event<'_>) {}
 }
 
 impl Default for Options {
@@ -76,8 +135,7 @@ impl Default for Options {
             max_iterations: 30,
             max_jacobians: 12,
             max_passes: 30,
-            verbose: false,
-            order: 4,
+            order: Order::Four,
         }
     }
 }
@@ -151,7 +209,14 @@ pub struct Report {
 }
 
 /// Solves the BVP from an initial mesh and guess (`y` node-major).
-pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opts: &Options) -> Report {
+pub fn solve(
+    fns: &mut dyn Functions,
+    s: Vec<f64>,
+    y: Vec<f64>,
+    q: Vec<f64>,
+    opts: &Options,
+    observer: &mut dyn Observer,
+) -> Report {
     let n = fns.n();
     let mut sol = Solution { f: vec![0.0; y.len()], s, y, q, n, stages: Vec::new() };
     let mut report = Report {
@@ -167,7 +232,7 @@ pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opt
     for pass in 0..opts.max_passes {
         report.mesh_passes = pass + 1;
         let mut sys = System::new(n, fns.k(), &sol.s, fns.separated(), opts.order);
-        let outcome = sys.newton(fns, &mut sol, opts, &mut report);
+        let outcome = sys.newton(fns, &mut sol, opts, &mut report, observer);
         if let Err(status) = outcome {
             report.log.push(format!(
                 "pass {}: {} nodes, Newton stopped: {}",
@@ -189,17 +254,19 @@ pub fn solve(fns: &mut dyn Functions, s: Vec<f64>, y: Vec<f64>, q: Vec<f64>, opt
         };
         report.max_residual = rms.iter().copied().fold(0.0, f64::max);
         report.bc_residual = sys.bc_norm(fns, &sol);
-        let line = format!(
+        observer.event(&Event::MeshPass {
+            pass: pass + 1,
+            nodes: sol.nodes(),
+            max_residual: report.max_residual,
+            bc_residual: report.bc_residual,
+        });
+        report.log.push(format!(
             "pass {}: {} nodes, max residual {:.2e}, bc residual {:.2e}",
             pass + 1,
             sol.nodes(),
             report.max_residual,
             report.bc_residual
-        );
-        if opts.verbose {
-            eprintln!("{line}");
-        }
-        report.log.push(line);
+        ));
         if report.max_residual < opts.tol && report.bc_residual < opts.bc_tol {
             report.status = Status::Converged;
             report.solution = sol;
@@ -277,13 +344,13 @@ mod tests {
 
     #[test]
     fn sixth_order_needs_fewer_nodes_for_the_same_accuracy() {
-        let run = |order: usize| {
+        let run = |order: Order| {
             let m = 6;
             let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
             let y: Vec<f64> = s.iter().flat_map(|&t| [t, 1.0 - t]).collect();
             let opts = Options { tol: 1e-10, bc_tol: 1e-12, order, ..Options::default() };
-            let r = solve(&mut Oscillator, s, y, vec![1.0], &opts);
-            assert_eq!(r.status, Status::Converged, "order {order}: {:?}", r.log);
+            let r = solve(&mut Oscillator, s, y, vec![1.0], &opts, &mut ());
+            assert_eq!(r.status, Status::Converged, "order {order:?}: {:?}", r.log);
             let err = (r.solution.q[0] - std::f64::consts::FRAC_PI_2).abs();
             // The continuous solution is accurate between the nodes too.
             let mut v = [0.0; 2];
@@ -291,8 +358,8 @@ mod tests {
             let off = (v[0] - (0.37 * r.solution.q[0]).sin()).abs();
             (r.solution.nodes(), err, off)
         };
-        let (n4, e4, o4) = run(4);
-        let (n6, e6, o6) = run(6);
+        let (n4, e4, o4) = run(Order::Four);
+        let (n6, e6, o6) = run(Order::Six);
         assert!(e4 < 1e-9 && e6 < 1e-9, "{e4} {e6}");
         assert!(o4 < 1e-9 && o6 < 1e-9, "{o4} {o6}");
         assert!(n6 * 2 < n4, "order 6 used {n6} nodes, order 4 {n4}");
@@ -304,7 +371,7 @@ mod tests {
         let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
         let y: Vec<f64> = s.iter().flat_map(|&t| [t, 1.0 - t]).collect();
         let opts = Options { tol: 1e-8, bc_tol: 1e-10, ..Options::default() };
-        let r = solve(&mut Oscillator, s, y, vec![1.0], &opts);
+        let r = solve(&mut Oscillator, s, y, vec![1.0], &opts, &mut ());
         assert_eq!(r.status, Status::Converged, "{:?}", r.log);
         assert!((r.solution.q[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-7, "{}", r.solution.q[0]);
         let mid = r.solution.nodes() / 2;

@@ -1,0 +1,116 @@
+//! The front of the pipeline as one call: bytes → text → checked problem → derivations.
+//!
+//! The model is the hub: a problem that checks is always [`Compiled`], and each method's
+//! derivation is its own result, so a problem the indirect method cannot treat still
+//! compiles and says why.
+
+use crate::derive::{self, Derivation, StaticDerivation};
+use crate::diagnostic::{Diagnostic, Span, has_errors};
+use crate::model::{self, Ocp, Problem, StaticProblem};
+use crate::symbolic::Arena;
+use crate::syntax;
+
+/// An optimal control problem after the front end, with its indirect derivation (or the
+/// diagnostics that say why the indirect method cannot treat it).
+#[derive(Clone)]
+pub struct CompiledOcp {
+    pub arena: Arena,
+    pub problem: Ocp,
+    pub indirect: Result<Derivation, Vec<Diagnostic>>,
+}
+
+/// A static problem with its Lagrange conditions.
+#[derive(Clone)]
+pub struct CompiledStatic {
+    pub arena: Arena,
+    pub problem: StaticProblem,
+    pub derivation: StaticDerivation,
+}
+
+/// A problem that went through the front end and every derivation that applies to it.
+// One value per compilation: the size difference of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone)]
+pub enum Compiled {
+    Ocp(CompiledOcp),
+    Static(CompiledStatic),
+}
+
+impl Compiled {
+    pub fn arena(&self) -> &Arena {
+        match self {
+            Compiled::Ocp(c) => &c.arena,
+            Compiled::Static(c) => &c.arena,
+        }
+    }
+
+    /// The diagnostics of the derivations (empty when each one succeeded).
+    pub fn derivation_diagnostics(&self) -> &[Diagnostic] {
+        match self {
+            Compiled::Ocp(CompiledOcp { indirect: Err(d), .. }) => d,
+            _ => &[],
+        }
+    }
+}
+
+/// Decodes a file's bytes; invalid UTF-8 gets a diagnostic at the first bad byte, and the
+/// returned text (lossily decoded) can still be used to render it.
+pub fn decode(bytes: &[u8]) -> (String, Option<Diagnostic>) {
+    match std::str::from_utf8(bytes) {
+        Ok(s) => (s.to_string(), None),
+        Err(e) => {
+            let at = e.valid_up_to();
+            let lossy = String::from_utf8_lossy(bytes).into_owned();
+            // The replacement character takes 3 bytes in the lossy text; point at it.
+            let start = lossy.char_indices().map(|(i, _)| i).find(|&i| i >= at).unwrap_or(lossy.len());
+            let end = lossy[start..].chars().next().map_or(start, |c| start + c.len_utf8());
+            let d = Diagnostic::error(Span::new(start, end), "the file is not valid UTF-8")
+                .with_label("invalid byte here")
+                .with_hint("save the file as UTF-8");
+            (lossy, Some(d))
+        }
+    }
+}
+
+/// Parses and checks a source text: the problem, or the diagnostics that prevent it.
+/// Warnings come back in both cases.
+pub fn check(src: &str) -> (Option<(Arena, Problem)>, Vec<Diagnostic>) {
+    let stmts = match syntax::parse_file(src) {
+        Ok(s) => s,
+        Err(d) => return (None, vec![d]),
+    };
+    let mut arena = Arena::new();
+    let (problem, diags) = model::check(src, &stmts, &mut arena);
+    match problem {
+        Some(p) if !has_errors(&diags) => (Some((arena, p)), diags),
+        _ => (None, diags),
+    }
+}
+
+/// The whole front end and the derivations. Never panics on any input. The diagnostics
+/// returned are the front end's; a derivation's own are in [`Compiled`]
+/// ([`Compiled::derivation_diagnostics`]).
+pub fn compile(src: &str) -> (Option<Compiled>, Vec<Diagnostic>) {
+    let (checked, diags) = check(src);
+    let Some((mut arena, problem)) = checked else { return (None, diags) };
+    let compiled = match problem {
+        Problem::Ocp(problem) => {
+            let indirect = derive::derive_ocp(&problem, &mut arena);
+            Compiled::Ocp(CompiledOcp { arena, problem, indirect })
+        }
+        Problem::Static(problem) => {
+            let derivation = derive::derive_static(&problem, &mut arena);
+            Compiled::Static(CompiledStatic { arena, problem, derivation })
+        }
+    };
+    (Some(compiled), diags)
+}
+
+/// Every diagnostic of a source text: the front end's and the derivations'.
+pub fn diagnostics(src: &str) -> Vec<Diagnostic> {
+    let (compiled, mut diags) = compile(src);
+    if let Some(c) = compiled {
+        diags.extend(c.derivation_diagnostics().iter().cloned());
+    }
+    diags
+}

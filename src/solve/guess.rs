@@ -1,0 +1,85 @@
+//! The starting point of the indirect solve: a uniform mesh with the user's `guess` lines,
+//! and where they are silent, states interpolated between their boundary values, zero
+//! costates, tf = 1 and zero multipliers.
+
+use crate::derive::{Bvp, Derivation};
+use crate::model::{Condition, FinalTime, GuessTarget, Ocp};
+use crate::symbolic::{Arena, ExprId, Sym, eval};
+use rustc_hash::FxHashMap;
+
+/// The initial mesh and values, as the collocation solver takes them.
+pub(crate) struct Start {
+    pub s: Vec<f64>,
+    /// Node-major: states then costates at each node.
+    pub y: Vec<f64>,
+    /// Parameters: tf (when free), then the multipliers.
+    pub q: Vec<f64>,
+    /// The final time guessed (or fixed).
+    pub tf: f64,
+}
+
+pub(crate) fn start(
+    arena: &Arena,
+    p: &Ocp,
+    d: &Derivation,
+    values: &FxHashMap<Sym, f64>,
+    nodes: usize,
+) -> Start {
+    let bvp: &Bvp = &d.bvp;
+    let guesses: FxHashMap<&GuessTarget, ExprId> = p.guesses.iter().map(|g| (&g.target, g.expr)).collect();
+    let tf_sym = match &p.tf {
+        FinalTime::Free { sym, .. } => Some(*sym),
+        FinalTime::Fixed { .. } => None,
+    };
+    let at = |e: ExprId, t: f64, tf: f64| -> f64 {
+        let env = |s: Sym| {
+            if s == p.time {
+                Some(t)
+            } else if Some(s) == tf_sym {
+                Some(tf)
+            } else {
+                values.get(&s).copied()
+            }
+        };
+        eval(arena, e, &env).unwrap_or(0.0)
+    };
+    let tf = match &p.tf {
+        FinalTime::Free { .. } => {
+            guesses.get(&GuessTarget::FinalTime).map_or(1.0, |&e| at(e, p.t0_value, 1.0))
+        }
+        FinalTime::Fixed { value, .. } => *value,
+    };
+    let (a, b) = (bvp.interval_values.0, bvp.interval_values.1.unwrap_or(1.0));
+    let nodes = nodes.max(2);
+    let s: Vec<f64> = (0..nodes).map(|i| a + (b - a) * i as f64 / (nodes - 1) as f64).collect();
+    let physical = |si: f64| if bvp.rescaled { p.t0_value + si * (tf - p.t0_value) } else { si };
+    let fixed =
+        |c: &Option<Condition>| c.as_ref().and_then(|c| eval(arena, c.value, &|s| values.get(&s).copied()));
+    let nx = p.states.len();
+    let mut y = Vec::with_capacity(nodes * 2 * nx);
+    for &si in &s {
+        let t = physical(si);
+        let frac = (t - p.t0_value) / (tf - p.t0_value);
+        for k in 0..nx {
+            let v = match guesses.get(&GuessTarget::State(k)) {
+                Some(&e) => at(e, t, tf),
+                None => match (fixed(&p.initial[k]), fixed(&p.final_fixed[k])) {
+                    (Some(x0), Some(x1)) => x0 + frac * (x1 - x0),
+                    (Some(x0), None) => x0,
+                    (None, Some(x1)) => x1,
+                    (None, None) => 0.0,
+                },
+            };
+            y.push(v);
+        }
+        for k in 0..nx {
+            y.push(guesses.get(&GuessTarget::Costate(k)).map_or(0.0, |&e| at(e, t, tf)));
+        }
+    }
+    let mut q = Vec::new();
+    if tf_sym.is_some() {
+        q.push(tf);
+    }
+    q.extend(std::iter::repeat_n(0.0, d.multipliers.len()));
+    Start { s, y, q, tf }
+}

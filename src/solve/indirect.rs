@@ -1,0 +1,145 @@
+//! The indirect method's driver: the derived BVP → the collocation solver (with smoothing
+//! continuation for nonsmooth laws) → the trajectory, the cost and the verification.
+
+use super::trajectory::{self, Clock, Pointwise, Solved, Trajectory};
+use super::verify::{self, Verification};
+use super::{SolveError, SolveOptions, guess};
+use crate::derive::{Bvp, Derivation, LawKind};
+use crate::model::Ocp;
+use crate::numeric::CompiledBvp;
+use crate::solver::{self, Event, Observer, Options, Order, Report, Status};
+use crate::symbolic::{Arena, Sym};
+use rustc_hash::FxHashMap;
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct OcpSolution {
+    pub report: Report,
+    pub final_time: f64,
+    pub cost: f64,
+    /// Parameter names and values (tf, nu…).
+    pub parameters: Vec<(String, f64)>,
+    pub trajectory: Trajectory,
+    pub verification: Verification,
+    pub solve_seconds: f64,
+    /// The collocation method used.
+    pub order: Order,
+    pub nonsmooth: bool,
+    /// For a nonsmooth law that the exact solve could not finish: the smoothing scale of
+    /// the reported solution.
+    pub smoothing: Option<f64>,
+}
+
+impl OcpSolution {
+    pub fn converged(&self) -> bool {
+        self.report.status == Status::Converged
+    }
+}
+
+pub(crate) fn solve(
+    arena: &Arena,
+    p: &Ocp,
+    d: &Derivation,
+    opts: &SolveOptions,
+    observer: &mut dyn Observer,
+) -> Result<OcpSolution, SolveError> {
+    let bvp = &d.bvp;
+    let values: FxHashMap<Sym, f64> = bvp.constants.iter().copied().collect();
+    let mut fns = CompiledBvp::new(arena, bvp)?;
+    let start = guess::start(arena, p, d, &values, opts.nodes());
+    let solver_opts = opts.solver_options();
+    let timer = Instant::now();
+    let (report, smoothing) = if bvp.nonsmooth {
+        continuation(arena, bvp, &mut fns, start.s, start.y, start.q, &solver_opts, observer)?
+    } else {
+        (solver::solve(&mut fns, start.s, start.y, start.q, &solver_opts, observer), None)
+    };
+    let solve_seconds = timer.elapsed().as_secs_f64();
+    let sol = &report.solution;
+    let final_time = if p.tf.is_free() { sol.q.first().copied().unwrap_or(f64::NAN) } else { start.tf };
+    let clock = Clock { rescaled: bvp.rescaled, t0: p.t0_value, tf: final_time };
+    let mut point = Pointwise::new(arena, p, d, &values, fns)?;
+    let solved = Solved { arena, p, d, sol, clock };
+    let (trajectory, nodes) = trajectory::trajectory(&solved, &mut point, opts.samples());
+    let cost = trajectory::cost(&solved, &mut point, &nodes, &values);
+    let verification = verify::verify(&solved, &mut point, &nodes);
+    let parameters =
+        bvp.params.iter().zip(&sol.q).map(|(s, v)| (arena.sym_name(*s).to_string(), *v)).collect();
+    Ok(OcpSolution {
+        final_time,
+        cost,
+        parameters,
+        trajectory,
+        verification,
+        solve_seconds,
+        order: solver_opts.order,
+        nonsmooth: d.controls.iter().any(|c| matches!(c.kind, LawKind::Clamped | LawKind::BangBang)),
+        smoothing,
+        report,
+    })
+}
+
+/// Continuation for nonsmooth laws: solve with the kinks smoothed at decreasing scales, each
+/// from the previous solution, then the exact problem from the last one. If the exact solve
+/// fails (bang-bang laws have a zero derivative almost everywhere), the finest smoothed
+/// solution is reported, with its scale.
+#[allow(clippy::too_many_arguments)]
+fn continuation(
+    arena: &Arena,
+    bvp: &Bvp,
+    exact: &mut CompiledBvp,
+    s: Vec<f64>,
+    y: Vec<f64>,
+    q: Vec<f64>,
+    opts: &Options,
+    observer: &mut dyn Observer,
+) -> Result<(Report, Option<f64>), SolveError> {
+    let mut arena = arena.clone();
+    let mut best: Option<(Report, f64)> = None;
+    let (mut s, mut y, mut q) = (s, y, q);
+    let mut log = Vec::new();
+    for eps in [1.0, 0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4] {
+        let smooth = bvp.smoothed(&mut arena, eps);
+        let mut fns = CompiledBvp::new(&arena, &smooth)?;
+        observer.event(&Event::Stage(&format!("smoothing eps = {eps:e}")));
+        let r = solver::solve(&mut fns, s.clone(), y.clone(), q.clone(), opts, observer);
+        log.push(format!("smoothing eps = {eps:e}: {}, {} nodes", r.status.name(), r.solution.nodes()));
+        if r.status != Status::Converged {
+            break;
+        }
+        s = r.solution.s.clone();
+        y = r.solution.y.clone();
+        q = r.solution.q.clone();
+        best = Some((r, eps));
+    }
+    observer.event(&Event::Stage("exact nonsmooth law"));
+    let r = solver::solve(exact, s, y, q, opts, observer);
+    log.push(format!("exact nonsmooth law: {}", r.status.name()));
+    let (mut chosen, eps) = match best {
+        Some((b, eps)) if r.status != Status::Converged => (b, Some(eps)),
+        _ => (r, None),
+    };
+    log.append(&mut chosen.log);
+    chosen.log = log;
+    Ok((chosen, eps))
+}
+
+/// A hint for a failed solve: what to try next.
+pub fn hint(status: &Status) -> &'static str {
+    match status {
+        Status::Converged => "",
+        Status::NewtonFailed => {
+            "Newton did not converge from this guess: give `guess` lines closer to the solution (tf, states, costates), more initial nodes (--nodes), or solve an easier version first and continue from it"
+        }
+        Status::Singular => {
+            "the Newton matrix is singular: check that the boundary conditions determine the problem, and try a guess with non-zero costates"
+        }
+        Status::MaxNodes => "the mesh would exceed --max-nodes: loosen --tol or raise --max-nodes",
+        Status::NonFinite(_) => {
+            "a NaN or infinity appeared: the guess may leave the domain of a function (log, sqrt, division); give `guess` lines"
+        }
+        Status::MaxPasses => {
+            "the tolerance was not met within the mesh passes: loosen --tol or give a better guess"
+        }
+    }
+}

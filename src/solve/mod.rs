@@ -1,0 +1,99 @@
+//! The drivers: a compiled problem → numbers → a solution. Each method's driver is its own
+//! file ([`indirect`](self) today; the direct method's and the simulator's come beside it);
+//! `solve` picks one from [`Method`] and the derivations available.
+
+mod guess;
+mod indirect;
+mod options;
+mod static_problem;
+mod trajectory;
+mod verify;
+
+pub use indirect::{OcpSolution, hint};
+pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
+pub use static_problem::{Candidate, PointKind, StaticSolution};
+pub use trajectory::Trajectory;
+pub use verify::Verification;
+
+use crate::diagnostic::Diagnostic;
+use crate::numeric::TapeError;
+use crate::pipeline::{Compiled, CompiledOcp, CompiledStatic};
+use crate::solver::Observer;
+use std::fmt;
+
+/// A solution of either kind of problem.
+// One value per solve: the size difference of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Debug)]
+pub enum Solution {
+    Ocp(OcpSolution),
+    Static(StaticSolution),
+}
+
+impl Solution {
+    /// Whether the status is a success (the exit status follows it).
+    pub fn succeeded(&self) -> bool {
+        match self {
+            Solution::Ocp(s) => s.converged(),
+            Solution::Static(s) => s.optimum.is_some(),
+        }
+    }
+}
+
+/// Why a solve could not start. (A solve that ran and failed is a solution with a status.)
+#[derive(Clone, Debug)]
+pub enum SolveError {
+    /// The method asked for cannot treat this problem; the diagnostics say why.
+    IndirectUnavailable(Vec<Diagnostic>),
+    /// The direct method is not part of ocp yet.
+    DirectUnavailable,
+    /// A derived expression cannot be evaluated numerically (a symbol without a value).
+    Evaluation(String),
+}
+
+impl fmt::Display for SolveError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SolveError::IndirectUnavailable(d) => {
+                let first = d.first().map_or(String::new(), |d| format!(": {}", d.message));
+                write!(f, "the indirect method cannot treat this problem{first}")
+            }
+            SolveError::DirectUnavailable => {
+                f.write_str("the direct method is not available yet: solve with --method indirect (or auto)")
+            }
+            SolveError::Evaluation(s) => write!(f, "cannot evaluate `{s}`"),
+        }
+    }
+}
+
+impl From<TapeError> for SolveError {
+    fn from(e: TapeError) -> Self {
+        SolveError::Evaluation(e.symbol)
+    }
+}
+
+/// Solves a compiled problem with the method the options ask for.
+pub fn solve(c: &Compiled, opts: &SolveOptions, observer: &mut dyn Observer) -> Result<Solution, SolveError> {
+    match c {
+        Compiled::Ocp(c) => solve_ocp(c, opts, observer).map(Solution::Ocp),
+        Compiled::Static(c) => solve_static(c).map(Solution::Static),
+    }
+}
+
+/// An optimal control problem. `auto` is the indirect method until the direct one lands.
+pub fn solve_ocp(
+    c: &CompiledOcp,
+    opts: &SolveOptions,
+    observer: &mut dyn Observer,
+) -> Result<OcpSolution, SolveError> {
+    match (opts.method(), &c.indirect) {
+        (Method::Direct, _) => Err(SolveError::DirectUnavailable),
+        (Method::Auto | Method::Indirect, Err(diags)) => Err(SolveError::IndirectUnavailable(diags.clone())),
+        (Method::Auto | Method::Indirect, Ok(d)) => indirect::solve(&c.arena, &c.problem, d, opts, observer),
+    }
+}
+
+/// A static problem: every stationary point of the Lagrangian, classified.
+pub fn solve_static(c: &CompiledStatic) -> Result<StaticSolution, SolveError> {
+    static_problem::solve(&c.arena, &c.problem, &c.derivation)
+}
