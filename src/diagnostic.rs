@@ -145,14 +145,16 @@ pub fn render(diags: &[Diagnostic], file_name: &str, source: &str) -> String {
     out
 }
 
-/// Renders diagnostics with colour to standard error.
-pub fn emit_stderr(diags: &[Diagnostic], file_name: &str, source: &str, color: bool) {
-    use term::termcolor::{ColorChoice, StandardStream};
-    let choice = if color { ColorChoice::Auto } else { ColorChoice::Never };
-    let writer = StandardStream::stderr(choice);
+/// Renders diagnostics, in colour when the writer takes it, to a writer the shell owns.
+pub fn emit(
+    diags: &[Diagnostic],
+    file_name: &str,
+    source: &str,
+    writer: &mut dyn term::termcolor::WriteColor,
+) {
     let file = SimpleFile::new(file_name, source);
     let config = term::Config::default();
     for d in diags {
-        let _ = term::emit_to_write_style(&mut writer.lock(), &config, &file, &to_codespan(d, source));
+        let _ = term::emit_to_write_style(writer, &config, &file, &to_codespan(d, source));
     }
 }

@@ -165,3 +165,81 @@ fn readme_transcript() {
         }
     }
 }
+
+fn piped(input: &[u8]) -> std::process::Output {
+    let dir = std::env::temp_dir().join(format!("ocp-piped-{}-{}", std::process::id(), input.len()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ocp"))
+        .arg("repl")
+        .current_dir(&dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    child.stdin.take().unwrap().write_all(input).unwrap();
+    let out = child.wait_with_output().unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    out
+}
+
+/// An open bracket does not swallow the commands after it: the statement is reported as
+/// unfinished (not added), the commands run, and the script fails.
+#[test]
+fn piped_unfinished_statement_before_a_command() {
+    let o = piped(b"state x\nx' = (\n:show\n:quit\n");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains("not finished"), "{out}");
+    // :show ran and shows only the finished statement.
+    assert_eq!(out.lines().last(), Some("state x"), "{out}");
+}
+
+#[test]
+fn piped_unfinished_statement_at_the_end() {
+    let o = piped(b"state x\nx' = (\n");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains("not finished"), "{out}");
+}
+
+/// A `:` line is never a continuation: `:save out/` does not take the next line into the
+/// file name.
+#[test]
+fn piped_command_is_never_a_continuation() {
+    let o = piped(b"state x,\n:show\n:save out/\nstate y\n:show\n");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains("cannot write out/"), "{out}");
+    assert!(out.lines().any(|l| l == "state y"), "{out}");
+}
+
+/// A line that is not UTF-8 is reported with its number; the script goes on and fails.
+#[test]
+fn piped_invalid_utf8_line_is_reported() {
+    let o = piped(b"state x\n\xff\xfe bad\n:show\n");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains("line 2 is not valid UTF-8"), "{out}");
+    assert!(out.lines().any(|l| l == "state x"), "{out}");
+}
+
+/// The REPL refuses what the CLI refuses, with the same words.
+#[test]
+fn options_are_validated_as_on_the_command_line() {
+    let mut s = Session::new();
+    for bad in [
+        ":solve --tol -1",
+        ":solve --order 5",
+        ":solve --method 5",
+        ":set tol 0",
+        ":set order 5",
+        ":set nodes 1",
+    ] {
+        let r = s.eval(bad);
+        assert!(r.failed, "{bad} was accepted: {}", r.text);
+    }
+    assert!(s.eval(":set order 5").text.contains("order is 4 (Lobatto IIIA) or 6 (MIRK6)"));
+    assert_eq!(s.options, ocp::SolveOptions::default());
+}

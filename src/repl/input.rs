@@ -75,7 +75,10 @@ impl Assembler {
             Err(d) => render(&[d], "<input>", &text),
             Ok(_) => format!("error: unfinished input `{}`", text.replace('\n', " ")),
         };
-        Some(Reply::err(format!("{message}\nthe statement above was not finished, so it was not added")))
+        Some(Reply::err(format!(
+            "{}\nthe statement above was not finished, so it was not added",
+            message.trim_end()
+        )))
     }
 }
 

@@ -15,7 +15,10 @@ pub const FAILED: u8 = 1;
 pub const USAGE: u8 = 2;
 
 pub fn report(diags: &[Diagnostic], path: &Path, src: &str) {
-    diagnostic::emit_stderr(diags, &path.display().to_string(), src, std::io::stderr().is_terminal());
+    use codespan_reporting::term::termcolor::{ColorChoice, StandardStream};
+    let color = if std::io::stderr().is_terminal() { ColorChoice::Auto } else { ColorChoice::Never };
+    let stderr = StandardStream::stderr(color);
+    diagnostic::emit(diags, &path.display().to_string(), src, &mut stderr.lock());
 }
 
 /// The file's text, or the exit status after saying why there is none.
