@@ -13,6 +13,7 @@ mod eval;
 mod expand;
 mod order;
 pub mod print;
+mod rewrite;
 mod subs;
 
 pub use eval::{apply, eval};
