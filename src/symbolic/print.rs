@@ -70,6 +70,61 @@ fn positive_first(a: &Arena, ts: &[ExprId]) -> Vec<ExprId> {
     v
 }
 
+/// What differs between the printers; the walk over the expression (precedences, signs of
+/// sums, products and powers) is shared by [`show`].
+trait Style {
+    fn arena(&self) -> &Arena;
+    fn number(&self, v: f64) -> String;
+    fn symbol(&self, name: &str) -> String;
+    fn paren(&self, s: &str) -> String;
+    /// `b^x`, `v` the exponent when it is a non-negative number.
+    fn power(&self, b: ExprId, x: ExprId, v: Option<f64>) -> String;
+    fn product(&self, coeff: f64, factors: &[ExprId]) -> (String, u8);
+    fn call(&self, f: Func, args: &[ExprId]) -> String;
+}
+
+/// An expression printed, with the precedence of its outermost operator.
+fn show(st: &impl Style, e: ExprId) -> (String, u8) {
+    let a = st.arena();
+    match a.node(e) {
+        Node::Num(b) => {
+            let v = f64::from_bits(*b);
+            (st.number(v), if v < 0.0 { NEG } else { ATOM })
+        }
+        Node::Sym(s) => (st.symbol(a.sym_name(*s)), ATOM),
+        Node::Add(ts) => {
+            let ts = positive_first(a, ts);
+            let mut out = show(st, ts[0]).0;
+            for &t in &ts[1..] {
+                if is_negative_term(a, t) {
+                    let (c, fs) = as_product(a, t);
+                    out.push_str(" - ");
+                    out.push_str(&st.product(-c, &fs).0);
+                } else {
+                    out.push_str(" + ");
+                    out.push_str(&show(st, t).0);
+                }
+            }
+            (out, SUM)
+        }
+        Node::Mul(_) => {
+            let (c, fs) = as_product(a, e);
+            st.product(c, &fs)
+        }
+        Node::Pow(b, x) => match a.as_num(*x) {
+            Some(v) if v < 0.0 => st.product(1.0, &[e]),
+            v => (st.power(*b, *x, v), POW),
+        },
+        Node::Call(f, args) => (st.call(*f, args), ATOM),
+    }
+}
+
+/// `e` printed, in parentheses when it binds looser than `min`.
+fn wrap(st: &impl Style, e: ExprId, min: u8) -> String {
+    let (s, p) = show(st, e);
+    if p < min { st.paren(&s) } else { s }
+}
+
 /// Plain-text printer. Output is valid `.ocp` expression syntax.
 pub struct Text<'a> {
     a: &'a Arena,
@@ -81,61 +136,54 @@ impl<'a> Text<'a> {
     }
 
     pub fn expr(&self, e: ExprId) -> String {
-        self.show(e).0
-    }
-
-    fn wrap(&self, e: ExprId, min: u8) -> String {
-        let (s, p) = self.show(e);
-        if p < min { format!("({s})") } else { s }
+        show(self, e).0
     }
 
     fn show(&self, e: ExprId) -> (String, u8) {
-        let a = self.a;
-        match a.node(e) {
-            Node::Num(b) => {
-                let v = f64::from_bits(*b);
-                (fmt_num(v), if v < 0.0 { NEG } else { ATOM })
-            }
-            Node::Sym(s) => (a.sym_name(*s).to_string(), ATOM),
-            Node::Add(ts) => {
-                let ts = positive_first(a, ts);
-                let mut out = self.show(ts[0]).0;
-                for &t in &ts[1..] {
-                    if is_negative_term(a, t) {
-                        let (c, fs) = as_product(a, t);
-                        out.push_str(" - ");
-                        out.push_str(&self.product(-c, &fs).0);
-                    } else {
-                        out.push_str(" + ");
-                        out.push_str(&self.show(t).0);
-                    }
-                }
-                (out, SUM)
-            }
-            Node::Mul(_) => {
-                let (c, fs) = as_product(a, e);
-                self.product(c, &fs)
-            }
-            Node::Pow(b, x) => match a.as_num(*x) {
-                Some(v) if v < 0.0 => self.product(1.0, &[e]),
-                Some(v) => (self.power(*b, v), POW),
-                None => (format!("{}^{}", self.wrap(*b, ATOM), self.wrap(*x, ATOM)), POW),
-            },
-            Node::Call(f, args) => {
-                let args: Vec<String> = args.iter().map(|&x| self.expr(x)).collect();
-                (format!("{}({})", f.name(), args.join(", ")), ATOM)
-            }
-        }
+        show(self, e)
     }
 
-    fn power(&self, b: ExprId, v: f64) -> String {
+    fn wrap(&self, e: ExprId, min: u8) -> String {
+        wrap(self, e, min)
+    }
+
+    fn numeric_power(&self, b: ExprId, v: f64) -> String {
         if v == 0.5 {
             format!("sqrt({})", self.expr(b))
         } else {
             format!("{}^{}", self.wrap(b, ATOM), fmt_num(v))
         }
     }
+}
 
+impl Style for Text<'_> {
+    fn arena(&self) -> &Arena {
+        self.a
+    }
+
+    fn number(&self, v: f64) -> String {
+        fmt_num(v)
+    }
+
+    fn symbol(&self, name: &str) -> String {
+        name.to_string()
+    }
+
+    fn paren(&self, s: &str) -> String {
+        format!("({s})")
+    }
+
+    fn power(&self, b: ExprId, x: ExprId, v: Option<f64>) -> String {
+        match v {
+            Some(v) => self.numeric_power(b, v),
+            None => format!("{}^{}", self.wrap(b, ATOM), self.wrap(x, ATOM)),
+        }
+    }
+
+    fn call(&self, f: Func, args: &[ExprId]) -> String {
+        let args: Vec<String> = args.iter().map(|&x| self.expr(x)).collect();
+        format!("{}({})", f.name(), args.join(", "))
+    }
     fn product(&self, coeff: f64, factors: &[ExprId]) -> (String, u8) {
         let fr = fraction(self.a, coeff, factors);
         let mut numer: Vec<(String, u8)> = Vec::new();
@@ -155,7 +203,7 @@ impl<'a> Text<'a> {
                 let (s, p) = self.show(b);
                 if p < PROD { (format!("({s})"), ATOM) } else { (s, p) }
             } else {
-                (self.power(b, v), POW)
+                (self.numeric_power(b, v), POW)
             });
         }
         let (mut s, mut prec) = match numer.len() {
@@ -256,60 +304,22 @@ impl<'a> Latex<'a> {
     }
 
     pub fn expr(&self, e: ExprId) -> String {
-        self.show(e).0
+        show(self, e).0
+    }
+
+    fn show(&self, e: ExprId) -> (String, u8) {
+        show(self, e)
+    }
+
+    fn wrap(&self, e: ExprId, min: u8) -> String {
+        wrap(self, e, min)
     }
 
     fn paren(s: &str) -> String {
         format!("\\left({s}\\right)")
     }
 
-    fn wrap(&self, e: ExprId, min: u8) -> String {
-        let (s, p) = self.show(e);
-        if p < min { Self::paren(&s) } else { s }
-    }
-
-    fn show(&self, e: ExprId) -> (String, u8) {
-        let a = self.a;
-        match a.node(e) {
-            Node::Num(b) => {
-                let v = f64::from_bits(*b);
-                let s = fmt_num(v);
-                let s = match s.split_once('e') {
-                    Some((m, x)) => format!("{m} \\cdot 10^{{{x}}}"),
-                    None => s,
-                };
-                (s, if v < 0.0 { NEG } else { ATOM })
-            }
-            Node::Sym(s) => (latex_name(a.sym_name(*s)), ATOM),
-            Node::Add(ts) => {
-                let ts = positive_first(a, ts);
-                let mut out = self.show(ts[0]).0;
-                for &t in &ts[1..] {
-                    if is_negative_term(a, t) {
-                        let (c, fs) = as_product(a, t);
-                        out.push_str(" - ");
-                        out.push_str(&self.product(-c, &fs).0);
-                    } else {
-                        out.push_str(" + ");
-                        out.push_str(&self.show(t).0);
-                    }
-                }
-                (out, SUM)
-            }
-            Node::Mul(_) => {
-                let (c, fs) = as_product(a, e);
-                self.product(c, &fs)
-            }
-            Node::Pow(b, x) => match a.as_num(*x) {
-                Some(v) if v < 0.0 => self.product(1.0, &[e]),
-                Some(v) => (self.power(*b, &fmt_num(v), v), POW),
-                None => (self.power(*b, &self.expr(*x), f64::NAN), POW),
-            },
-            Node::Call(f, args) => (self.call(*f, args, None), ATOM),
-        }
-    }
-
-    fn call(&self, f: Func, args: &[ExprId], power: Option<&str>) -> String {
+    fn call_power(&self, f: Func, args: &[ExprId], power: Option<&str>) -> String {
         let args: Vec<String> = args.iter().map(|&x| self.expr(x)).collect();
         let joined = args.join(", ");
         let name = match f {
@@ -342,7 +352,7 @@ impl<'a> Latex<'a> {
         }
     }
 
-    fn power(&self, b: ExprId, exp: &str, v: f64) -> String {
+    fn latex_power(&self, b: ExprId, exp: &str, v: f64) -> String {
         if v == 1.0 {
             return self.wrap(b, PROD + 1);
         }
@@ -353,9 +363,42 @@ impl<'a> Latex<'a> {
             && f.arity() == 1
             && *f != Func::Exp
         {
-            return self.call(*f, args, Some(exp));
+            return self.call_power(*f, args, Some(exp));
         }
         format!("{}^{{{exp}}}", self.wrap(b, ATOM))
+    }
+}
+
+impl Style for Latex<'_> {
+    fn arena(&self) -> &Arena {
+        self.a
+    }
+
+    fn number(&self, v: f64) -> String {
+        let s = fmt_num(v);
+        match s.split_once('e') {
+            Some((m, x)) => format!("{m} \\cdot 10^{{{x}}}"),
+            None => s,
+        }
+    }
+
+    fn symbol(&self, name: &str) -> String {
+        latex_name(name)
+    }
+
+    fn paren(&self, s: &str) -> String {
+        Self::paren(s)
+    }
+
+    fn power(&self, b: ExprId, x: ExprId, v: Option<f64>) -> String {
+        match v {
+            Some(v) => self.latex_power(b, &fmt_num(v), v),
+            None => self.latex_power(b, &self.expr(x), f64::NAN),
+        }
+    }
+
+    fn call(&self, f: Func, args: &[ExprId]) -> String {
+        self.call_power(f, args, None)
     }
 
     fn product(&self, coeff: f64, factors: &[ExprId]) -> (String, u8) {
@@ -386,7 +429,7 @@ impl<'a> Latex<'a> {
         }
         let many_den = denom.len() + fr.denom.len() > 1;
         for &(b, v) in &fr.denom {
-            let s = self.power(b, &fmt_num(v), v);
+            let s = self.latex_power(b, &fmt_num(v), v);
             let needs = v == 1.0 && self.show(b).1 < PROD && many_den;
             denom.push(if needs { Self::paren(&self.expr(b)) } else { s });
         }
