@@ -304,11 +304,9 @@ pub fn derive_static(p: &StaticProblem, arena: &mut Arena) -> StaticDerivation {
         terms.push(arena.mul2(lv, c.value));
     }
     let lagrangian = arena.add(&terms);
-    let mut conditions: Vec<ExprId> =
-        p.variables.iter().map(|(_, s, _)| arena.diff(lagrangian, *s)).collect();
+    let mut conditions: Vec<ExprId> = p.variables.iter().map(|v| arena.diff(lagrangian, v.sym)).collect();
     conditions.extend(p.constraints.iter().map(|c| c.value));
-    let unknowns: Vec<Sym> =
-        p.variables.iter().map(|(_, s, _)| *s).chain(multipliers.iter().copied()).collect();
+    let unknowns: Vec<Sym> = p.variables.iter().map(|v| v.sym).chain(multipliers.iter().copied()).collect();
     let jacobian = conditions.iter().map(|&c| unknowns.iter().map(|&u| arena.diff(c, u)).collect()).collect();
     StaticDerivation { lagrangian, multipliers, conditions, unknowns, jacobian }
 }

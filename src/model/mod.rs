@@ -132,12 +132,20 @@ pub struct Ocp {
     pub guesses: Vec<Guess>,
 }
 
+/// A decision variable of a static problem.
+#[derive(Clone, Debug)]
+pub struct Variable {
+    pub name: String,
+    pub sym: Sym,
+    pub span: Span,
+}
+
 /// A static constrained optimisation problem (lecture 3.2).
 #[derive(Clone, Debug)]
 pub struct StaticProblem {
     pub name: Option<String>,
     pub constants: Vec<Constant>,
-    pub variables: Vec<(String, Sym, Span)>,
+    pub variables: Vec<Variable>,
     /// The objective as minimised (negated for `maximize`).
     pub objective: ExprId,
     pub maximize: bool,

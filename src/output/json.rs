@@ -146,7 +146,7 @@ fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> Value {
     json!({
         "problem": p.name,
         "kind": "static",
-        "variables": p.variables.iter().map(|v| v.0.clone()).collect::<Vec<_>>(),
+        "variables": p.variables.iter().map(|v| v.name.clone()).collect::<Vec<_>>(),
         "constants": constants(a, &p.constants),
         "objective": a.text(p.objective),
         "maximize": p.maximize,

@@ -224,7 +224,7 @@ fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> String 
     let _ = writeln!(o, "Problem{} (static)", p.name.as_ref().map_or(String::new(), |n| format!(" {n}")));
     let sense = if p.maximize { "maximize (as minimize of -f)" } else { "minimize" };
     let _ = writeln!(o, "  {sense:<11}f = {}", a.text(p.objective));
-    let _ = writeln!(o, "  variables  {}", names(&p.variables, |v| v.0.clone()));
+    let _ = writeln!(o, "  variables  {}", names(&p.variables, |v| v.name.clone()));
     if !p.constants.is_empty() {
         let _ = writeln!(o, "  constants  {}", constants(a, &p.constants));
     }

@@ -98,7 +98,7 @@ pub(crate) fn solve(
                 (_, k) => k,
             };
             Candidate {
-                point: p.variables.iter().zip(w).map(|(v, x)| (v.0.clone(), *x)).collect(),
+                point: p.variables.iter().zip(w).map(|(v, x)| (v.name.clone(), *x)).collect(),
                 multipliers: d
                     .multipliers
                     .iter()

@@ -1,0 +1,364 @@
+//! Names and expressions: resolution (declared before use, where each kind may appear)
+//! and lowering into the arena.
+
+use super::*;
+use crate::diagnostic::{Diagnostic, Span};
+
+impl Checker<'_> {
+    /// Resolves a name used in the current statement.
+    pub(super) fn resolve(&mut self, id: &Ident, _ctx: Ctx, _lhs: bool) -> Option<Kind> {
+        let name = id.name.as_str();
+        if name == "pi" {
+            return Some(Kind::Pi);
+        }
+        if KEYWORDS.contains(&name) {
+            self.err(
+                Diagnostic::error(id.span, format!("`{name}` is a keyword and cannot be used as a name"))
+                    .with_label("keyword"),
+            );
+            return None;
+        }
+        match self.decls.get(name).cloned() {
+            Some(d) if d.stmt > self.stmt => {
+                let diag = Diagnostic::error(id.span, format!("`{name}` is used before it is declared"))
+                    .with_label("used here")
+                    .with_secondary(d.span, "declared here, later")
+                    .with_hint("move the declaration above its first use");
+                self.err(diag);
+                None
+            }
+            Some(d) => Some(d.kind),
+            None => {
+                let mut diag =
+                    Diagnostic::error(id.span, format!("undefined name `{name}`")).with_label("not declared");
+                let cands: Vec<String> = self.decls.keys().cloned().chain(["pi".to_string()]).collect();
+                if let Some(s) = did_you_mean(name, cands.iter().map(String::as_str)) {
+                    diag = diag.with_hint(format!("did you mean `{s}`?"));
+                } else {
+                    diag = diag.with_hint("declare it with `state`, `control` or `constant`");
+                }
+                self.err(diag);
+                None
+            }
+        }
+    }
+
+    pub(super) fn lower(&mut self, e: &Expr, ctx: Ctx) -> Option<ExprId> {
+        let id = match &e.kind {
+            ExprKind::Num(v) => {
+                if !v.is_finite() {
+                    self.err(
+                        Diagnostic::error(e.span, "this number is too large to represent")
+                            .with_label("not finite"),
+                    );
+                    return None;
+                }
+                self.arena.num(*v)
+            }
+            ExprKind::Name(n) => {
+                let id = Ident { name: n.clone(), span: e.span };
+                let kind = self.resolve(&id, ctx, false)?;
+                self.name(kind, &id, ctx)?
+            }
+            ExprKind::Neg(x) => {
+                let x = self.lower(x, ctx)?;
+                self.arena.neg(x)
+            }
+            ExprKind::Binary(BinOp::Mul | BinOp::Div, _, _) => {
+                let (negated, chain) = e.product_chain();
+                let mut factors = if negated { vec![self.arena.num(-1.0)] } else { Vec::new() };
+                let mut failed = false;
+                for (f, inv) in chain {
+                    let Some(x) = self.lower(f, ctx) else {
+                        failed = true;
+                        continue;
+                    };
+                    if inv && self.arena.is_zero(x) {
+                        self.err(Diagnostic::error(f.span, "division by zero").with_label("this is zero"));
+                        failed = true;
+                        continue;
+                    }
+                    factors.push(if inv { self.arena.powi(x, -1) } else { x });
+                }
+                if failed {
+                    return None;
+                }
+                self.arena.mul(&factors)
+            }
+            ExprKind::Binary(op, a, b) => {
+                let (x, y) = (self.lower(a, ctx), self.lower(b, ctx));
+                let (x, y) = (x?, y?);
+                match op {
+                    BinOp::Add => self.arena.add2(x, y),
+                    BinOp::Sub => self.arena.sub(x, y),
+                    BinOp::Mul => self.arena.mul2(x, y),
+                    BinOp::Div => {
+                        if self.arena.is_zero(y) {
+                            self.err(
+                                Diagnostic::error(b.span, "division by zero").with_label("this is zero"),
+                            );
+                            return None;
+                        }
+                        self.arena.div(x, y)
+                    }
+                    BinOp::Pow => self.arena.pow(x, y),
+                }
+            }
+            ExprKind::Call(f, args) => self.call(f, args, e.span, ctx)?,
+        };
+        // Constant subexpressions must be finite (catches 1/0, log(0), 10^400 …).
+        if !matches!(e.kind, ExprKind::Num(_) | ExprKind::Name(_)) && self.is_constant_expr(id) {
+            let values = &self.values;
+            if let Some(v) = eval(self.arena, id, &|s| values.get(&s).copied())
+                && !v.is_finite()
+            {
+                self.err(
+                    Diagnostic::error(e.span, format!("this evaluates to {v}, which is not a finite number"))
+                        .with_label("not finite"),
+                );
+                return None;
+            }
+        }
+        Some(id)
+    }
+
+    pub(super) fn name(&mut self, kind: Kind, id: &Ident, ctx: Ctx) -> Option<ExprId> {
+        let name = id.name.as_str();
+        let bare_state_hint = |n: &str| {
+            format!(
+                "use `{n}(tf)` for its final value or `{n}(0)` for its initial value, or put the term inside integral(...)"
+            )
+        };
+        let ok = match (kind, ctx) {
+            (Kind::Pi | Kind::Const(_), _) => true,
+            (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Dynamics | Ctx::Running) => true,
+            (Kind::FinalTime, Ctx::Terminal | Ctx::Boundary | Ctx::Guess) => true,
+            (Kind::Time, Ctx::Guess) => true,
+            (Kind::Var(_), Ctx::Static) => true,
+            (Kind::State(_), Ctx::Terminal) => {
+                let d =
+                    Diagnostic::error(id.span, format!("bare state `{name}` outside integral() in the cost"))
+                        .with_label("a state needs a time here")
+                        .with_hint(bare_state_hint(name));
+                self.err(d);
+                return None;
+            }
+            (Kind::Control(_), Ctx::Terminal) => {
+                let d = Diagnostic::error(
+                    id.span,
+                    format!("bare control `{name}` outside integral() in the cost"),
+                )
+                .with_label("only allowed inside integral(...)")
+                .with_hint(format!("write `integral(...{name}...)`"));
+                self.err(d);
+                return None;
+            }
+            (Kind::State(_), Ctx::Boundary) => {
+                let d = Diagnostic::error(id.span, format!("bare state `{name}` in a boundary condition"))
+                    .with_label("at which time?")
+                    .with_hint(format!("write `{name}(0)` or `{name}(tf)`"));
+                self.err(d);
+                return None;
+            }
+            (Kind::FinalTime, Ctx::Dynamics | Ctx::Running) => {
+                let d = Diagnostic::error(
+                    id.span,
+                    format!("the free final time `{name}` cannot appear in the dynamics or the running cost"),
+                )
+                .with_label("unknown until solved");
+                self.err(d);
+                return None;
+            }
+            _ => false,
+        };
+        if !ok {
+            let place = match ctx {
+                Ctx::Constant => "in a constant expression (bounds, time interval, boundary values)",
+                Ctx::Dynamics => "in the dynamics",
+                Ctx::Running => "inside integral()",
+                Ctx::Terminal => "in the terminal cost",
+                Ctx::Boundary => "in a boundary condition",
+                Ctx::Guess => "in a guess (use the time, the final time and constants)",
+                Ctx::Static => "in a static problem",
+            };
+            let d = Diagnostic::error(
+                id.span,
+                format!("`{name}` is {} and cannot be used {place}", kind.describe()),
+            )
+            .with_label("not allowed here");
+            self.err(d);
+            return None;
+        }
+        let sym = match kind {
+            Kind::Pi => self.arena.symbol("pi"),
+            Kind::Const(_)
+            | Kind::Var(_)
+            | Kind::Control(_)
+            | Kind::State(_)
+            | Kind::Time
+            | Kind::FinalTime => self.arena.symbol(name),
+        };
+        if matches!(kind, Kind::Const(_) | Kind::Control(_)) {
+            self.used.insert(sym);
+        }
+        if let Kind::Const(_) = kind
+            && !self.values.contains_key(&sym)
+        {
+            // Declared earlier in the same statement but failed to evaluate.
+            return None;
+        }
+        Some(self.arena.var(sym))
+    }
+
+    pub(super) fn call(&mut self, f: &Ident, args: &[Expr], span: Span, ctx: Ctx) -> Option<ExprId> {
+        let name = f.name.as_str();
+        if name == "integral" {
+            if ctx != Ctx::Terminal {
+                let msg = match ctx {
+                    Ctx::Running => "integral() cannot be nested",
+                    Ctx::Static => {
+                        "integral() needs an optimal control problem (states and time), not `variable`"
+                    }
+                    _ => "integral() is only allowed in the cost (`minimize …`)",
+                };
+                self.err(Diagnostic::error(f.span, msg).with_label("not allowed here"));
+                return None;
+            }
+            if args.len() != 1 {
+                self.err(Diagnostic::error(
+                    span,
+                    format!("integral() takes 1 argument, found {}", args.len()),
+                ));
+                return None;
+            }
+            let g = self.lower(&args[0], Ctx::Running)?;
+            let sym = self.arena.symbol(&format!("integral#{}", self.integrals.len()));
+            self.integrals.push((sym, g));
+            return Some(self.arena.var(sym));
+        }
+        // `x(tf)`: a state at a time.
+        if let Some(decl) = self.decls.get(name).cloned() {
+            return self.state_at(f, decl, args, span, ctx);
+        }
+        let func = if name == "sqrt" { None } else { Func::from_name(name) };
+        let arity = func.map_or(1, Func::arity);
+        if func.is_none() && name != "sqrt" && matches!(ctx, Ctx::Boundary | Ctx::Terminal) && args.len() == 1
+        {
+            let mut d = Diagnostic::error(f.span, format!("`{name}` is not a declared state"))
+                .with_label("undeclared state");
+            let states: Vec<&str> = self.states.iter().map(|s| s.name.as_str()).collect();
+            d = match did_you_mean(name, states) {
+                Some(s) => d.with_hint(format!("did you mean `{s}`?")),
+                None => d.with_hint(format!("declare it with `state {name}`")),
+            };
+            self.err(d);
+            return None;
+        }
+        if func.is_none() && name != "sqrt" {
+            let mut d = Diagnostic::error(f.span, format!("unknown function `{name}`"))
+                .with_label("unknown function");
+            if let Some(s) = did_you_mean(name, function_names()) {
+                d = d.with_hint(format!("did you mean `{s}`?"));
+            } else {
+                d = d.with_hint(format!(
+                    "the functions are {}",
+                    function_names().filter(|n| *n != "integral").collect::<Vec<_>>().join(", ")
+                ));
+            }
+            self.err(d);
+            return None;
+        }
+        if args.len() != arity {
+            let d = Diagnostic::error(
+                span,
+                format!(
+                    "`{name}` takes {arity} argument{}, found {}",
+                    if arity == 1 { "" } else { "s" },
+                    args.len()
+                ),
+            )
+            .with_label("wrong number of arguments");
+            self.err(d);
+            return None;
+        }
+        let lowered: Vec<Option<ExprId>> = args.iter().map(|a| self.lower(a, ctx)).collect();
+        let lowered: Vec<ExprId> = lowered.into_iter().collect::<Option<_>>()?;
+        Some(match func {
+            None => self.arena.sqrt(lowered[0]),
+            Some(fun) => self.arena.call(fun, &lowered),
+        })
+    }
+
+    pub(super) fn state_at(
+        &mut self,
+        f: &Ident,
+        decl: Decl,
+        args: &[Expr],
+        span: Span,
+        ctx: Ctx,
+    ) -> Option<ExprId> {
+        let name = f.name.as_str();
+        let Kind::State(k) = decl.kind else {
+            let d =
+                Diagnostic::error(f.span, format!("`{name}` is {}, not a function", decl.kind.describe()))
+                    .with_label("cannot be called")
+                    .with_hint("only states can be evaluated at a time, as in `x1(tf)`");
+            self.err(d);
+            return None;
+        };
+        self.resolve(f, ctx, false)?;
+        if !matches!(ctx, Ctx::Terminal | Ctx::Boundary) {
+            let d = Diagnostic::error(span, format!("`{name}(…)` (a state at a given time) is only allowed in the terminal cost and boundary conditions"))
+                .with_label("not allowed here")
+                .with_hint(format!("write just `{name}`"));
+            self.err(d);
+            return None;
+        }
+        if args.len() != 1 {
+            self.err(Diagnostic::error(span, format!("`{name}(…)` takes one time, found {}", args.len())));
+            return None;
+        }
+        let (Some(Start { value: t0, label: t0_label, .. }), Some(tf)) = (self.t0.clone(), self.tf.clone())
+        else {
+            let d = Diagnostic::error(span, "boundary values need the time interval first")
+                .with_hint("put `time t in [0, tf]` before this line");
+            self.err(d);
+            return None;
+        };
+        let arg = &args[0];
+        let at = match (&arg.kind, &tf) {
+            (ExprKind::Name(n), FinalTime::Free { name: tfn, .. }) if n == tfn => At::Tf,
+            (ExprKind::Name(n), _) if self.time.as_ref().is_some_and(|t| &t.name == n) => {
+                let d = Diagnostic::error(arg.span, format!("`{name}({n})` is not a boundary value"))
+                    .with_label("a time such as t0 or tf is needed")
+                    .with_hint(format!("write `{name}({t0_label})` or `{name}({})`", tf.label()));
+                self.err(d);
+                return None;
+            }
+            _ => {
+                let e = self.lower(arg, Ctx::Constant)?;
+                let v = self.value_of(e, arg.span)?;
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + b.abs());
+                match &tf {
+                    _ if close(v, t0) => At::T0,
+                    FinalTime::Fixed { value, .. } if close(v, *value) => At::Tf,
+                    _ => {
+                        let d = Diagnostic::error(
+                            arg.span,
+                            format!(
+                                "boundary conditions are only taken at t0 = {t0_label} or tf = {}",
+                                tf.label()
+                            ),
+                        )
+                        .with_label(format!("{v} is neither"));
+                        self.err(d);
+                        return None;
+                    }
+                }
+            }
+        };
+        let st = &self.states[k];
+        let sym = if at == At::T0 { st.at_t0 } else { st.at_tf };
+        Some(self.arena.var(sym))
+    }
+}

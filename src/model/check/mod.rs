@@ -1,0 +1,208 @@
+//! Name resolution, the rules of the language, and lowering of the AST into the arena, in
+//! passes split by concern: [`declarations`] (first pass), [`statements`] (second pass),
+//! [`expressions`] (names and expressions), [`problem`] (whole-problem rules).
+
+mod declarations;
+mod expressions;
+mod problem;
+mod statements;
+
+use super::names::did_you_mean;
+use super::*;
+use crate::diagnostic::{Diagnostic, Span, has_errors};
+use crate::symbolic::{Arena, ExprId, Func, Sym, eval};
+use crate::syntax::KEYWORDS;
+use crate::syntax::ast::*;
+use indexmap::IndexMap;
+use rustc_hash::{FxHashMap, FxHashSet};
+
+#[derive(Copy, Clone, Debug, PartialEq)]
+enum Kind {
+    Const(usize),
+    State(usize),
+    Control(usize),
+    Var(usize),
+    Time,
+    FinalTime,
+    Pi,
+}
+
+impl Kind {
+    fn describe(self) -> &'static str {
+        match self {
+            Kind::Const(_) | Kind::Pi => "a constant",
+            Kind::State(_) => "a state",
+            Kind::Control(_) => "a control",
+            Kind::Var(_) => "a variable",
+            Kind::Time => "the time variable",
+            Kind::FinalTime => "the final time",
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Decl {
+    kind: Kind,
+    span: Span,
+    stmt: usize,
+}
+
+/// Where an expression stands, which decides the names it may use.
+#[derive(Copy, Clone, Debug, PartialEq)]
+enum Ctx {
+    /// Constant definitions, bounds, the time interval, boundary values.
+    Constant,
+    Dynamics,
+    /// Inside `integral(…)`.
+    Running,
+    /// The cost outside `integral(…)`.
+    Terminal,
+    /// Boundary conditions and terminal manifolds.
+    Boundary,
+    Guess,
+    Static,
+}
+
+#[derive(Copy, Clone, Debug, PartialEq)]
+enum At {
+    T0,
+    Tf,
+}
+
+/// A name and where it was given.
+#[derive(Clone, Debug)]
+struct Named {
+    name: String,
+    span: Span,
+}
+
+#[derive(Clone, Debug)]
+struct TimeVar {
+    sym: Sym,
+    name: String,
+}
+
+/// The initial time: as written, its value, and how boundary values name it (`x(0)`).
+#[derive(Clone, Debug)]
+struct Start {
+    expr: ExprId,
+    value: f64,
+    label: String,
+}
+
+#[derive(Copy, Clone, Debug)]
+struct DynamicsLine {
+    rhs: ExprId,
+    span: Span,
+}
+
+/// The objective, both parts as minimised.
+#[derive(Copy, Clone, Debug)]
+struct Objective {
+    running: ExprId,
+    terminal: ExprId,
+    maximize: bool,
+    span: Span,
+}
+
+struct Checker<'a> {
+    src: &'a str,
+    arena: &'a mut Arena,
+    diags: Vec<Diagnostic>,
+    decls: IndexMap<String, Decl>,
+    stmt: usize,
+    consts: Vec<Constant>,
+    const_syms: FxHashSet<Sym>,
+    values: FxHashMap<Sym, f64>,
+    states: Vec<State>,
+    controls: Vec<Control>,
+    variables: Vec<Variable>,
+    /// The time variable, once its symbol exists (after the first pass).
+    time: Option<TimeVar>,
+    /// The `time` statement as the first pass saw it: the variable's name, the statement.
+    time_decl: Option<Named>,
+    t0: Option<Start>,
+    tf: Option<FinalTime>,
+    tf_free_name: Option<String>,
+    dynamics: Vec<Option<DynamicsLine>>,
+    objective: Option<Objective>,
+    initial: Vec<Option<Condition>>,
+    final_fixed: Vec<Option<Condition>>,
+    manifolds: Vec<Condition>,
+    constraints: Vec<Condition>,
+    guesses: Vec<Guess>,
+    /// Which state and which end each boundary-value symbol (`x(tf)`) stands for.
+    boundary_of: FxHashMap<Sym, (usize, At)>,
+    used: FxHashSet<Sym>,
+    /// The `integral(g)` terms of the objective being lowered, each as a placeholder symbol.
+    integrals: Vec<(Sym, ExprId)>,
+    problem_name: Option<Named>,
+    first_ocp_stmt: Option<Span>,
+}
+
+/// Checks a parsed file and lowers it into a [`Problem`]; `None` if there were errors.
+pub fn check(src: &str, stmts: &[Stmt], arena: &mut Arena) -> (Option<Problem>, Vec<Diagnostic>) {
+    if stmts.is_empty() {
+        let d = Diagnostic::error(Span::new(0, 0), "the file is empty")
+            .with_label("no statements here")
+            .with_hint(
+                "a problem needs at least `time`, `state`, one dynamics line per state and `minimize`; see docs/language.md",
+            )
+            .incomplete();
+        return (None, vec![d]);
+    }
+    let mut c = Checker {
+        src,
+        arena,
+        diags: Vec::new(),
+        decls: IndexMap::new(),
+        stmt: 0,
+        consts: Vec::new(),
+        const_syms: FxHashSet::default(),
+        values: FxHashMap::default(),
+        states: Vec::new(),
+        controls: Vec::new(),
+        variables: Vec::new(),
+        time: None,
+        time_decl: None,
+        t0: None,
+        tf: None,
+        tf_free_name: None,
+        dynamics: Vec::new(),
+        objective: None,
+        initial: Vec::new(),
+        final_fixed: Vec::new(),
+        manifolds: Vec::new(),
+        constraints: Vec::new(),
+        guesses: Vec::new(),
+        boundary_of: FxHashMap::default(),
+        used: FxHashSet::default(),
+        integrals: Vec::new(),
+        problem_name: None,
+        first_ocp_stmt: None,
+    };
+    c.declare_all(stmts);
+    if !has_errors(&c.diags) {
+        for (i, s) in stmts.iter().enumerate() {
+            c.stmt = i;
+            c.statement(s);
+        }
+    }
+    let problem = if has_errors(&c.diags) { None } else { c.finish(stmts) };
+    let problem = if has_errors(&c.diags) { None } else { problem };
+    (problem, c.diags)
+}
+
+fn function_names() -> impl Iterator<Item = &'static str> {
+    Func::ALL.iter().map(|(_, n, _)| *n).chain(["sqrt", "integral"])
+}
+
+impl<'a> Checker<'a> {
+    fn err(&mut self, d: Diagnostic) {
+        self.diags.push(d);
+    }
+
+    fn text(&self, span: Span) -> &str {
+        self.src.get(span.start..span.end).unwrap_or("").trim()
+    }
+}

@@ -1,0 +1,344 @@
+//! The second pass: each statement checked and lowered in turn.
+
+use super::*;
+use crate::diagnostic::{Diagnostic, Span};
+
+impl Checker<'_> {
+    pub(super) fn statement(&mut self, s: &Stmt) {
+        match &s.kind {
+            StmtKind::Problem(_) | StmtKind::State(_) | StmtKind::Variable(_) => {}
+            StmtKind::Constant(defs) => {
+                for d in defs {
+                    self.constant(d);
+                }
+            }
+            StmtKind::Time { interval, .. } => self.time_interval(interval),
+            StmtKind::Control(decls) => {
+                for cd in decls {
+                    self.control_bounds(cd);
+                }
+            }
+            StmtKind::Objective { maximize, keyword, expr } => {
+                self.objective(*maximize, *keyword, expr, s.span)
+            }
+            StmtKind::Dynamics { state, rhs } => self.dynamics_line(state, rhs),
+            StmtKind::Equations(eqs) => {
+                if !self.variables.is_empty() {
+                    let d =
+                        Diagnostic::error(s.span, "equations in a static problem are written `subject to …`")
+                            .with_hint(format!("write `subject to {}`", self.text(s.span)));
+                    self.err(d);
+                    return;
+                }
+                for eq in eqs {
+                    self.boundary_condition(eq);
+                }
+            }
+            StmtKind::SubjectTo(eqs) => {
+                if self.variables.is_empty() {
+                    let d = Diagnostic::error(s.span, "`subject to` is for static problems declared with `variable`")
+                        .with_hint("boundary conditions of an optimal control problem are plain equations such as `x1(tf) = 0`");
+                    self.err(d);
+                    return;
+                }
+                for eq in eqs {
+                    if let Some(h) = self.lower_equation(eq, Ctx::Static) {
+                        self.constraints.push(Condition { value: h, span: eq.span });
+                    }
+                }
+            }
+            StmtKind::Guess(defs) => {
+                for d in defs {
+                    self.guess(d);
+                }
+            }
+        }
+    }
+
+    pub(super) fn constant(&mut self, d: &Def) {
+        let Some(Decl { kind: Kind::Const(_), .. }) = self.decls.get(&d.name.name).cloned() else { return };
+        let Some(expr) = self.lower(&d.value, Ctx::Constant) else { return };
+        let Some(value) = self.value_of(expr, d.value.span) else { return };
+        let sym = self.arena.symbol(&d.name.name);
+        self.values.insert(sym, value);
+        self.consts.push(Constant { name: d.name.name.clone(), sym, expr, value, span: d.name.span });
+    }
+
+    /// The numeric value of a constant expression, or an error if it is not finite.
+    pub(super) fn value_of(&mut self, e: ExprId, span: Span) -> Option<f64> {
+        let values = &self.values;
+        match eval(self.arena, e, &|s| values.get(&s).copied()) {
+            Some(v) if v.is_finite() => Some(v),
+            Some(v) => {
+                self.err(
+                    Diagnostic::error(span, format!("this value is not finite (it evaluates to {v})"))
+                        .with_label("not a finite number"),
+                );
+                None
+            }
+            None => {
+                self.err(
+                    Diagnostic::error(span, "this must be a number or an expression of constants")
+                        .with_label("not constant"),
+                );
+                None
+            }
+        }
+    }
+
+    pub(super) fn time_interval(&mut self, iv: &Interval) {
+        let Some(lo) = self.lower(&iv.lo, Ctx::Constant) else { return };
+        let Some(t0) = self.value_of(lo, iv.lo.span) else { return };
+        self.t0 = Some(Start { expr: lo, value: t0, label: self.text(iv.lo.span).to_string() });
+        if self.tf.as_ref().is_some_and(FinalTime::is_free) {
+            self.make_boundary_symbols();
+            return;
+        }
+        let Some(hi) = self.lower(&iv.hi, Ctx::Constant) else { return };
+        let Some(tf) = self.value_of(hi, iv.hi.span) else { return };
+        if tf <= t0 {
+            let d = Diagnostic::error(
+                iv.hi.span,
+                format!("the final time ({tf}) must be after the initial time ({t0})"),
+            )
+            .with_label("not after t0")
+            .with_secondary(iv.lo.span, "initial time");
+            self.err(d);
+            return;
+        }
+        self.tf = Some(FinalTime::Fixed { value: tf, expr: hi, label: self.text(iv.hi.span).to_string() });
+        self.make_boundary_symbols();
+    }
+
+    pub(super) fn control_bounds(&mut self, cd: &ControlDecl) {
+        let Some(iv) = &cd.bounds else { return };
+        let Some(Decl { kind: Kind::Control(k), .. }) = self.decls.get(&cd.name.name).cloned() else {
+            return;
+        };
+        let (Some(lo), Some(hi)) = (self.lower(&iv.lo, Ctx::Constant), self.lower(&iv.hi, Ctx::Constant))
+        else {
+            return;
+        };
+        let (Some(lv), Some(hv)) = (self.value_of(lo, iv.lo.span), self.value_of(hi, iv.hi.span)) else {
+            return;
+        };
+        if lv >= hv {
+            let d = Diagnostic::error(
+                iv.span,
+                format!("the bounds of `{}` are reversed or empty: {lv} is not below {hv}", cd.name.name),
+            )
+            .with_label("lower bound must be below upper bound")
+            .with_hint(format!(
+                "write `control {} in [{}, {}]`",
+                cd.name.name,
+                self.text(iv.hi.span),
+                self.text(iv.lo.span)
+            ));
+            self.err(d);
+            return;
+        }
+        self.controls[k].bounds = Some(Bounds { lo, hi, lo_value: lv, hi_value: hv });
+    }
+
+    pub(super) fn objective(&mut self, maximize: bool, keyword: Span, e: &Expr, span: Span) {
+        if let Some(Objective { span: prev, .. }) = self.objective {
+            let d = Diagnostic::error(keyword, "the problem has two objectives")
+                .with_label("second objective")
+                .with_secondary(prev, "first objective");
+            self.err(d);
+            return;
+        }
+        let ctx = if self.variables.is_empty() { Ctx::Terminal } else { Ctx::Static };
+        self.integrals.clear();
+        let Some(j) = self.lower(e, ctx) else { return };
+        let mut running = Vec::new();
+        let mut zero_map = FxHashMap::default();
+        let zero = self.arena.zero();
+        for &(sym, g) in &self.integrals.clone() {
+            let c = self.arena.diff(j, sym);
+            let fs = self.arena.free_syms(c);
+            if fs.iter().any(|s| !self.const_syms.contains(s)) {
+                let d =
+                    Diagnostic::error(e.span, "the cost must be a terminal part plus integral(...) terms")
+                        .with_label("not linear in the integral")
+                        .with_hint(
+                            "write it as `h(x(tf), tf) + integral(g)`, e.g. `0.5*tf^2 + integral(u^2)`",
+                        );
+                self.err(d);
+                return;
+            }
+            running.push(self.arena.mul2(c, g));
+            zero_map.insert(sym, zero);
+        }
+        let mut g = self.arena.add(&running);
+        let mut h = self.arena.subs(j, &zero_map);
+        if maximize {
+            g = self.arena.neg(g);
+            h = self.arena.neg(h);
+        }
+        self.objective = Some(Objective { running: g, terminal: h, maximize, span });
+    }
+
+    pub(super) fn dynamics_line(&mut self, id: &Ident, rhs: &Expr) {
+        let k = match self.resolve(id, Ctx::Dynamics, true) {
+            Some(Kind::State(k)) => k,
+            Some(other) => {
+                let d = Diagnostic::error(
+                    id.span,
+                    format!("`{}` is {}, not a state; only states have dynamics", id.name, other.describe()),
+                )
+                .with_label("not a state")
+                .with_hint(format!("declare it with `state {}`", id.name));
+                self.err(d);
+                return;
+            }
+            None => return,
+        };
+        let Some(f) = self.lower(rhs, Ctx::Dynamics) else { return };
+        let span = id.span.to(rhs.span);
+        if let Some(DynamicsLine { span: prev, .. }) = self.dynamics[k] {
+            let d = Diagnostic::error(span, format!("state `{}` has two dynamics equations", id.name))
+                .with_label("second equation")
+                .with_secondary(prev, "first equation");
+            self.err(d);
+            return;
+        }
+        self.dynamics[k] = Some(DynamicsLine { rhs: f, span });
+    }
+
+    pub(super) fn lower_equation(&mut self, eq: &Equation, ctx: Ctx) -> Option<ExprId> {
+        let l = self.lower(&eq.lhs, ctx);
+        let r = self.lower(&eq.rhs, ctx);
+        Some(self.arena.sub(l?, r?))
+    }
+
+    pub(super) fn is_constant_expr(&self, e: ExprId) -> bool {
+        self.arena.free_syms(e).iter().all(|s| self.const_syms.contains(s))
+    }
+
+    pub(super) fn boundary_condition(&mut self, eq: &Equation) {
+        if self.t0.is_none() || self.tf.is_none() {
+            let d = Diagnostic::error(eq.span, "boundary conditions need the time interval first")
+                .with_hint("put `time t in [0, tf]` before this line");
+            self.err(d);
+            return;
+        }
+        let (Some(l), Some(r)) = (self.lower(&eq.lhs, Ctx::Boundary), self.lower(&eq.rhs, Ctx::Boundary))
+        else {
+            return;
+        };
+        let simple = |c: &Self, side: ExprId, other: ExprId| {
+            let s = c.arena.as_sym(side)?;
+            let (k, at) = *c.boundary_of.get(&s)?;
+            c.is_constant_expr(other).then_some((k, at, other))
+        };
+        if let Some((k, at, value)) = simple(self, l, r).or_else(|| simple(self, r, l)) {
+            self.fixed_condition(k, at, value, eq.span);
+            return;
+        }
+        let psi = self.arena.sub(l, r);
+        let fs = self.arena.free_syms(psi);
+        let at_t0 = fs.iter().any(|s| self.boundary_of.get(s).is_some_and(|b| b.1 == At::T0));
+        let tf_sym = match &self.tf {
+            Some(FinalTime::Free { sym, .. }) => Some(*sym),
+            _ => None,
+        };
+        let at_tf =
+            fs.iter().any(|s| self.boundary_of.get(s).is_some_and(|b| b.1 == At::Tf) || Some(*s) == tf_sym);
+        if at_t0 {
+            let msg = if at_tf {
+                "a boundary condition may not couple initial and final values"
+            } else {
+                "conditions at the initial time must have the form `x(t0) = value`"
+            };
+            let d = Diagnostic::error(eq.span, msg)
+                .with_label("not supported")
+                .with_hint("give each initial state a value, e.g. `x1(0) = 1`; terminal constraints may be general equations");
+            self.err(d);
+            return;
+        }
+        if !at_tf {
+            let d =
+                Diagnostic::error(eq.span, "this equation involves no state at the initial or final time")
+                    .with_label("not a boundary condition")
+                    .with_hint("boundary conditions look like `x1(0) = 10` or `x1(tf)^2 + x2(tf)^2 = 1`");
+            self.err(d);
+            return;
+        }
+        self.manifolds.push(Condition { value: psi, span: eq.span });
+    }
+
+    pub(super) fn fixed_condition(&mut self, k: usize, at: At, value: ExprId, span: Span) {
+        let Some(v) = self.value_of(value, span) else { return };
+        let name = self.states[k].name.clone();
+        let label = match at {
+            At::T0 => self.t0.as_ref().map_or("0".into(), |t| t.label.clone()),
+            At::Tf => self.tf.as_ref().map_or("tf".into(), |t| t.label().to_string()),
+        };
+        let slot = match at {
+            At::T0 => &self.initial[k],
+            At::Tf => &self.final_fixed[k],
+        };
+        if let Some(prev) = slot.clone() {
+            let values = &self.values;
+            let pv = eval(self.arena, prev.value, &|s| values.get(&s).copied()).unwrap_or(f64::NAN);
+            let d = if pv == v {
+                Diagnostic::error(span, format!("repeated boundary condition on `{name}({label})`"))
+                    .with_label("repeated")
+                    .with_secondary(prev.span, "already given here")
+                    .with_hint("remove one of them")
+            } else {
+                Diagnostic::error(
+                    span,
+                    format!("contradictory boundary conditions: `{name}({label})` = {pv} and = {v}"),
+                )
+                .with_label("contradicts the earlier condition")
+                .with_secondary(prev.span, "earlier condition")
+            };
+            self.err(d);
+            return;
+        }
+        let c = Some(Condition { value, span });
+        match at {
+            At::T0 => self.initial[k] = c,
+            At::Tf => self.final_fixed[k] = c,
+        }
+    }
+
+    pub(super) fn guess(&mut self, d: &Def) {
+        let name = d.name.name.as_str();
+        let target = if self.tf_free_name.as_deref() == Some(name) {
+            Some(GuessTarget::FinalTime)
+        } else if let Some(k) = self.states.iter().position(|s| s.name == name) {
+            Some(GuessTarget::State(k))
+        } else if let Some(k) = self.states.iter().position(|s| format!("p_{}", s.name) == name) {
+            Some(GuessTarget::Costate(k))
+        } else {
+            self.controls.iter().position(|c| c.name == name).map(GuessTarget::Control)
+        };
+        let Some(target) = target else {
+            let mut cands: Vec<String> =
+                self.states.iter().flat_map(|s| [s.name.clone(), format!("p_{}", s.name)]).collect();
+            cands.extend(self.controls.iter().map(|c| c.name.clone()));
+            cands.extend(self.tf_free_name.clone());
+            let mut diag = Diagnostic::error(
+                d.name.span,
+                format!("cannot guess `{name}`: it is not a state, costate, control or free final time"),
+            )
+            .with_label("unknown guess target");
+            if let Some(s) = did_you_mean(name, cands.iter().map(String::as_str)) {
+                diag = diag.with_hint(format!("did you mean `{s}`?"));
+            }
+            self.err(diag);
+            return;
+        };
+        if let Some(prev) = self.guesses.iter().find(|g| g.target == target) {
+            let diag = Diagnostic::error(d.name.span, format!("`{name}` is guessed twice"))
+                .with_secondary(prev.span, "first guess");
+            self.err(diag);
+            return;
+        }
+        let Some(expr) = self.lower(&d.value, Ctx::Guess) else { return };
+        self.guesses.push(Guess { target, expr, span: d.name.span.to(d.value.span) });
+    }
+}
