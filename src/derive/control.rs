@@ -70,27 +70,51 @@ pub fn control_laws(
             note: String::new(),
         })
         .collect();
-    let mut errors = Vec::new();
     if !affine {
-        for (j, c) in p.controls.iter().enumerate() {
-            if c.bounds.is_some() {
-                errors.push(
-                    Diagnostic::error(c.span, format!("H is neither linear nor quadratic in the bounded control `{}`", c.name))
-                        .with_label("bounded control")
-                        .with_hint("bounds are supported when H is quadratic (clamped law) or linear (bang-bang) in the controls"),
-                );
-            }
-            infos[j].note = format!(
-                "dH/d{} = 0 is not linear in the controls: {} stays an algebraic unknown of the BVP",
-                c.name, c.name
-            );
-        }
+        let errors = non_affine(p, &mut infos);
         return if errors.is_empty() { Ok(infos) } else { Err(errors) };
     }
     let zero_row = |j: usize, arena: &Arena| hess[j].iter().all(|&e| arena.is_zero(e));
     let linear_set: Vec<usize> = (0..m).filter(|&j| zero_row(j, arena)).collect();
     let quad_set: Vec<usize> = (0..m).filter(|&j| !zero_row(j, arena)).collect();
-    for &j in &linear_set {
+    let mut errors = linear_laws(p, &linear_set, &grads, &mut infos, arena);
+    if !quad_set.is_empty() {
+        let q = Quadratic { set: &quad_set, grads: &grads, hess: &hess, usyms: &usyms };
+        errors.extend(quadratic_laws(p, &q, values, &mut infos, arena));
+    }
+    if errors.is_empty() { Ok(infos) } else { Err(errors) }
+}
+
+/// `dH/du = 0` not linear in the controls: they stay algebraic unknowns of the BVP (and
+/// bounds cannot be honoured).
+fn non_affine(p: &Ocp, infos: &mut [ControlInfo]) -> Vec<Diagnostic> {
+    let mut errors = Vec::new();
+    for (j, c) in p.controls.iter().enumerate() {
+        if c.bounds.is_some() {
+            errors.push(
+                Diagnostic::error(c.span, format!("H is neither linear nor quadratic in the bounded control `{}`", c.name))
+                    .with_label("bounded control")
+                    .with_hint("bounds are supported when H is quadratic (clamped law) or linear (bang-bang) in the controls"),
+            );
+        }
+        infos[j].note = format!(
+            "dH/d{} = 0 is not linear in the controls: {} stays an algebraic unknown of the BVP",
+            c.name, c.name
+        );
+    }
+    errors
+}
+
+/// Controls that H is linear in: bang-bang between their bounds.
+fn linear_laws(
+    p: &Ocp,
+    linear_set: &[usize],
+    grads: &[ExprId],
+    infos: &mut [ControlInfo],
+    arena: &mut Arena,
+) -> Vec<Diagnostic> {
+    let mut errors = Vec::new();
+    for &j in linear_set {
         let c = &p.controls[j];
         let s = grads[j];
         let info = &mut infos[j];
@@ -139,100 +163,129 @@ pub fn control_laws(
             ),
         }
     }
-    if !quad_set.is_empty() {
-        let aqq: Vec<Vec<ExprId>> =
-            quad_set.iter().map(|&i| quad_set.iter().map(|&k| hess[i][k]).collect()).collect();
-        let zero_u: FxHashMap<Sym, ExprId> = usyms.iter().map(|&u| (u, arena.zero())).collect();
-        let rhs: Vec<ExprId> = quad_set
-            .iter()
-            .map(|&i| {
-                let c0 = arena.subs(grads[i], &zero_u);
-                arena.neg(c0)
-            })
-            .collect();
-        let numeric: Option<Vec<Vec<f64>>> = aqq
-            .iter()
-            .map(|row| row.iter().map(|&e| eval(arena, e, &|s| values.get(&s).copied())).collect())
-            .collect();
-        let first = &p.controls[quad_set[0]];
-        let convexity = match &numeric {
-            Some(a) if linear::positive_definite(a) => Some(true),
-            Some(_) => {
-                let msg = if quad_set.len() == 1 {
-                    format!(
-                        "H has no minimum in `{}`: d2H/d{}2 = {} is not positive, so dH/d{} = 0 gives a maximum",
-                        first.name,
-                        first.name,
-                        arena.text(aqq[0][0]),
-                        first.name
-                    )
-                } else {
-                    "H has no minimum in the controls: its Hessian d2H/du2 is not positive definite"
-                        .to_string()
-                };
-                errors.push(
-                    Diagnostic::error(first.span, msg)
-                        .with_label("no minimiser")
-                        .with_hint("the running cost must be strictly convex in the controls, e.g. `integral(u^2)` rather than `integral(-u^2)`"),
-                );
-                None
-            }
-            None => Some(false),
-        };
-        let any_bounded = quad_set.iter().any(|&j| p.controls[j].bounds.is_some());
-        let diagonal =
-            (0..quad_set.len()).all(|i| (0..quad_set.len()).all(|k| i == k || arena.is_zero(aqq[i][k])));
-        if any_bounded && !diagonal {
+    errors
+}
+
+/// The controls H is quadratic in, with H's gradient and Hessian in all controls.
+struct Quadratic<'a> {
+    set: &'a [usize],
+    grads: &'a [ExprId],
+    hess: &'a [Vec<ExprId>],
+    usyms: &'a [Sym],
+}
+
+/// Controls that H is quadratic in: the stationary point, exact by Gaussian elimination,
+/// clamped to the bounds; H must be convex in them.
+fn quadratic_laws(
+    p: &Ocp,
+    q: &Quadratic<'_>,
+    values: &FxHashMap<Sym, f64>,
+    infos: &mut [ControlInfo],
+    arena: &mut Arena,
+) -> Vec<Diagnostic> {
+    let Quadratic { set: quad_set, grads, hess, usyms } = *q;
+    let mut errors = Vec::new();
+    let aqq: Vec<Vec<ExprId>> =
+        quad_set.iter().map(|&i| quad_set.iter().map(|&k| hess[i][k]).collect()).collect();
+    let zero_u: FxHashMap<Sym, ExprId> = usyms.iter().map(|&u| (u, arena.zero())).collect();
+    let rhs: Vec<ExprId> = quad_set
+        .iter()
+        .map(|&i| {
+            let c0 = arena.subs(grads[i], &zero_u);
+            arena.neg(c0)
+        })
+        .collect();
+    let numeric: Option<Vec<Vec<f64>>> = aqq
+        .iter()
+        .map(|row| row.iter().map(|&e| eval(arena, e, &|s| values.get(&s).copied())).collect())
+        .collect();
+    let first = &p.controls[quad_set[0]];
+    let convexity = match &numeric {
+        Some(a) if linear::positive_definite(a) => Some(true),
+        Some(_) => {
+            let msg = if quad_set.len() == 1 {
+                format!(
+                    "H has no minimum in `{}`: d2H/d{}2 = {} is not positive, so dH/d{} = 0 gives a maximum",
+                    first.name,
+                    first.name,
+                    arena.text(aqq[0][0]),
+                    first.name
+                )
+            } else {
+                "H has no minimum in the controls: its Hessian d2H/du2 is not positive definite".to_string()
+            };
             errors.push(
-                Diagnostic::error(first.span, "bounded controls that are coupled in H are not supported")
-                    .with_label("coupled with another control")
-                    .with_hint("the clamped law is exact only when d2H/du2 is diagonal; remove the bounds or the coupling"),
+                Diagnostic::error(first.span, msg)
+                    .with_label("no minimiser")
+                    .with_hint("the running cost must be strictly convex in the controls, e.g. `integral(u^2)` rather than `integral(-u^2)`"),
             );
+            None
         }
-        if let Some(convex) = convexity {
-            match linear::solve(arena, aqq, rhs) {
-                None => errors.push(
-                    Diagnostic::error(
-                        first.span,
-                        "dH/du = 0 cannot be solved for the controls (singular system)",
-                    )
-                    .with_label("singular")
-                    .with_hint("make the cost strictly convex in every control"),
-                ),
-                Some(sol) => {
-                    for (i, &j) in quad_set.iter().enumerate() {
-                        let c = &p.controls[j];
-                        let info = &mut infos[j];
-                        info.unconstrained = Some(sol[i]);
-                        let why = if convex {
-                            format!(
-                                "H is strictly convex in {}",
-                                if quad_set.len() == 1 { c.name.clone() } else { "the controls".into() }
-                            )
-                        } else {
-                            "H is quadratic in the controls (convexity depends on the state and is not verified)".to_string()
-                        };
-                        match &c.bounds {
-                            Some(b) => {
-                                let lo = arena.call(Func::Max, &[sol[i], b.lo]);
-                                info.law = Some(arena.call(Func::Min, &[lo, b.hi]));
-                                info.kind = LawKind::Clamped;
-                                info.note = format!(
-                                    "{why}: the stationary point clamped to [{}, {}] (nonsmooth)",
-                                    arena.text(b.lo),
-                                    arena.text(b.hi)
-                                );
-                            }
-                            None => {
-                                info.law = Some(sol[i]);
-                                info.kind = LawKind::Stationary;
-                                info.note = format!("{why}: the stationary point is the minimum");
-                            }
-                        }
-                    }
-                }
+        None => Some(false),
+    };
+    let any_bounded = quad_set.iter().any(|&j| p.controls[j].bounds.is_some());
+    let diagonal =
+        (0..quad_set.len()).all(|i| (0..quad_set.len()).all(|k| i == k || arena.is_zero(aqq[i][k])));
+    if any_bounded && !diagonal {
+        errors.push(
+            Diagnostic::error(first.span, "bounded controls that are coupled in H are not supported")
+                .with_label("coupled with another control")
+                .with_hint("the clamped law is exact only when d2H/du2 is diagonal; remove the bounds or the coupling"),
+        );
+    }
+    if let Some(convex) = convexity {
+        match linear::solve(arena, aqq, rhs) {
+            None => errors.push(
+                Diagnostic::error(
+                    first.span,
+                    "dH/du = 0 cannot be solved for the controls (singular system)",
+                )
+                .with_label("singular")
+                .with_hint("make the cost strictly convex in every control"),
+            ),
+            Some(sol) => assign_stationary(p, quad_set, &sol, convex, infos, arena),
+        }
+    }
+    errors
+}
+
+/// The law of each quadratic control from the stationary point `sol` (clamped when bounded).
+fn assign_stationary(
+    p: &Ocp,
+    quad_set: &[usize],
+    sol: &[ExprId],
+    convex: bool,
+    infos: &mut [ControlInfo],
+    arena: &mut Arena,
+) {
+    for (i, &j) in quad_set.iter().enumerate() {
+        let c = &p.controls[j];
+        let info = &mut infos[j];
+        info.unconstrained = Some(sol[i]);
+        let why = if convex {
+            format!(
+                "H is strictly convex in {}",
+                if quad_set.len() == 1 { c.name.clone() } else { "the controls".into() }
+            )
+        } else {
+            "H is quadratic in the controls (convexity depends on the state and is not verified)".to_string()
+        };
+        match &c.bounds {
+            Some(b) => {
+                let lo = arena.call(Func::Max, &[sol[i], b.lo]);
+                info.law = Some(arena.call(Func::Min, &[lo, b.hi]));
+                info.kind = LawKind::Clamped;
+                info.note = format!(
+                    "{why}: the stationary point clamped to [{}, {}] (nonsmooth)",
+                    arena.text(b.lo),
+                    arena.text(b.hi)
+                );
+            }
+            None => {
+                info.law = Some(sol[i]);
+                info.kind = LawKind::Stationary;
+                info.note = format!("{why}: the stationary point is the minimum");
             }
         }
     }
-    if errors.is_empty() { Ok(infos) } else { Err(errors) }
 }
