@@ -74,41 +74,11 @@ pub fn build(
     let mut algebraic: Vec<ExprId> = algebraic_controls.iter().map(|c| arena.subs(c.dh_du, &laws)).collect();
 
     let mut params = Vec::new();
-    let (time, rescaled, interval, interval_values) = match &p.tf {
-        FinalTime::Free { sym, .. } => {
-            params.push(*sym);
-            let tau_name = arena.fresh_name("tau");
-            let tau = arena.symbol(&tau_name);
-            let tf = arena.var(*sym);
-            let scale = arena.sub(tf, p.t0);
-            // t = t0 + tau*(tf - t0), dt = (tf - t0) dtau
-            let tv = arena.var(tau);
-            let st = arena.mul2(tv, scale);
-            let t_of_tau = arena.add2(p.t0, st);
-            for f in rhs.iter_mut() {
-                let g = arena.subs_one(*f, p.time, t_of_tau);
-                *f = arena.mul2(scale, g);
-            }
-            for g in algebraic.iter_mut() {
-                *g = arena.subs_one(*g, p.time, t_of_tau);
-            }
-            let (zero, one) = (arena.zero(), arena.one());
-            (tau, true, (zero, one), (0.0, Some(1.0)))
-        }
-        FinalTime::Fixed { value, expr, .. } => (p.time, false, (p.t0, *expr), (p.t0_value, Some(*value))),
-    };
+    let (time, rescaled, interval, interval_values) =
+        independent_variable(p, &mut rhs, &mut algebraic, &mut params, arena);
     params.extend(nus.iter().copied());
 
-    let mut left: Vec<Sym> = p.states.iter().map(|s| s.at_t0).collect();
-    left.extend(p.states.iter().map(|s| s.costate_at_t0));
-    let mut right: Vec<Sym> = p.states.iter().map(|s| s.at_tf).collect();
-    right.extend(p.states.iter().map(|s| s.costate_at_tf));
-    for c in &algebraic_controls {
-        let name = format!("{}({})", c.name, p.t0_label);
-        left.push(arena.symbol(&name));
-        let at_tf = p.controls.iter().find(|k| k.sym == c.sym).map_or(c.sym, |k| k.at_tf);
-        right.push(at_tf);
-    }
+    let (left, right) = end_values(p, &algebraic_controls, arena);
     let residuals: Vec<ExprId> = bcs.iter().map(|b| b.bvp_residual).collect();
     if residuals.len() != n_differential + params.len() {
         let d = Diagnostic::error(
@@ -122,15 +92,8 @@ pub fn build(
         );
         return Err(vec![d]);
     }
-    let jacobians = BvpJacobians {
-        rhs_z: jacobian(arena, &rhs, &unknowns),
-        rhs_q: jacobian(arena, &rhs, &params),
-        alg_z: jacobian(arena, &algebraic, &unknowns),
-        alg_q: jacobian(arena, &algebraic, &params),
-        bc_za: jacobian(arena, &residuals, &left),
-        bc_zb: jacobian(arena, &residuals, &right),
-        bc_q: jacobian(arena, &residuals, &params),
-    };
+    let jacobians =
+        BvpJacobians::of(arena, &rhs, &algebraic, &residuals, &unknowns, &params, (&left, &right));
     let dummy = match &p.tf {
         FinalTime::Free { sym, .. } => {
             let r_name = arena.fresh_name("r");
@@ -172,16 +135,90 @@ impl Bvp {
         b.rhs = self.rhs.iter().map(|&f| arena.smooth(f, eps)).collect();
         b.algebraic = self.algebraic.iter().map(|&f| arena.smooth(f, eps)).collect();
         b.residuals = self.residuals.iter().map(|&f| arena.smooth(f, eps)).collect();
-        b.jacobians = BvpJacobians {
-            rhs_z: jacobian(arena, &b.rhs, &b.unknowns),
-            rhs_q: jacobian(arena, &b.rhs, &b.params),
-            alg_z: jacobian(arena, &b.algebraic, &b.unknowns),
-            alg_q: jacobian(arena, &b.algebraic, &b.params),
-            bc_za: jacobian(arena, &b.residuals, &b.left),
-            bc_zb: jacobian(arena, &b.residuals, &b.right),
-            bc_q: jacobian(arena, &b.residuals, &b.params),
-        };
+        b.jacobians = BvpJacobians::of(
+            arena,
+            &b.rhs,
+            &b.algebraic,
+            &b.residuals,
+            &b.unknowns,
+            &b.params,
+            (&b.left, &b.right),
+        );
         b.nonsmooth = false;
         b
+    }
+}
+
+/// The BVP's independent variable, its interval (as written and as numbers): the physical
+/// time for a fixed tf; for a free tf, tau = (t - t0)/(tf - t0) on [0, 1], tf appended to
+/// the parameters and the right-hand sides rescaled by dt/dtau = tf - t0.
+#[allow(clippy::type_complexity)]
+fn independent_variable(
+    p: &Ocp,
+    rhs: &mut [ExprId],
+    algebraic: &mut [ExprId],
+    params: &mut Vec<Sym>,
+    arena: &mut Arena,
+) -> (Sym, bool, (ExprId, ExprId), (f64, Option<f64>)) {
+    match &p.tf {
+        FinalTime::Free { sym, .. } => {
+            params.push(*sym);
+            let tau_name = arena.fresh_name("tau");
+            let tau = arena.symbol(&tau_name);
+            let tf = arena.var(*sym);
+            let scale = arena.sub(tf, p.t0);
+            // t = t0 + tau*(tf - t0), dt = (tf - t0) dtau
+            let tv = arena.var(tau);
+            let st = arena.mul2(tv, scale);
+            let t_of_tau = arena.add2(p.t0, st);
+            for f in rhs.iter_mut() {
+                let g = arena.subs_one(*f, p.time, t_of_tau);
+                *f = arena.mul2(scale, g);
+            }
+            for g in algebraic.iter_mut() {
+                *g = arena.subs_one(*g, p.time, t_of_tau);
+            }
+            let (zero, one) = (arena.zero(), arena.one());
+            (tau, true, (zero, one), (0.0, Some(1.0)))
+        }
+        FinalTime::Fixed { value, expr, .. } => (p.time, false, (p.t0, *expr), (p.t0_value, Some(*value))),
+    }
+}
+
+/// The boundary-value symbols of the unknowns at each end: states, costates, algebraic controls.
+fn end_values(p: &Ocp, algebraic_controls: &[&ControlInfo], arena: &mut Arena) -> (Vec<Sym>, Vec<Sym>) {
+    let mut left: Vec<Sym> = p.states.iter().map(|s| s.at_t0).collect();
+    left.extend(p.states.iter().map(|s| s.costate_at_t0));
+    let mut right: Vec<Sym> = p.states.iter().map(|s| s.at_tf).collect();
+    right.extend(p.states.iter().map(|s| s.costate_at_tf));
+    for c in algebraic_controls {
+        let name = format!("{}({})", c.name, p.t0_label);
+        left.push(arena.symbol(&name));
+        let at_tf = p.controls.iter().find(|k| k.sym == c.sym).map_or(c.sym, |k| k.at_tf);
+        right.push(at_tf);
+    }
+    (left, right)
+}
+
+impl BvpJacobians {
+    /// Every Jacobian the solver needs, by exact differentiation.
+    fn of(
+        arena: &mut Arena,
+        rhs: &[ExprId],
+        algebraic: &[ExprId],
+        residuals: &[ExprId],
+        unknowns: &[Sym],
+        params: &[Sym],
+        (left, right): (&[Sym], &[Sym]),
+    ) -> Self {
+        BvpJacobians {
+            rhs_z: jacobian(arena, rhs, unknowns),
+            rhs_q: jacobian(arena, rhs, params),
+            alg_z: jacobian(arena, algebraic, unknowns),
+            alg_q: jacobian(arena, algebraic, params),
+            bc_za: jacobian(arena, residuals, left),
+            bc_zb: jacobian(arena, residuals, right),
+            bc_q: jacobian(arena, residuals, params),
+        }
     }
 }

@@ -117,6 +117,12 @@ fn derivation(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation) {
         })
         .collect();
     align(o, &lines);
+    control_law(o, a, d);
+    boundary(o, a, p, d, &tf);
+    bvp(o, a, p, d, (&t, &t0, &tf));
+}
+
+fn control_law(o: &mut String, a: &Arena, d: &Derivation) {
     if !d.controls.is_empty() {
         let _ = writeln!(o, "\n\\paragraph{{Optimality condition and control law}}");
         let mut lines = Vec::new();
@@ -139,9 +145,12 @@ fn derivation(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation) {
         }
         align(o, &lines);
         for c in &d.controls {
-            let _ = writeln!(o, "{}.", c.note.replace('_', "\\_").replace('^', "\\^{}"));
+            let _ = writeln!(o, "{}.", escape(&c.note));
         }
     }
+}
+
+fn boundary(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation, tf: &str) {
     let _ = writeln!(o, "\n\\paragraph{{Boundary conditions}}");
     let manifold = !d.multipliers.is_empty();
     let phi = if manifold { "\\Phi" } else { "h" };
@@ -150,7 +159,7 @@ fn derivation(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation) {
         .iter()
         .map(|bc| match &bc.kind {
             BcKind::Manifold(k) => format!("\\psi_{{{}}} = {} &= 0", k + 1, a.latex(bc.lhs)),
-            BcKind::FreeTime => format!("H({tf}) + {} = {} &= 0", partial(phi, &tf), a.latex(bc.lhs)),
+            BcKind::FreeTime => format!("H({tf}) + {} = {} &= 0", partial(phi, tf), a.latex(bc.lhs)),
             BcKind::Transversality(k) => format!(
                 "{} &= {} = {}",
                 a.latex(bc.lhs),
@@ -165,6 +174,10 @@ fn derivation(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation) {
         let nus: Vec<String> = d.multipliers.iter().map(|&s| latex_name(a.sym_name(s))).collect();
         let _ = writeln!(o, "with $\\Phi = h + \\nu^T \\psi$ and multipliers ${}$.", nus.join(", "));
     }
+}
+
+/// `names`: the time, t0 and tf in LaTeX.
+fn bvp(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation, (t, t0, tf): (&str, &str, &str)) {
     let b = &d.bvp;
     let _ = writeln!(o, "\n\\paragraph{{Boundary value problem}}");
     if b.rescaled {
