@@ -199,6 +199,34 @@ pub(crate) fn at_final_time(p: &Ocp, arena: &mut Arena) -> FxHashMap<Sym, ExprId
     m
 }
 
+/// The boundary conditions as they are collected: each derived one is shown with the fixed
+/// boundary values substituted (as the textbook does), and kept unsubstituted for the BVP.
+struct Conditions {
+    fixed: FxHashMap<Sym, ExprId>,
+    out: Vec<BoundaryCondition>,
+}
+
+impl Conditions {
+    /// A condition given by the user: shown and solved as written.
+    fn given(&mut self, arena: &mut Arena, kind: BcKind, lhs: ExprId, rhs: ExprId) {
+        let residual = arena.sub(lhs, rhs);
+        self.out.push(BoundaryCondition { kind, lhs, rhs, residual, bvp_residual: residual });
+    }
+
+    /// A derived condition.
+    fn derived(&mut self, arena: &mut Arena, kind: BcKind, lhs: ExprId, rhs: ExprId) {
+        let bvp_residual = arena.sub(lhs, rhs);
+        let rhs = arena.subs(rhs, &self.fixed);
+        let rhs = arena.tidy(rhs);
+        let lhs = arena.subs(lhs, &self.fixed);
+        let lhs = arena.tidy(lhs);
+        let residual = arena.sub(lhs, rhs);
+        self.out.push(BoundaryCondition { kind, lhs, rhs, residual, bvp_residual });
+    }
+}
+
+/// `[dPhi/dx - p]^T dx_f + [H + dPhi/dt]_tf dt_f = 0` with `Phi = h + nu^T psi`, per
+/// component, and `p(t0) = -dh/dx(t0)` for free initial states.
 fn boundary_conditions(
     p: &Ocp,
     hamiltonian: ExprId,
@@ -206,20 +234,7 @@ fn boundary_conditions(
     nus: &[Sym],
     arena: &mut Arena,
 ) -> Vec<BoundaryCondition> {
-    let fixed = fixed_values(p);
-    let mut out: Vec<BoundaryCondition> = Vec::new();
-    // Derived conditions are shown with the fixed boundary values substituted.
-    let push =
-        |out: &mut Vec<BoundaryCondition>, arena: &mut Arena, kind: BcKind, lhs: ExprId, rhs: ExprId| {
-            let bvp_residual = arena.sub(lhs, rhs);
-            let rhs = arena.subs(rhs, &fixed);
-            let rhs = arena.tidy(rhs);
-            let lhs = arena.subs(lhs, &fixed);
-            let lhs = arena.tidy(lhs);
-            let residual = arena.sub(lhs, rhs);
-            out.push(BoundaryCondition { kind, lhs, rhs, residual, bvp_residual });
-        };
-    // Phi = h + nu^T psi
+    let mut c = Conditions { fixed: fixed_values(p), out: Vec::new() };
     let mut phi_terms = vec![p.terminal];
     for (m, &nu) in p.manifolds.iter().zip(nus) {
         let v = arena.var(nu);
@@ -228,67 +243,50 @@ fn boundary_conditions(
     let phi = arena.add(&phi_terms);
     for (k, st) in p.states.iter().enumerate() {
         match &p.initial[k] {
-            Some(c) => {
+            Some(cond) => {
                 let x0 = arena.var(st.at_t0);
-                let lhs = x0;
-                let rhs = c.value;
-                let residual = arena.sub(lhs, rhs);
-                out.push(BoundaryCondition {
-                    kind: BcKind::Initial(k),
-                    lhs,
-                    rhs,
-                    residual,
-                    bvp_residual: residual,
-                });
+                c.given(arena, BcKind::Initial(k), x0, cond.value);
             }
             None => {
                 let p0 = arena.var(st.costate_at_t0);
                 let dh = arena.diff(p.terminal, st.at_t0);
                 let rhs = arena.neg(dh);
-                push(&mut out, arena, BcKind::InitialFree(k), p0, rhs);
+                c.derived(arena, BcKind::InitialFree(k), p0, rhs);
             }
         }
     }
     for (k, st) in p.states.iter().enumerate() {
         match &p.final_fixed[k] {
-            Some(c) => {
-                let lhs = arena.var(st.at_tf);
-                let residual = arena.sub(lhs, c.value);
-                let bc = BoundaryCondition {
-                    kind: BcKind::Final(k),
-                    lhs,
-                    rhs: c.value,
-                    residual,
-                    bvp_residual: residual,
-                };
-                out.push(bc);
+            Some(cond) => {
+                let xf = arena.var(st.at_tf);
+                c.given(arena, BcKind::Final(k), xf, cond.value);
             }
             None => {
                 let pf = arena.var(st.costate_at_tf);
                 let rhs = arena.diff(phi, st.at_tf);
-                push(&mut out, arena, BcKind::Transversality(k), pf, rhs);
+                c.derived(arena, BcKind::Transversality(k), pf, rhs);
             }
         }
     }
     let zero = arena.zero();
     for (j, m) in p.manifolds.iter().enumerate() {
-        push(&mut out, arena, BcKind::Manifold(j), m.value, zero);
+        c.derived(arena, BcKind::Manifold(j), m.value, zero);
     }
     if let FinalTime::Free { sym, .. } = &p.tf {
         let mut at_tf = at_final_time(p, arena);
         // H(tf) with the control law evaluated at tf.
-        for c in controls {
-            if let Some(law) = c.law {
+        for ctl in controls {
+            if let Some(law) = ctl.law {
                 let law_tf = arena.subs(law, &at_tf);
-                at_tf.insert(c.sym, law_tf);
+                at_tf.insert(ctl.sym, law_tf);
             }
         }
         let h_tf = arena.subs(hamiltonian, &at_tf);
         let dphi = arena.diff(phi, *sym);
         let lhs = arena.add2(h_tf, dphi);
-        push(&mut out, arena, BcKind::FreeTime, lhs, zero);
+        c.derived(arena, BcKind::FreeTime, lhs, zero);
     }
-    out
+    c.out
 }
 
 pub fn derive_static(p: &StaticProblem, arena: &mut Arena) -> StaticDerivation {

@@ -319,6 +319,8 @@ impl System {
     }
 
     /// One MIRK6 interval: the stages, the residual Φ_i and (with `jac`) its blocks.
+    /// Long because it is one pass over the interval's five stages and their chain-rule
+    /// blocks in reused scratch; split into calls it would re-walk the stages (hot loop).
     #[allow(clippy::too_many_arguments)]
     fn mirk6_interval(
         &mut self,
@@ -644,7 +646,8 @@ impl System {
     }
 
     /// Damped Newton on this mesh; on success the solution holds the converged values and
-    /// the node derivatives.
+    /// the node derivatives. Kept as one loop: the factorisation reuse, the line search and
+    /// the two convergence tests share their state from one iteration to the next.
     pub fn newton(
         &mut self,
         fns: &mut dyn Functions,

@@ -208,7 +208,8 @@ pub struct Report {
     pub log: Vec<String>,
 }
 
-/// Solves the BVP from an initial mesh and guess (`y` node-major).
+/// Solves the BVP from an initial mesh and guess (`y` node-major): Newton on each mesh,
+/// then the residual estimate decides whether to stop or which mesh comes next.
 pub fn solve(
     fns: &mut dyn Functions,
     s: Vec<f64>,
@@ -217,8 +218,7 @@ pub fn solve(
     opts: &Options,
     observer: &mut dyn Observer,
 ) -> Report {
-    let n = fns.n();
-    let mut sol = Solution { f: vec![0.0; y.len()], s, y, q, n, stages: Vec::new() };
+    let mut sol = Solution { f: vec![0.0; y.len()], s, y, q, n: fns.n(), stages: Vec::new() };
     let mut report = Report {
         status: Status::MaxPasses,
         solution: sol.clone(),
@@ -229,67 +229,53 @@ pub fn solve(
         bc_residual: f64::INFINITY,
         log: Vec::new(),
     };
-    for pass in 0..opts.max_passes {
-        report.mesh_passes = pass + 1;
-        let mut sys = System::new(n, fns.k(), &sol.s, fns.separated(), opts.order);
-        let outcome = sys.newton(fns, &mut sol, opts, &mut report, observer);
-        if let Err(status) = outcome {
-            report.log.push(format!(
-                "pass {}: {} nodes, Newton stopped: {}",
-                pass + 1,
-                sol.nodes(),
-                status.name()
-            ));
-            report.status = status;
-            report.solution = sol;
-            return report;
+    report.status = mesh_passes(fns, &mut sol, opts, &mut report, observer);
+    report.solution = sol;
+    report
+}
+
+/// The mesh-pass loop; returns the final status, `sol` holding the last iterate.
+fn mesh_passes(
+    fns: &mut dyn Functions,
+    sol: &mut Solution,
+    opts: &Options,
+    report: &mut Report,
+    observer: &mut dyn Observer,
+) -> Status {
+    for pass in 1..=opts.max_passes {
+        report.mesh_passes = pass;
+        let mut sys = System::new(sol.n, fns.k(), &sol.s, fns.separated(), opts.order);
+        if let Err(status) = sys.newton(fns, sol, opts, report, observer) {
+            report.log.push(format!("pass {pass}: {} nodes, Newton stopped: {}", sol.nodes(), status.name()));
+            return status;
         }
-        let rms = match mesh::rms_residuals(fns, &sol) {
+        let rms = match mesh::rms_residuals(fns, sol) {
             Ok(r) => r,
-            Err(at) => {
-                report.status = Status::NonFinite(at);
-                report.solution = sol;
-                return report;
-            }
+            Err(at) => return Status::NonFinite(at),
         };
         report.max_residual = rms.iter().copied().fold(0.0, f64::max);
-        report.bc_residual = sys.bc_norm(fns, &sol);
-        observer.event(&Event::MeshPass {
-            pass: pass + 1,
-            nodes: sol.nodes(),
-            max_residual: report.max_residual,
-            bc_residual: report.bc_residual,
-        });
+        report.bc_residual = sys.bc_norm(fns, sol);
+        let (nodes, max_residual, bc_residual) = (sol.nodes(), report.max_residual, report.bc_residual);
+        observer.event(&Event::MeshPass { pass, nodes, max_residual, bc_residual });
         report.log.push(format!(
-            "pass {}: {} nodes, max residual {:.2e}, bc residual {:.2e}",
-            pass + 1,
-            sol.nodes(),
-            report.max_residual,
-            report.bc_residual
+            "pass {pass}: {nodes} nodes, max residual {max_residual:.2e}, bc residual {bc_residual:.2e}"
         ));
-        if report.max_residual < opts.tol && report.bc_residual < opts.bc_tol {
-            report.status = Status::Converged;
-            report.solution = sol;
-            return report;
+        if max_residual < opts.tol && bc_residual < opts.bc_tol {
+            return Status::Converged;
         }
         // solve_bvp's insertion rule first (the user's mesh may be far too coarse for the
         // residual to mean much), equidistribution with coarsening after that.
-        let next = if pass == 0 {
-            mesh::refine(&sol, &rms, opts.tol, opts.max_nodes)
+        let next = if pass == 1 {
+            mesh::refine(sol, &rms, opts.tol, opts.max_nodes)
         } else {
-            mesh::equidistribute(&sol, &rms, opts.tol, opts.max_nodes, opts.order)
+            mesh::equidistribute(sol, &rms, opts.tol, opts.max_nodes, opts.order)
         };
         match next {
-            Some(next) => sol = next,
-            None => {
-                report.status = Status::MaxNodes;
-                report.solution = sol;
-                return report;
-            }
+            Some(next) => *sol = next,
+            None => return Status::MaxNodes,
         }
     }
-    report.solution = sol;
-    report
+    Status::MaxPasses
 }
 
 #[cfg(test)]

@@ -359,11 +359,42 @@ fn found_at(src: &str, pos: usize) -> String {
 }
 
 fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
-    use pest::error::{ErrorVariant, InputLocation};
     let pos = match e.location {
-        InputLocation::Pos(p) => p,
-        InputLocation::Span((s, _)) => s,
+        pest::error::InputLocation::Pos(p) => p,
+        pest::error::InputLocation::Span((s, _)) => s,
     };
+    let expected = expected(src, pos, &e);
+    let found = found_at(src, pos);
+    if found == "the end of the file"
+        && let Some((at, c)) = unclosed_bracket(src)
+    {
+        let close = if c == '(' { ')' } else { ']' };
+        return Diagnostic::error(Span::new(at, at + 1), format!("syntax error: `{c}` is never closed"))
+            .with_label("opened here")
+            .with_secondary(Span::new(src.len(), src.len()), "the file ends here")
+            .with_hint(format!(
+                "close it with `{close}`; inside brackets a statement continues on the next lines"
+            ));
+    }
+    let message = if expected.is_empty() {
+        format!("syntax error: unexpected {found}")
+    } else {
+        format!("syntax error: expected {}, found {found}", join_or(&expected))
+    };
+    let end = src[pos.min(src.len())..].chars().next().map_or(pos, |c| pos + c.len_utf8());
+    let label = if expected.is_empty() {
+        "unexpected here".to_string()
+    } else {
+        format!("expected {}", join_or(&expected))
+    };
+    let d = Diagnostic::error(Span::new(pos, end), message).with_label(label);
+    hints(src, pos, &found, &expected, d)
+}
+
+/// What pest expected at `pos`, in words, each once: tokens, rules, "an expression" for
+/// any start of one, "an operator" for any operator.
+fn expected(src: &str, pos: usize, e: &pest::error::Error<Rule>) -> Vec<String> {
+    use pest::error::ErrorVariant;
     let mut expected: Vec<String> = Vec::new();
     let mut push = |s: String| {
         if !expected.contains(&s) {
@@ -404,30 +435,12 @@ fn syntax_error(src: &str, e: pest::error::Error<Rule>) -> Diagnostic {
     if expected.iter().any(|s| s == "an operator") {
         expected.retain(|s| !matches!(s.as_str(), "`+`" | "`-`" | "`*`" | "`/`" | "`^`"));
     }
-    let found = found_at(src, pos);
-    if found == "the end of the file"
-        && let Some((at, c)) = unclosed_bracket(src)
-    {
-        let close = if c == '(' { ')' } else { ']' };
-        return Diagnostic::error(Span::new(at, at + 1), format!("syntax error: `{c}` is never closed"))
-            .with_label("opened here")
-            .with_secondary(Span::new(src.len(), src.len()), "the file ends here")
-            .with_hint(format!(
-                "close it with `{close}`; inside brackets a statement continues on the next lines"
-            ));
-    }
-    let message = if expected.is_empty() {
-        format!("syntax error: unexpected {found}")
-    } else {
-        format!("syntax error: expected {}, found {found}", join_or(&expected))
-    };
-    let end = src[pos.min(src.len())..].chars().next().map_or(pos, |c| pos + c.len_utf8());
-    let label = if expected.is_empty() {
-        "unexpected here".to_string()
-    } else {
-        format!("expected {}", join_or(&expected))
-    };
-    let mut d = Diagnostic::error(Span::new(pos, end), message).with_label(label);
+    expected
+}
+
+/// The hints that explain a syntax error at `pos`: a continuation after an operator, a
+/// keyword used as a name, a statement broken across lines.
+fn hints(src: &str, pos: usize, found: &str, expected: &[String], mut d: Diagnostic) -> Diagnostic {
     let word = found.trim_matches('`');
     // An operator at the end of an earlier line continues the statement onto this one.
     let before = src[..pos.min(src.len())].trim_end();

@@ -122,7 +122,8 @@ impl Checker<'_> {
         Some(id)
     }
 
-    pub(super) fn name(&mut self, kind: Kind, id: &Ident, ctx: Ctx) -> Option<ExprId> {
+    /// Whether a name of this kind may stand here; if not, the diagnostic saying why.
+    fn allowed(&mut self, kind: Kind, id: &Ident, ctx: Ctx) -> bool {
         let name = id.name.as_str();
         let bare_state_hint = |n: &str| {
             format!(
@@ -141,7 +142,7 @@ impl Checker<'_> {
                         .with_label("a state needs a time here")
                         .with_hint(bare_state_hint(name));
                 self.err(d);
-                return None;
+                return false;
             }
             (Kind::Control(_), Ctx::Terminal) => {
                 let d = Diagnostic::error(
@@ -151,14 +152,14 @@ impl Checker<'_> {
                 .with_label("only allowed inside integral(...)")
                 .with_hint(format!("write `integral(...{name}...)`"));
                 self.err(d);
-                return None;
+                return false;
             }
             (Kind::State(_), Ctx::Boundary) => {
                 let d = Diagnostic::error(id.span, format!("bare state `{name}` in a boundary condition"))
                     .with_label("at which time?")
                     .with_hint(format!("write `{name}(0)` or `{name}(tf)`"));
                 self.err(d);
-                return None;
+                return false;
             }
             (Kind::FinalTime, Ctx::Dynamics | Ctx::Running) => {
                 let d = Diagnostic::error(
@@ -167,7 +168,7 @@ impl Checker<'_> {
                 )
                 .with_label("unknown until solved");
                 self.err(d);
-                return None;
+                return false;
             }
             _ => false,
         };
@@ -187,8 +188,15 @@ impl Checker<'_> {
             )
             .with_label("not allowed here");
             self.err(d);
+        }
+        ok
+    }
+
+    pub(super) fn name(&mut self, kind: Kind, id: &Ident, ctx: Ctx) -> Option<ExprId> {
+        if !self.allowed(kind, id, ctx) {
             return None;
         }
+        let name = id.name.as_str();
         let sym = match kind {
             Kind::Pi => self.arena.symbol("pi"),
             Kind::Const(_)
