@@ -81,6 +81,20 @@ trait Style {
     fn power(&self, b: ExprId, x: ExprId, v: Option<f64>) -> String;
     fn product(&self, coeff: f64, factors: &[ExprId]) -> (String, u8);
     fn call(&self, f: Func, args: &[ExprId]) -> String;
+
+    fn show(&self, e: ExprId) -> (String, u8)
+    where
+        Self: Sized,
+    {
+        show(self, e)
+    }
+
+    fn wrap(&self, e: ExprId, min: u8) -> String
+    where
+        Self: Sized,
+    {
+        wrap(self, e, min)
+    }
 }
 
 /// An expression printed, with the precedence of its outermost operator.
@@ -137,14 +151,6 @@ impl<'a> Text<'a> {
 
     pub fn expr(&self, e: ExprId) -> String {
         show(self, e).0
-    }
-
-    fn show(&self, e: ExprId) -> (String, u8) {
-        show(self, e)
-    }
-
-    fn wrap(&self, e: ExprId, min: u8) -> String {
-        wrap(self, e, min)
     }
 
     fn numeric_power(&self, b: ExprId, v: f64) -> String {
@@ -305,14 +311,6 @@ impl<'a> Latex<'a> {
 
     pub fn expr(&self, e: ExprId) -> String {
         show(self, e).0
-    }
-
-    fn show(&self, e: ExprId) -> (String, u8) {
-        show(self, e)
-    }
-
-    fn wrap(&self, e: ExprId, min: u8) -> String {
-        wrap(self, e, min)
     }
 
     fn paren(s: &str) -> String {
