@@ -63,3 +63,51 @@ fn newton_iteration(bencher: divan::Bencher, order: Order) {
         ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts, &mut ()).newton_iterations
     });
 }
+
+/// The same iteration with the banded structure hidden, so the Newton matrix goes to faer's
+/// sparse LU: the measurement behind the hand-written banded LU.
+#[divan::bench(args = [Order::Four, Order::Six], sample_count = 50)]
+fn newton_iteration_sparse_lu(bencher: divan::Bencher, order: Order) {
+    use ocp::solver::Functions;
+    struct Unseparated(ocp::numeric::CompiledBvp);
+    impl Functions for Unseparated {
+        fn n(&self) -> usize {
+            self.0.n()
+        }
+        fn k(&self) -> usize {
+            self.0.k()
+        }
+        fn rhs(
+            &mut self,
+            s: f64,
+            y: &[f64],
+            q: &[f64],
+            f: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64])>,
+        ) {
+            self.0.rhs(s, y, q, f, jac)
+        }
+        fn bc(
+            &mut self,
+            ya: &[f64],
+            yb: &[f64],
+            q: &[f64],
+            r: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+        ) {
+            self.0.bc(ya, yb, q, r, jac)
+        }
+    }
+    let c = compiled("pendulum");
+    let d = c.indirect.as_ref().unwrap();
+    let guess = [5.0, 1.5, -0.2, 0.1, -10.0, -5.0, 5.0, 10.0];
+    let nodes = 50;
+    let s: Vec<f64> = (0..nodes).map(|i| i as f64 / (nodes - 1) as f64).collect();
+    let y: Vec<f64> = (0..nodes).flat_map(|_| guess).collect();
+    let opts =
+        ocp::solver::Options { max_iterations: 1, max_passes: 1, order, ..ocp::solver::Options::default() };
+    let mut fns = Unseparated(ocp::numeric::CompiledBvp::new(&c.arena, &d.bvp).unwrap());
+    bencher.bench_local(|| {
+        ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts, &mut ()).newton_iterations
+    });
+}
