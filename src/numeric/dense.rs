@@ -7,6 +7,13 @@ use nalgebra::{DMatrix, SymmetricEigen};
 /// Solves `A X = B` for `A` n×n and `B` n×c (row-major); `None` if `A` is singular or the
 /// solution is not finite.
 pub(crate) fn solve_many(a: &[f64], n: usize, b: &[f64], c: usize) -> Option<Vec<f64>> {
+    // One algebraic control is the common case in the solver's hot loop, and a 1×1 system
+    // is a division: nalgebra's general path costs 1.5× on the whole solve there
+    // (`cargo bench --bench solve -- nonlinear_control`).
+    if n == 1 {
+        let out: Vec<f64> = b.iter().map(|v| v / a[0]).collect();
+        return (a[0] != 0.0 && out.iter().all(|v| v.is_finite())).then_some(out);
+    }
     let lu = DMatrix::from_row_slice(n, n, a).lu();
     let x = lu.solve(&DMatrix::from_row_slice(n, c, b))?;
     // nalgebra is column-major; the callers are row-major.
