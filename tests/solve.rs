@@ -1,5 +1,6 @@
 //! `ocp solve` on the bundled examples: the numbers the lecture and the reference data give.
 
+use ocp::solve::SolveStatus;
 use ocp::solve::{OcpSolution, PointKind, SolveOptions, solve_static};
 use ocp::{Compiled, CompiledOcp, Order, Status};
 use std::path::Path;
@@ -36,7 +37,12 @@ fn static_solution(name: &str) -> ocp::StaticSolution {
 
 fn solve(name: &str, tol: f64) -> OcpSolution {
     let s = solve_ocp(&ocp_problem(name), &options(tol)).unwrap();
-    assert_eq!(s.report.status, Status::Converged, "{name}: {:?}", s.report.log);
+    assert!(s.succeeded(), "{name}: {} {:?}", s.status.name(), s.report.log);
+    assert!(
+        s.minimum_principle.holds() && s.minimum_principle.checked > 0,
+        "{name}: {:?}",
+        s.minimum_principle
+    );
     s
 }
 
@@ -137,7 +143,8 @@ fn every_example_solves() {
         match compiled(&name) {
             Compiled::Ocp(c) => {
                 let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
-                assert_eq!(s.report.status, Status::Converged, "{name}: {:?}", s.report.log);
+                assert!(s.succeeded(), "{name}: {} {:?}", s.status.name(), s.report.log);
+                assert!(s.minimum_principle.holds(), "{name}: {:?}", s.minimum_principle);
                 assert!(
                     s.verification.reintegration_miss < 1e-4,
                     "{name}: miss {}",
@@ -171,5 +178,57 @@ fn a_bad_guess_gets_an_honest_status() {
     let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
     // Zero costates and v = 0 make the Newton matrix singular: said so, with a hint.
     assert_ne!(s.report.status, Status::Converged);
-    assert!(!ocp::solve::hint(&s.report.status).is_empty());
+    assert!(!s.succeeded());
+    assert!(!ocp::solve::hint(&s.status).is_empty());
+}
+
+fn solve_source(src: &str) -> OcpSolution {
+    let Some(Compiled::Ocp(c)) = ocp::compile(src).0 else { panic!("does not compile") };
+    solve_ocp(&c, &SolveOptions::default()).unwrap()
+}
+
+/// ∂H/∂u = 0 at a maximum of H is not the minimum principle: never "converged".
+/// H = u^4 - 2u^2 (p = 0): u = 0 is a maximum, u = ±1 the minimisers (J = -1).
+#[test]
+fn a_maximum_of_h_is_not_converged() {
+    let s = solve_source(
+        "time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(u^4 - 2*u^2)\nx(0) = 1\n",
+    );
+    assert!(!s.succeeded(), "{}: J = {}", s.status.name(), s.cost);
+    if s.status == SolveStatus::NotMinimum {
+        let mp = &s.minimum_principle;
+        assert!(mp.violations > 0 && mp.worst_margin > 0.5, "{mp:?}");
+    } else {
+        // Or it found the minimising branch: then the answer must be right.
+        assert!((s.cost + 1.0).abs() < 1e-6, "J = {}", s.cost);
+    }
+}
+
+/// A trigonometric control: H = cos(u) (p = 0 at the free end). dH/du = -sin(u) = 0 at
+/// u = 0 is a maximum of H; the minimum is at u = pi (J = -1). Either the solve finds the
+/// minimising branch or it says that it did not, never "converged" at J = 1.
+#[test]
+fn a_trigonometric_maximum_of_h_is_not_converged() {
+    let s =
+        solve_source("time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(cos(u))\nx(0) = 0\n");
+    if s.succeeded() {
+        assert!((s.cost + 1.0).abs() < 1e-6, "{}: J = {}", s.status.name(), s.cost);
+    } else {
+        assert_eq!(s.status, SolveStatus::NotMinimum);
+    }
+}
+
+/// A free final time never ends at or before t0: from a guess on the branch with tf = -1
+/// (H(tf) = 0 has the two roots p = ±2), the solve either finds tf = 1 or says it failed.
+#[test]
+fn the_final_time_stays_after_the_start() {
+    let s = solve_source(
+        "time t in [0, tf]\nstate x\ncontrol u\nx' = u\nminimize integral(1 + u^2)\nx(0) = 0, x(tf) = 1\nguess p_x = 2\n",
+    );
+    if s.succeeded() {
+        assert!((s.final_time - 1.0).abs() < 1e-6, "tf = {}", s.final_time);
+    } else {
+        assert!(s.status != SolveStatus::Converged);
+    }
+    assert!(!(s.succeeded() && s.final_time <= 0.0));
 }

@@ -47,6 +47,8 @@ pub struct Bvp {
     pub dummy: Option<(Sym, Vec<ExprId>)>,
     /// Whether the right-hand side has kinks or jumps (clamped or bang-bang controls).
     pub nonsmooth: bool,
+    /// A strict lower bound per parameter, if any: a free tf must stay after t0.
+    pub param_lower: Vec<Option<f64>>,
 }
 
 fn jacobian(arena: &mut Arena, fs: &[ExprId], vars: &[Sym]) -> Vec<Vec<ExprId>> {
@@ -107,6 +109,7 @@ pub fn build(
     let nonsmooth = rhs.iter().chain(&algebraic).any(|&f| arena.is_nonsmooth(f));
     let mut constants: Vec<(Sym, f64)> = values.iter().map(|(s, v)| (*s, *v)).collect();
     constants.sort_by_key(|(s, _)| *s);
+    let param_lower = (0..params.len()).map(|i| (i == 0 && rescaled).then_some(p.t0_value)).collect();
     Ok(Bvp {
         time,
         rescaled,
@@ -124,6 +127,7 @@ pub fn build(
         jacobians,
         dummy,
         nonsmooth,
+        param_lower,
     })
 }
 

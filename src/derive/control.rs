@@ -50,6 +50,9 @@ pub fn control_laws(
     arena: &mut Arena,
 ) -> Result<Vec<ControlInfo>, Vec<Diagnostic>> {
     let usyms: Vec<Sym> = p.controls.iter().map(|c| c.sym).collect();
+    if let Some(kink) = arena.nonsmooth_in(h, &usyms) {
+        return Err(vec![nonsmooth_in_controls(p, arena, kink, &usyms)]);
+    }
     let m = usyms.len();
     let grads: Vec<ExprId> = usyms.iter().map(|&u| arena.diff(h, u)).collect();
     let hess: Vec<Vec<ExprId>> =
@@ -83,6 +86,25 @@ pub fn control_laws(
         errors.extend(quadratic_laws(p, &q, values, &mut infos, arena));
     }
     if errors.is_empty() { Ok(infos) } else { Err(errors) }
+}
+
+/// H has a kink in a control (`abs(u)`, `max(u, 0)`, …): `dH/du` treats it as smooth and
+/// would give a wrong law, so the indirect method refuses the problem.
+fn nonsmooth_in_controls(p: &Ocp, arena: &Arena, kink: ExprId, usyms: &[Sym]) -> Diagnostic {
+    let control = p.controls.iter().find(|c| arena.depends_on(kink, &[c.sym])).unwrap_or(&p.controls[0]);
+    let in_cost = arena.depends_on(p.running, usyms) && arena.nonsmooth_in(p.running, usyms).is_some();
+    let span = if in_cost { p.objective_span } else { control.span };
+    Diagnostic::error(
+        span,
+        format!(
+            "H has a kink in the control `{}`: `{}` is not differentiable, so dH/d{} = 0 does not give its minimum",
+            control.name,
+            arena.text(kink),
+            control.name
+        ),
+    )
+    .with_label(if in_cost { "nonsmooth in a control" } else { "this control enters a nonsmooth function" })
+    .with_hint("the indirect method cannot treat this problem; write the kink as a bound (`control u in [lo, hi]`) or a smooth term, or use the direct method (--method direct) once it is available")
 }
 
 /// `dH/du = 0` not linear in the controls: they stay algebraic unknowns of the BVP (and

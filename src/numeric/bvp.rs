@@ -29,6 +29,7 @@ pub struct CompiledBvp {
     ends: (f64, f64),
     /// Per residual: depends only on the left (true) or the right (false) end, if separated.
     sides: Option<Vec<bool>>,
+    param_lower: Vec<Option<f64>>,
     /// Names of the differential unknowns and parameters, and the residuals as text.
     names: Vec<String>,
     bc_texts: Vec<String>,
@@ -99,6 +100,7 @@ impl CompiledBvp {
             u_last: vec![0.0; m],
             ends,
             sides,
+            param_lower: bvp.param_lower.clone(),
             names: bvp.unknowns[..nd]
                 .iter()
                 .chain(&bvp.params)
@@ -168,6 +170,10 @@ impl Functions for CompiledBvp {
 
     fn separated(&self) -> Option<Vec<bool>> {
         self.sides.clone()
+    }
+
+    fn parameter_lower_bounds(&self) -> Vec<Option<f64>> {
+        self.param_lower.clone()
     }
 
     fn unknown_name(&self, i: usize) -> String {

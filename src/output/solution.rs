@@ -1,40 +1,83 @@
 //! Presentation of a solve: the human summary, the JSON summary, the trajectory as CSV/JSON.
 
-use crate::solve::{OcpSolution, StaticSolution, hint};
+use crate::solve::{MinimumPrinciple, OcpSolution, SolveStatus, StaticSolution, hint};
 use crate::solver::Status;
 use serde_json::{Value, json};
 use std::fmt::Write;
 
+/// The status in words (the solver's detail where it has one).
+fn status_text(s: &OcpSolution) -> String {
+    match &s.status {
+        SolveStatus::Failed(Status::NonFinite(at)) => format!("non-finite value in {at}"),
+        SolveStatus::ConvergedSmoothed(eps) => {
+            format!("converged smoothed (eps = {eps:e}; an approximate solution)")
+        }
+        other => other.name().replace('_', " "),
+    }
+}
+
+fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple) {
+    if mp.checked + mp.not_checked == 0 {
+        return;
+    }
+    let verdict = if mp.holds() { "holds" } else { "FAILS" };
+    let _ = write!(
+        o,
+        "                 minimum principle {verdict} at {} of {} checked nodes",
+        mp.checked - mp.violations,
+        mp.checked
+    );
+    if mp.not_checked > 0 {
+        let _ = write!(o, " ({} not checked", mp.not_checked);
+        if let Some((a, b)) = mp.singular_span {
+            let _ =
+                write!(o, ": switching function ≈ 0 on t in [{a:.6}, {b:.6}], a singular arc is suspected");
+        }
+        let _ = write!(o, ")");
+    }
+    let _ = writeln!(o);
+    let _ = writeln!(o, "                 {}", mp.scan);
+    if let (Some((a, b)), Some(t)) = (mp.violation_span, mp.worst_time) {
+        let better = mp.better_control.as_ref().map_or(String::new(), |u| {
+            let u: Vec<String> = u.iter().map(|v| format!("{v:.6}")).collect();
+            format!(" (u = [{}] gives H lower by {:.3e})", u.join(", "), mp.worst_margin)
+        });
+        let _ =
+            writeln!(o, "                 violated on t in [{a:.6}, {b:.6}]; worst at t = {t:.6}{better}");
+    }
+}
+
 pub fn summary_text(s: &OcpSolution) -> String {
     let r = &s.report;
     let mut o = String::new();
-    let status = match &r.status {
-        Status::NonFinite(at) => format!("non-finite value in {at}"),
-        other => other.name().replace('_', " "),
-    };
-    let _ = writeln!(o, "status           {status}");
-    let _ = writeln!(o, "final time       {:.10}", s.final_time);
-    let _ = writeln!(o, "cost J           {:.10}", s.cost);
-    for (name, v) in s.parameters.iter().filter(|(n, _)| n.starts_with("nu")) {
-        let _ = writeln!(o, "{name:<17}{v:.10}");
+    let _ = writeln!(o, "status           {}", status_text(s));
+    if s.status.solved() {
+        let _ = writeln!(o, "final time       {:.10}", s.final_time);
+        let _ = writeln!(o, "cost J           {:.10}", s.cost);
+        for (name, v) in s.parameters.iter().filter(|(n, _)| n.starts_with("nu")) {
+            let _ = writeln!(o, "{name:<17}{v:.10}");
+        }
     }
-    let method = s.order.describe();
-    let _ = writeln!(o, "method           {method}");
+    let _ = writeln!(o, "method           {}", s.order.describe());
     let _ = writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
     let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
     let _ = writeln!(o, "max residual     {:.3e}", r.max_residual);
     let _ = writeln!(o, "bc residual      {:.3e}", r.bc_residual);
     let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
-    let v = &s.verification;
-    let _ = writeln!(o, "verification     re-integrated states miss x(tf) by {:.3e}", v.reintegration_miss);
-    if let Some(d) = v.hamiltonian_drift {
-        let _ = writeln!(
-            o,
-            "                 H varies by {d:.3e} along the solution (autonomous: should be constant)"
-        );
-    }
-    if let Some(c) = v.free_time_condition {
-        let _ = writeln!(o, "                 free-time condition H(tf) + dh/dtf = {c:.3e}");
+    if s.status.solved() {
+        let v = &s.verification;
+        let _ =
+            writeln!(o, "verification     re-integrated states miss x(tf) by {:.3e}", v.reintegration_miss);
+        if let Some(d) = v.hamiltonian_drift {
+            let _ = writeln!(
+                o,
+                "                 H varies by {d:.3e} along the solution (autonomous: should be constant)"
+            );
+        }
+        if let Some(c) = v.free_time_condition {
+            let _ = writeln!(o, "                 free-time condition H(tf) + dh/dtf = {c:.3e}");
+        }
+        minimum_principle_text(&mut o, &s.minimum_principle);
     }
     if let Some(eps) = s.smoothing {
         let _ = writeln!(
@@ -48,8 +91,8 @@ pub fn summary_text(s: &OcpSolution) -> String {
             "note             the control law is nonsmooth (clamped or bang-bang): expect more nodes near switches"
         );
     }
-    if r.status != Status::Converged {
-        let _ = writeln!(o, "hint             {}", hint(&r.status));
+    if !s.succeeded() {
+        let _ = writeln!(o, "hint             {}", hint(&s.status));
         for line in &r.log {
             let _ = writeln!(o, "tried            {line}");
         }
@@ -60,13 +103,17 @@ pub fn summary_text(s: &OcpSolution) -> String {
 pub fn summary_json(s: &OcpSolution) -> Value {
     let r = &s.report;
     let v = &s.verification;
+    let mp = &s.minimum_principle;
+    // The numbers of an unconverged iterate are no answer: null.
+    let solved = |x: f64| if s.status.solved() { json!(x) } else { Value::Null };
     json!({
-        "status": r.status.name(),
-        "message": match &r.status { Status::NonFinite(at) => format!("non-finite value in {at}"), _ => String::new() },
-        "hint": hint(&r.status),
-        "final_time": s.final_time,
-        "cost": s.cost,
-        "parameters": s.parameters.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        "status": s.status.name(),
+        "success": s.succeeded(),
+        "message": match &s.status { SolveStatus::Failed(Status::NonFinite(at)) => format!("non-finite value in {at}"), _ => String::new() },
+        "hint": hint(&s.status),
+        "final_time": solved(s.final_time),
+        "cost": solved(s.cost),
+        "parameters": s.parameters.iter().map(|(n, v)| (n.clone(), solved(*v))).collect::<serde_json::Map<_, _>>(),
         "newton_iterations": r.newton_iterations,
         "jacobians": r.jacobians,
         "mesh_passes": r.mesh_passes,
@@ -78,9 +125,21 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "nonsmooth": s.nonsmooth,
         "smoothing": s.smoothing,
         "verification": {
-            "reintegration_miss": v.reintegration_miss,
-            "hamiltonian_drift": v.hamiltonian_drift,
-            "free_time_condition": v.free_time_condition,
+            "reintegration_miss": solved(v.reintegration_miss),
+            "hamiltonian_drift": v.hamiltonian_drift.filter(|_| s.status.solved()),
+            "free_time_condition": v.free_time_condition.filter(|_| s.status.solved()),
+            "minimum_principle": {
+                "holds": mp.holds(),
+                "checked_nodes": mp.checked,
+                "not_checked_nodes": mp.not_checked,
+                "violations": mp.violations,
+                "worst_margin": mp.worst_margin,
+                "worst_time": mp.worst_time,
+                "better_control": mp.better_control,
+                "violation_span": mp.violation_span.map(|(a, b)| [a, b]),
+                "singular_arc_span": mp.singular_span.map(|(a, b)| [a, b]),
+                "scan": mp.scan,
+            },
         },
         "log": r.log,
     })

@@ -327,7 +327,7 @@ impl Session {
             }
             Ok(Solution::Ocp(s)) => {
                 let text = output::solution::summary_text(&s).trim_end().to_string();
-                let failed = !s.converged();
+                let failed = !s.succeeded();
                 self.last = Some(s);
                 Reply { text, failed, ..Reply::default() }
             }

@@ -144,8 +144,8 @@ fn finish(s: &OcpSolution, files: &Files, show: Show) -> ExitCode {
     }
     if show.json {
         println!("{}", serde_json::to_string_pretty(&solution::summary_json(s)).unwrap_or_default());
-    } else if !show.quiet || !s.converged() {
+    } else if !show.quiet || !s.succeeded() {
         print!("{}", solution::summary_text(s));
     }
-    if s.converged() { ExitCode::SUCCESS } else { ExitCode::from(FAILED) }
+    if s.succeeded() { ExitCode::SUCCESS } else { ExitCode::from(FAILED) }
 }

@@ -1,9 +1,10 @@
 //! The indirect method's driver: the derived BVP → the collocation solver (with smoothing
 //! continuation for nonsmooth laws) → the trajectory, the cost and the verification.
 
+use super::minimum::{self, Hamiltonian, MinimumPrinciple};
 use super::trajectory::{self, Clock, Pointwise, Solved, Trajectory};
 use super::verify::{self, Verification};
-use super::{SolveError, SolveOptions, guess};
+use super::{SolveError, SolveOptions, SolveStatus, guess};
 use crate::derive::{Bvp, Derivation, LawKind};
 use crate::model::Ocp;
 use crate::numeric::CompiledBvp;
@@ -14,6 +15,8 @@ use std::time::Instant;
 
 #[derive(Clone, Debug)]
 pub struct OcpSolution {
+    /// What the solve certifies; `report.status` is the collocation solver's part of it.
+    pub status: SolveStatus,
     pub report: Report,
     pub final_time: f64,
     pub cost: f64,
@@ -21,6 +24,7 @@ pub struct OcpSolution {
     pub parameters: Vec<(String, f64)>,
     pub trajectory: Trajectory,
     pub verification: Verification,
+    pub minimum_principle: MinimumPrinciple,
     pub solve_seconds: f64,
     /// The collocation method used.
     pub order: Order,
@@ -31,8 +35,9 @@ pub struct OcpSolution {
 }
 
 impl OcpSolution {
-    pub fn converged(&self) -> bool {
-        self.report.status == Status::Converged
+    /// A success status (`converged` or `converged_smoothed`).
+    pub fn succeeded(&self) -> bool {
+        self.status.succeeded()
     }
 }
 
@@ -63,9 +68,31 @@ pub(crate) fn solve(
     let (trajectory, nodes) = trajectory::trajectory(&solved, &mut point, opts.samples());
     let cost = trajectory::cost(&solved, &mut point, &nodes, &values);
     let verification = verify::verify(&solved, &mut point, &nodes);
+    let mut hamiltonian = Hamiltonian::new(arena, p, d, &values)?;
+    let z_at = |i: usize| sol.at(i);
+    let at_nodes = minimum::Nodes {
+        t: &nodes.t,
+        z: &z_at,
+        controls: &nodes.controls,
+        tf: p.tf.is_free().then_some(final_time),
+    };
+    let minimum_principle = minimum::check(p, d, &mut hamiltonian, &at_nodes);
+    let status = if report.status != Status::Converged {
+        SolveStatus::Failed(report.status.clone())
+    } else if final_time.partial_cmp(&p.t0_value) != Some(std::cmp::Ordering::Greater) {
+        SolveStatus::FinalTimeNotAfterStart
+    } else if !minimum_principle.holds() {
+        SolveStatus::NotMinimum
+    } else if let Some(eps) = smoothing {
+        SolveStatus::ConvergedSmoothed(eps)
+    } else {
+        SolveStatus::Converged
+    };
     let parameters =
         bvp.params.iter().zip(&sol.q).map(|(s, v)| (arena.sym_name(*s).to_string(), *v)).collect();
     Ok(OcpSolution {
+        status,
+        minimum_principle,
         final_time,
         cost,
         parameters,
@@ -124,8 +151,21 @@ fn continuation(
     Ok((chosen, eps))
 }
 
-/// A hint for a failed solve: what to try next.
-pub fn hint(status: &Status) -> &'static str {
+/// A hint for a solve that did not succeed: what to try next.
+pub fn hint(status: &SolveStatus) -> &'static str {
+    match status {
+        SolveStatus::Converged | SolveStatus::ConvergedSmoothed(_) => "",
+        SolveStatus::NotMinimum => {
+            "the BVP converged to an extremal whose control does not minimise H (dH/du = 0 holds, but at a maximum or saddle of H): give `guess` lines for the control or the costates near the minimising branch"
+        }
+        SolveStatus::FinalTimeNotAfterStart => {
+            "the BVP converged to a final time at or before the initial time, which is no solution: give `guess tf = …` (a positive horizon) and guesses for the costates, or check that the target can be reached"
+        }
+        SolveStatus::Failed(s) => solver_hint(s),
+    }
+}
+
+fn solver_hint(status: &Status) -> &'static str {
     match status {
         Status::Converged => "",
         Status::NewtonFailed => {

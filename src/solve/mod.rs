@@ -4,12 +4,14 @@
 
 mod guess;
 mod indirect;
+mod minimum;
 mod options;
 mod static_problem;
 mod trajectory;
 mod verify;
 
 pub use indirect::{OcpSolution, hint};
+pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
 pub use static_problem::{Candidate, PointKind, StaticSolution};
 pub use trajectory::Trajectory;
@@ -18,7 +20,7 @@ pub use verify::Verification;
 use crate::diagnostic::Diagnostic;
 use crate::numeric::TapeError;
 use crate::pipeline::{Compiled, CompiledOcp, CompiledStatic};
-use crate::solver::Observer;
+use crate::solver::{self, Observer};
 use std::fmt;
 
 /// A solution of either kind of problem.
@@ -34,9 +36,50 @@ impl Solution {
     /// Whether the status is a success (the exit status follows it).
     pub fn succeeded(&self) -> bool {
         match self {
-            Solution::Ocp(s) => s.converged(),
+            Solution::Ocp(s) => s.status.succeeded(),
             Solution::Static(s) => s.optimum.is_some(),
         }
+    }
+}
+
+/// The outcome of a solve of an optimal control problem. Only `Converged` and
+/// `ConvergedSmoothed` are successes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SolveStatus {
+    /// The BVP converged to tolerance, tf > t0, and the control minimises H at every checked
+    /// node.
+    Converged,
+    /// As `Converged`, but only the problem with its kinks smoothed at this scale converged:
+    /// an approximate solution of the nonsmooth problem.
+    ConvergedSmoothed(f64),
+    /// The BVP converged, but the control does not minimise H (a maximum or saddle of H:
+    /// another extremal, not the optimum).
+    NotMinimum,
+    /// The BVP converged to a final time at or before the initial time.
+    FinalTimeNotAfterStart,
+    /// The collocation solver did not converge.
+    Failed(solver::Status),
+}
+
+impl SolveStatus {
+    pub fn name(&self) -> &'static str {
+        match self {
+            SolveStatus::Converged => "converged",
+            SolveStatus::ConvergedSmoothed(_) => "converged_smoothed",
+            SolveStatus::NotMinimum => "not_minimum",
+            SolveStatus::FinalTimeNotAfterStart => "final_time_not_after_start",
+            SolveStatus::Failed(s) => s.name(),
+        }
+    }
+
+    pub fn succeeded(&self) -> bool {
+        matches!(self, SolveStatus::Converged | SolveStatus::ConvergedSmoothed(_))
+    }
+
+    /// Whether the numbers are those of a converged BVP (a success, or a converged extremal
+    /// that the checks rejected).
+    pub fn solved(&self) -> bool {
+        !matches!(self, SolveStatus::Failed(_))
     }
 }
 

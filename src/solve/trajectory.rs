@@ -141,6 +141,7 @@ fn row(z: &[f64], controls: &[f64], nx: usize) -> Vec<f64> {
 /// The running cost and H at every mesh node, with the node times.
 pub(crate) struct NodeValues {
     pub t: Vec<f64>,
+    pub controls: Vec<Vec<f64>>,
     pub running: Vec<f64>,
     pub hamiltonian: Vec<f64>,
 }
@@ -160,6 +161,7 @@ pub(crate) fn trajectory(
     let m = sol.nodes();
     let mut nodes = NodeValues {
         t: Vec::with_capacity(m),
+        controls: Vec::with_capacity(m),
         running: Vec::with_capacity(m),
         hamiltonian: Vec::with_capacity(m),
     };
@@ -168,6 +170,7 @@ pub(crate) fn trajectory(
         let z = sol.at(i);
         let pt = point.eval(clock, sol.s[i], z, &sol.q);
         rows.push(row(z, pt.controls, nx));
+        nodes.controls.push(pt.controls.to_vec());
         nodes.running.push(pt.running);
         nodes.hamiltonian.push(pt.hamiltonian);
         nodes.t.push(clock.time(sol.s[i]));

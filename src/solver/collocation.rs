@@ -663,6 +663,7 @@ impl System {
         let mut trial_res = vec![0.0; dim];
         self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
         let mut lu: Option<Factor> = None;
+        let floors = fns.parameter_lower_bounds();
         let mut step = Vec::new();
         let mut cost = 0.0;
         let mut jacobians = 0;
@@ -695,7 +696,7 @@ impl System {
                 lu = Some(f);
             }
             let Some(f) = &lu else { break };
-            let mut alpha = 1.0;
+            let mut alpha = fraction_to_bound(&x[mn..], &step[mn..], &floors);
             let mut trial = x.clone();
             let mut trial_step = Vec::new();
             let mut trial_cost = f64::INFINITY;
@@ -762,4 +763,20 @@ impl System {
         sol.stages = self.stages.clone();
         if done { Ok(()) } else { Err(Status::NewtonFailed) }
     }
+}
+
+/// The largest step fraction in (0, 1] that keeps each bounded parameter above its bound:
+/// at most 99% of the way there (IPOPT's fraction-to-the-boundary rule).
+fn fraction_to_bound(q: &[f64], step: &[f64], floors: &[Option<f64>]) -> f64 {
+    let mut alpha: f64 = 1.0;
+    for ((&qj, &dj), floor) in q.iter().zip(step).zip(floors) {
+        if let Some(lo) = floor
+            && dj > 0.0
+            && qj > *lo
+        {
+            // x_new = q - alpha*step must stay above lo + 1% of the current gap.
+            alpha = alpha.min(0.99 * (qj - lo) / dj);
+        }
+    }
+    alpha
 }

@@ -41,6 +41,11 @@ pub trait Functions {
     fn separated(&self) -> Option<Vec<bool>> {
         None
     }
+    /// A strict lower bound per parameter (`None`: unbounded): Newton's steps stop short of
+    /// it, so a final time stays after the initial time.
+    fn parameter_lower_bounds(&self) -> Vec<Option<f64>> {
+        Vec::new()
+    }
     /// A name for differential unknown `i < n` or parameter `n + c`, for messages.
     fn unknown_name(&self, i: usize) -> String {
         format!("unknown {}", i + 1)

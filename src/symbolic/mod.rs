@@ -600,6 +600,30 @@ impl Arena {
         false
     }
 
+    /// The first call of a nonsmooth function (abs, min, max, sign) whose arguments depend on
+    /// one of `syms`.
+    pub fn nonsmooth_in(&self, e: ExprId, syms: &[Sym]) -> Option<ExprId> {
+        let mut seen = rustc_hash::FxHashSet::default();
+        let mut stack = vec![e];
+        while let Some(x) = stack.pop() {
+            if !seen.insert(x) {
+                continue;
+            }
+            match self.node(x) {
+                Node::Call(f, v) => {
+                    if f.is_nonsmooth() && v.iter().any(|&a| self.depends_on(a, syms)) {
+                        return Some(x);
+                    }
+                    stack.extend(v.iter());
+                }
+                Node::Add(v) | Node::Mul(v) => stack.extend(v.iter()),
+                Node::Pow(b, x) => stack.extend([*b, *x]),
+                _ => {}
+            }
+        }
+        None
+    }
+
     /// Number of distinct nodes reachable from `roots` (the DAG size, shared nodes once).
     pub fn dag_size(&self, roots: &[ExprId]) -> usize {
         let mut seen = rustc_hash::FxHashSet::default();

@@ -1,0 +1,331 @@
+//! Pontryagin's minimum principle, checked on a solution: the control must minimise H over
+//! the admissible set at every time, not merely make ∂H/∂u vanish. `∂H/∂u = 0` is also
+//! satisfied by maxima and saddles of H, which the BVP cannot tell from the minimum.
+//!
+//! At each checked node (every node up to [`MAX_SCANNED`], else that many spread evenly):
+//! - a scan of H(t, x, p, ·) over the admissible set: a grid on each bounded component's
+//!   interval, and on `u* ± R` for an unbounded one, with `R = 10 max(1, max |u|)` over the
+//!   trajectory; one or two controls are scanned on the full grid, more coordinate-wise;
+//! - the Legendre–Clebsch condition where u* is interior and H is not linear in u:
+//!   ∂²H/∂u² (on the interior components) positive definite;
+//! - for a component that H is linear in, a switching function ≈ 0 (a singular arc) makes
+//!   the node "not checked": every value of that component gives the same H there.
+
+use super::SolveError;
+use crate::derive::{Derivation, LawKind};
+use crate::model::{FinalTime, Ocp};
+use crate::numeric::Tape;
+use crate::symbolic::{Arena, ExprId, Sym};
+use rustc_hash::FxHashMap;
+
+/// At most this many nodes are scanned (spread evenly); Legendre–Clebsch is checked at all.
+const MAX_SCANNED: usize = 400;
+/// Grid points per component: 1 or 2 controls (full grid), more (coordinate-wise).
+const GRID_1D: usize = 81;
+const GRID_2D: usize = 25;
+
+/// The outcome of the check.
+#[derive(Clone, Debug, Default)]
+pub struct MinimumPrinciple {
+    /// Nodes where the check ran and passed or failed.
+    pub checked: usize,
+    /// Nodes on a suspected singular arc (switching function ≈ 0), or where ∂²H/∂u² is
+    /// singular: neither passed nor failed.
+    pub not_checked: usize,
+    /// Nodes where some admissible control gives a lower H, or Legendre–Clebsch fails.
+    pub violations: usize,
+    /// The largest `H(u*) − min H` found (≤ tolerance when the principle holds).
+    pub worst_margin: f64,
+    /// Time of the worst margin, and a control value that does better there.
+    pub worst_time: Option<f64>,
+    pub better_control: Option<Vec<f64>>,
+    /// Times of the first and last violation.
+    pub violation_span: Option<(f64, f64)>,
+    /// Times of the first and last node on a suspected singular arc.
+    pub singular_span: Option<(f64, f64)>,
+    /// What was scanned, in words.
+    pub scan: String,
+}
+
+impl MinimumPrinciple {
+    pub fn holds(&self) -> bool {
+        self.violations == 0
+    }
+}
+
+/// One admissible range per control.
+#[derive(Clone, Debug)]
+struct Range {
+    lo: f64,
+    hi: f64,
+    bounded: bool,
+    /// H is linear in this control (bang-bang): interior points tell nothing more.
+    linear: bool,
+}
+
+/// H and ∂²H/∂u² as functions of the time, states, costates, all controls and tf.
+pub(crate) struct Hamiltonian {
+    tape: Tape,
+    m: usize,
+    regs: Vec<f64>,
+    out: Vec<f64>,
+    input: Vec<f64>,
+    /// Where the controls start in the input.
+    u_at: usize,
+}
+
+impl Hamiltonian {
+    pub fn new(
+        arena: &Arena,
+        p: &Ocp,
+        d: &Derivation,
+        values: &FxHashMap<Sym, f64>,
+    ) -> Result<Self, SolveError> {
+        let mut arena = arena.clone();
+        let mut inputs = vec![p.time];
+        inputs.extend(p.states.iter().map(|s| s.sym));
+        inputs.extend(p.states.iter().map(|s| s.costate));
+        let u_at = inputs.len();
+        inputs.extend(p.controls.iter().map(|c| c.sym));
+        if let FinalTime::Free { sym, .. } = &p.tf {
+            inputs.push(*sym);
+        }
+        let mut outs: Vec<ExprId> = vec![d.hamiltonian];
+        for c in &d.controls {
+            for k in &p.controls {
+                outs.push(arena.diff(c.dh_du, k.sym));
+            }
+        }
+        let tape = Tape::compile(&arena, &inputs, values, &outs)?;
+        Ok(Hamiltonian {
+            regs: vec![0.0; tape.n_registers()],
+            out: vec![0.0; tape.n_outputs()],
+            input: vec![0.0; inputs.len()],
+            m: p.controls.len(),
+            tape,
+            u_at,
+        })
+    }
+
+    /// Sets the point (t, z = [x, p], tf) at which H is then evaluated for several controls.
+    fn at(&mut self, t: f64, z: &[f64], tf: Option<f64>) {
+        self.input[0] = t;
+        self.input[1..1 + z.len()].copy_from_slice(z);
+        if let Some(tf) = tf {
+            let last = self.input.len() - 1;
+            self.input[last] = tf;
+        }
+    }
+
+    fn h(&mut self, u: &[f64]) -> f64 {
+        self.input[self.u_at..self.u_at + self.m].copy_from_slice(u);
+        self.tape.eval(&self.input, &mut self.regs, &mut self.out);
+        self.out[0]
+    }
+
+    /// ∂²H/∂u² at the last point evaluated (row-major m×m).
+    fn hessian(&self) -> &[f64] {
+        &self.out[1..1 + self.m * self.m]
+    }
+}
+
+/// The nodes of the solution, in physical time, with the reported controls there.
+pub(crate) struct Nodes<'a> {
+    pub t: &'a [f64],
+    /// `[x, p]` at node i.
+    pub z: &'a dyn Fn(usize) -> &'a [f64],
+    pub controls: &'a [Vec<f64>],
+    pub tf: Option<f64>,
+}
+
+pub(crate) fn check(p: &Ocp, d: &Derivation, h: &mut Hamiltonian, nodes: &Nodes<'_>) -> MinimumPrinciple {
+    let m = p.controls.len();
+    let n = nodes.t.len();
+    let mut out = MinimumPrinciple::default();
+    if m == 0 || n == 0 {
+        out.scan = "no controls".into();
+        return out;
+    }
+    let ranges = ranges(p, d, nodes.controls);
+    out.scan = describe(p, &ranges);
+    let stride = n.div_ceil(MAX_SCANNED).max(1);
+    for i in 0..n {
+        let t = nodes.t[i];
+        let u = &nodes.controls[i];
+        if u.iter().any(|v| !v.is_finite()) {
+            out.violations += 1;
+            extend(&mut out.violation_span, t);
+            continue;
+        }
+        h.at(t, (nodes.z)(i), nodes.tf);
+        let h_star = h.h(u);
+        let tol = 1e-7 * (1.0 + h_star.abs());
+        // Legendre–Clebsch on the interior, non-linear components.
+        let interior: Vec<usize> = (0..m)
+            .filter(|&j| {
+                !ranges[j].linear && !(ranges[j].bounded && (u[j] <= ranges[j].lo || u[j] >= ranges[j].hi))
+            })
+            .collect();
+        let lc = legendre_clebsch(h.hessian(), m, &interior);
+        let singular = switching_singular(h, u, &ranges, tol);
+        if singular || lc == Definite::Singular {
+            out.not_checked += 1;
+            if singular {
+                extend(&mut out.singular_span, t);
+            }
+            continue;
+        }
+        let mut failed = lc == Definite::No;
+        if i % stride == 0 || i == n - 1 {
+            let (best, h_best) = scan(h, u, &ranges);
+            let margin = h_star - h_best;
+            if out.worst_time.is_none() || margin > out.worst_margin {
+                out.worst_margin = margin;
+                out.worst_time = Some(t);
+                out.better_control = (margin > tol).then_some(best);
+            }
+            failed |= margin > tol;
+        }
+        out.checked += 1;
+        if failed {
+            out.violations += 1;
+            extend(&mut out.violation_span, t);
+        }
+    }
+    out
+}
+
+fn extend(span: &mut Option<(f64, f64)>, t: f64) {
+    *span = Some(span.map_or((t, t), |(a, _)| (a, t)));
+}
+
+fn ranges(p: &Ocp, d: &Derivation, controls: &[Vec<f64>]) -> Vec<Range> {
+    p.controls
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            let linear = d.controls[j].kind == LawKind::BangBang;
+            match &c.bounds {
+                Some(b) => Range { lo: b.lo_value, hi: b.hi_value, bounded: true, linear },
+                None => {
+                    let scale =
+                        controls.iter().map(|u| u[j].abs()).filter(|v| v.is_finite()).fold(1.0, f64::max);
+                    Range { lo: -10.0 * scale, hi: 10.0 * scale, bounded: false, linear }
+                }
+            }
+        })
+        .collect()
+}
+
+fn describe(p: &Ocp, ranges: &[Range]) -> String {
+    let parts: Vec<String> = p
+        .controls
+        .iter()
+        .zip(ranges)
+        .map(|(c, r)| {
+            if r.bounded {
+                format!("{} in [{}, {}]", c.name, r.lo, r.hi)
+            } else {
+                format!("{} in {}* ± {}", c.name, c.name, crate::symbolic::print::fmt_num(round3(r.hi)))
+            }
+        })
+        .collect();
+    let how = match ranges.len() {
+        1 => format!("{GRID_1D} points"),
+        2 => format!("a {GRID_2D}×{GRID_2D} grid"),
+        _ => format!("{GRID_1D} points per control, one control at a time"),
+    };
+    format!("H scanned over {} ({how})", parts.join(", "))
+}
+
+/// `v` to 3 significant digits, for messages.
+fn round3(v: f64) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let scale = 10f64.powi(2 - v.abs().log10().floor() as i32);
+    (v * scale).round() / scale
+}
+
+/// The grid value `k` of `steps` on a component's range around `center`.
+fn grid(r: &Range, center: f64, k: usize, steps: usize) -> f64 {
+    let f = k as f64 / (steps - 1) as f64;
+    if r.bounded { r.lo + f * (r.hi - r.lo) } else { center + r.lo + f * (r.hi - r.lo) }
+}
+
+/// The lowest H found on the grid, and where.
+fn scan(h: &mut Hamiltonian, u: &[f64], ranges: &[Range]) -> (Vec<f64>, f64) {
+    let m = u.len();
+    let mut best = u.to_vec();
+    let mut h_best = h.h(u);
+    let mut v = u.to_vec();
+    let try_point = |h: &mut Hamiltonian, v: &[f64], best: &mut Vec<f64>, h_best: &mut f64| {
+        let hv = h.h(v);
+        if hv < *h_best {
+            *h_best = hv;
+            best.copy_from_slice(v);
+        }
+    };
+    if m == 2 {
+        for a in 0..GRID_2D {
+            for b in 0..GRID_2D {
+                v[0] = grid(&ranges[0], u[0], a, GRID_2D);
+                v[1] = grid(&ranges[1], u[1], b, GRID_2D);
+                try_point(h, &v, &mut best, &mut h_best);
+            }
+        }
+    } else {
+        for j in 0..m {
+            v.copy_from_slice(u);
+            for k in 0..GRID_1D {
+                v[j] = grid(&ranges[j], u[j], k, GRID_1D);
+                try_point(h, &v, &mut best, &mut h_best);
+            }
+        }
+    }
+    (best, h_best)
+}
+
+#[derive(Copy, Clone, Debug, PartialEq)]
+enum Definite {
+    Yes,
+    /// Positive semidefinite with a (numerically) zero eigenvalue: second order does not decide.
+    Singular,
+    No,
+}
+
+fn legendre_clebsch(hess: &[f64], m: usize, interior: &[usize]) -> Definite {
+    if interior.is_empty() {
+        return Definite::Yes;
+    }
+    let r = interior.len();
+    let sub: Vec<f64> =
+        interior.iter().flat_map(|&i| interior.iter().map(move |&k| hess[i * m + k])).collect();
+    if sub.iter().any(|v| !v.is_finite()) {
+        return Definite::No;
+    }
+    let ev = crate::numeric::dense::symmetric_eigenvalues(&sub, r);
+    let scale = sub.iter().fold(1e-300f64, |a, v| a.max(v.abs()));
+    match ev.first() {
+        Some(&e) if e > 1e-9 * scale => Definite::Yes,
+        Some(&e) if e >= -1e-9 * scale => Definite::Singular,
+        _ => Definite::No,
+    }
+}
+
+/// Whether a component that H is linear in has a switching function ≈ 0 here: H then takes
+/// the same value over its whole range, and the bang-bang law does not determine it.
+fn switching_singular(h: &mut Hamiltonian, u: &[f64], ranges: &[Range], tol: f64) -> bool {
+    let mut v = u.to_vec();
+    ranges.iter().enumerate().any(|(j, r)| {
+        if !r.linear {
+            return false;
+        }
+        v.copy_from_slice(u);
+        v[j] = r.lo;
+        let a = h.h(&v);
+        v[j] = r.hi;
+        let b = h.h(&v);
+        (a - b).abs() <= tol
+    })
+}
