@@ -194,14 +194,25 @@ fn a_maximum_of_h_is_not_converged() {
     let s = solve_source(
         "time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(u^4 - 2*u^2)\nx(0) = 1\n",
     );
-    assert!(!s.succeeded(), "{}: J = {}", s.status.name(), s.cost);
-    if s.status == SolveStatus::NotMinimum {
-        let mp = &s.minimum_principle;
-        assert!(mp.violations > 0 && mp.worst_margin > 0.5, "{mp:?}");
-    } else {
-        // Or it found the minimising branch: then the answer must be right.
-        assert!((s.cost + 1.0).abs() < 1e-6, "J = {}", s.cost);
-    }
+    // The inner Newton takes the lowest-H root: the minimising branch, J = -1.
+    assert!(s.succeeded(), "{}", s.status.name());
+    assert!((s.cost + 1.0).abs() < 1e-6, "J = {}", s.cost);
+}
+
+/// A local minimum of H that is not the global one: H = u^4 - 2u^2 + 0.3u (p = 0) has local
+/// minima near u = 0.96 and u = -1.04 (the lower). Started on the wrong one (`guess u = 1`),
+/// the inner Newton keeps it (it is a local minimum); the check after the solve finds the
+/// lower H and says `not_minimum`, with where.
+#[test]
+fn a_local_minimum_of_h_that_is_not_global_is_caught() {
+    let s = solve_source(
+        "time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(u^4 - 2*u^2 + 0.3*u)\nx(0) = 1\nguess u = 1\n",
+    );
+    assert_eq!(s.status, SolveStatus::NotMinimum, "J = {}", s.cost);
+    let mp = &s.minimum_principle;
+    assert!(mp.violations > 0 && mp.worst_margin > 0.5, "{mp:?}");
+    assert!(mp.better_control.as_ref().is_some_and(|u| u[0] < -0.9), "{mp:?}");
+    assert!(!ocp::solve::hint(&s.status).is_empty());
 }
 
 /// A trigonometric control: H = cos(u) (p = 0 at the free end). dH/du = -sin(u) = 0 at

@@ -47,6 +47,9 @@ pub struct Bvp {
     pub dummy: Option<(Sym, Vec<ExprId>)>,
     /// Whether the right-hand side has kinks or jumps (clamped or bang-bang controls).
     pub nonsmooth: bool,
+    /// H with the explicit control laws substituted, in the BVP's independent variable: it
+    /// tells the minimising root of the algebraic equations from the others.
+    pub hamiltonian: ExprId,
     /// A strict lower bound per parameter, if any: a free tf must stay after t0.
     pub param_lower: Vec<Option<f64>>,
 }
@@ -55,15 +58,23 @@ fn jacobian(arena: &mut Arena, fs: &[ExprId], vars: &[Sym]) -> Vec<Vec<ExprId>> 
     fs.iter().map(|&f| vars.iter().map(|&v| arena.diff(f, v)).collect()).collect()
 }
 
-pub fn build(
+/// The necessary conditions the BVP is built from.
+pub(crate) struct Conditions<'a> {
+    pub hamiltonian: ExprId,
+    pub costate_equations: &'a [ExprId],
+    pub controls: &'a [ControlInfo],
+    pub multipliers: &'a [Sym],
+    pub boundary_conditions: &'a [BoundaryCondition],
+}
+
+pub(crate) fn build(
     p: &Ocp,
-    costate_equations: &[ExprId],
-    controls: &[ControlInfo],
-    nus: &[Sym],
-    bcs: &[BoundaryCondition],
+    c: &Conditions<'_>,
     values: &FxHashMap<Sym, f64>,
     arena: &mut Arena,
 ) -> Result<Bvp, Vec<Diagnostic>> {
+    let Conditions { hamiltonian, costate_equations, controls, multipliers: nus, boundary_conditions: bcs } =
+        *c;
     let laws: FxHashMap<Sym, ExprId> = controls.iter().filter_map(|c| c.law.map(|l| (c.sym, l))).collect();
     let algebraic_controls: Vec<&ControlInfo> = controls.iter().filter(|c| c.law.is_none()).collect();
     let mut unknowns: Vec<Sym> = p.states.iter().map(|s| s.sym).collect();
@@ -73,11 +84,14 @@ pub fn build(
 
     let mut rhs: Vec<ExprId> =
         p.dynamics.iter().chain(costate_equations).map(|&f| arena.subs(f, &laws)).collect();
+    // The algebraic equations, then H: both only re-expressed in the BVP's variable.
     let mut algebraic: Vec<ExprId> = algebraic_controls.iter().map(|c| arena.subs(c.dh_du, &laws)).collect();
+    algebraic.push(arena.subs(hamiltonian, &laws));
 
     let mut params = Vec::new();
     let (time, rescaled, interval, interval_values) =
         independent_variable(p, &mut rhs, &mut algebraic, &mut params, arena);
+    let hamiltonian = algebraic.pop().unwrap_or(hamiltonian);
     params.extend(nus.iter().copied());
 
     let (left, right) = end_values(p, &algebraic_controls, arena);
@@ -127,6 +141,7 @@ pub fn build(
         jacobians,
         dummy,
         nonsmooth,
+        hamiltonian,
         param_lower,
     })
 }
@@ -148,6 +163,7 @@ impl Bvp {
             &b.params,
             (&b.left, &b.right),
         );
+        b.hamiltonian = arena.smooth(self.hamiltonian, eps);
         b.nonsmooth = false;
         b
     }

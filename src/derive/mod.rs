@@ -162,8 +162,18 @@ pub fn derive_ocp(p: &Ocp, arena: &mut Arena) -> Result<Derivation, Vec<Diagnost
         },
     };
     let boundary_conditions = boundary_conditions(p, hamiltonian, &controls, &multipliers, arena);
-    let bvp =
-        bvp::build(p, &costate_equations, &controls, &multipliers, &boundary_conditions, &values, arena)?;
+    let bvp = bvp::build(
+        p,
+        &bvp::Conditions {
+            hamiltonian,
+            costate_equations: &costate_equations,
+            controls: &controls,
+            multipliers: &multipliers,
+            boundary_conditions: &boundary_conditions,
+        },
+        &values,
+        arena,
+    )?;
     Ok(Derivation { hamiltonian, costate_equations, controls, case, multipliers, boundary_conditions, bvp })
 }
 

@@ -58,6 +58,7 @@ impl CompiledBvp {
             let mut outs = bvp.algebraic.clone();
             outs.extend(flat(&j.alg_z));
             outs.extend(flat(&j.alg_q));
+            outs.push(bvp.hamiltonian);
             Some(Tape::compile(arena, &inputs, &consts, &outs)?)
         } else {
             None
@@ -110,53 +111,133 @@ impl CompiledBvp {
         })
     }
 
-    /// Solves `g(s, z, u, q) = 0` for `u`; also returns `du/dz` (m×nd) and `du/dq` (m×k).
+    /// Seeds the algebraic controls' first Newton start (from `guess` lines).
+    pub fn seed_algebraic(&mut self, u: &[f64]) {
+        if u.len() == self.m {
+            self.u_last.copy_from_slice(u);
+        }
+    }
+
+    /// Solves `g(s, z, u, q) = ∂H/∂u = 0` for `u`, taking the root that minimises H: the
+    /// root from the last one is kept when it is a local minimum of H (∂g/∂u positive
+    /// definite); otherwise Newton also runs from 0 and from the lowest H on a grid, and the
+    /// lowest-H root wins. Also returns `du/dz` (m×nd) and `du/dq` (m×k).
     pub fn algebraic(&mut self, s: f64, z: &[f64], q: &[f64]) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
-        let (nd, m, k) = (self.nd, self.m, self.k);
-        let tape = self.alg.as_ref()?;
-        let w = nd + m;
+        let (nd, m) = (self.nd, self.m);
+        self.alg.as_ref()?;
         self.input[0] = s;
         self.input[1..1 + nd].copy_from_slice(z);
-        self.input[1 + w..].copy_from_slice(q);
-        let starts = [self.u_last.clone(), vec![0.0; m]];
-        for start in starts {
-            let mut u = start;
-            for _ in 0..60 {
-                self.input[1 + nd..1 + w].copy_from_slice(&u);
-                tape.eval(&self.input, &mut self.regs, &mut self.out);
-                let g = self.out[..m].to_vec();
-                let gu: Vec<f64> = (0..m)
-                    .flat_map(|i| (0..m).map(move |j| (i, j)))
-                    .map(|(i, j)| self.out[m + i * w + nd + j])
-                    .collect();
-                let norm = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-                if !norm.is_finite() {
-                    break;
+        self.input[1 + nd + m..].copy_from_slice(q);
+        let last = self.u_last.clone();
+        let mut best = self.root_from(&last);
+        if !best.as_ref().is_some_and(|r| r.minimum) {
+            let mut starts = vec![vec![0.0; m], self.grid_minimum(&last)];
+            starts.dedup();
+            for start in starts {
+                if let Some(r) = self.root_from(&start) {
+                    // Lower H wins; a local minimum beats a saddle at the same H.
+                    let better = best.as_ref().is_none_or(|b| {
+                        r.h < b.h - 1e-12 * (1.0 + b.h.abs()) || (r.h <= b.h && r.minimum && !b.minimum)
+                    });
+                    if better {
+                        best = Some(r);
+                    }
                 }
-                if norm < 1e-13 * (1.0 + u.iter().fold(0.0f64, |a, v| a.max(v.abs()))) {
-                    // Converged: the implicit-function derivatives at the solution.
-                    let gz: Vec<f64> = (0..m)
-                        .flat_map(|i| (0..nd).map(move |j| (i, j)))
-                        .map(|(i, j)| self.out[m + i * w + j])
-                        .collect();
-                    let gq = self.out[m + m * w..m + m * w + m * k].to_vec();
-                    let du_dz = dense::solve_many(&gu, m, &gz, nd)?;
-                    let du_dq = dense::solve_many(&gu, m, &gq, k)?;
-                    self.u_last.copy_from_slice(&u);
-                    return Some((
-                        u,
-                        du_dz.into_iter().map(|v| -v).collect(),
-                        du_dq.into_iter().map(|v| -v).collect(),
-                    ));
+            }
+        }
+        let root = best?;
+        self.u_last.copy_from_slice(&root.u);
+        self.derivatives(root.u)
+    }
+
+    /// H at controls `u` (the point set by `algebraic`).
+    fn hamiltonian(&mut self, u: &[f64]) -> f64 {
+        let (nd, m, k) = (self.nd, self.m, self.k);
+        let w = nd + m;
+        let Some(tape) = self.alg.as_ref() else { return f64::NAN };
+        self.input[1 + nd..1 + w].copy_from_slice(u);
+        tape.eval(&self.input, &mut self.regs, &mut self.out);
+        self.out[m + m * w + m * k]
+    }
+
+    /// The controls with the lowest H on a grid around `center` (one control at a time),
+    /// the range growing with the control's size.
+    fn grid_minimum(&mut self, center: &[f64]) -> Vec<f64> {
+        const POINTS: usize = 41;
+        let mut best = center.to_vec();
+        let mut h_best = self.hamiltonian(&best);
+        for j in 0..self.m {
+            let radius = 10.0 * center[j].abs().max(1.0);
+            let mut v = best.clone();
+            for i in 0..POINTS {
+                v[j] = center[j] - radius + 2.0 * radius * i as f64 / (POINTS - 1) as f64;
+                let h = self.hamiltonian(&v);
+                if h < h_best || !h_best.is_finite() {
+                    h_best = h;
+                    best.copy_from_slice(&v);
                 }
-                let delta = dense::solve_many(&gu, m, &g, 1)?;
-                for (ui, d) in u.iter_mut().zip(delta) {
-                    *ui -= d;
-                }
+            }
+        }
+        best
+    }
+
+    /// Newton on `g(u) = 0` from `start`, each step at most the control's size (so an angle
+    /// does not run off by hundreds of radians), converged only when both the residual and
+    /// the last step are at roundoff.
+    fn root_from(&mut self, start: &[f64]) -> Option<Root> {
+        let (nd, m) = (self.nd, self.m);
+        let w = nd + m;
+        let mut u = start.to_vec();
+        for _ in 0..60 {
+            let h = self.hamiltonian(&u);
+            let g = self.out[..m].to_vec();
+            let gu: Vec<f64> = (0..m)
+                .flat_map(|i| (0..m).map(move |j| (i, j)))
+                .map(|(i, j)| self.out[m + i * w + nd + j])
+                .collect();
+            let size = 1.0 + u.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let norm = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if !norm.is_finite() || size > 1e12 {
+                return None;
+            }
+            let delta = dense::solve_many(&gu, m, &g, 1)?;
+            let step = delta.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if norm <= 1e-13 * size && step <= 1e-9 * size {
+                let minimum = dense::positive_definite(&gu, m);
+                return Some(Root { u, h, minimum });
+            }
+            let damp = if step > size { size / step } else { 1.0 };
+            for (ui, d) in u.iter_mut().zip(delta) {
+                *ui -= damp * d;
             }
         }
         None
     }
+
+    /// `du/dz` and `du/dq` at a root, by the implicit function theorem.
+    fn derivatives(&mut self, u: Vec<f64>) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+        let (nd, m, k) = (self.nd, self.m, self.k);
+        let w = nd + m;
+        self.hamiltonian(&u);
+        let gu: Vec<f64> = (0..m)
+            .flat_map(|i| (0..m).map(move |j| (i, j)))
+            .map(|(i, j)| self.out[m + i * w + nd + j])
+            .collect();
+        let gz: Vec<f64> =
+            (0..m).flat_map(|i| (0..nd).map(move |j| (i, j))).map(|(i, j)| self.out[m + i * w + j]).collect();
+        let gq = self.out[m + m * w..m + m * w + m * k].to_vec();
+        let du_dz = dense::solve_many(&gu, m, &gz, nd)?;
+        let du_dq = dense::solve_many(&gu, m, &gq, k)?;
+        Some((u, du_dz.into_iter().map(|v| -v).collect(), du_dq.into_iter().map(|v| -v).collect()))
+    }
+}
+
+/// A root of the algebraic equations: the controls, H there, and whether H has a local
+/// minimum there.
+struct Root {
+    u: Vec<f64>,
+    h: f64,
+    minimum: bool,
 }
 
 impl Functions for CompiledBvp {

@@ -21,6 +21,14 @@ pub(crate) fn solve_many(a: &[f64], n: usize, b: &[f64], c: usize) -> Option<Vec
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
+/// Whether a symmetric n×n matrix (row-major) is positive definite (Cholesky).
+pub(crate) fn positive_definite(a: &[f64], n: usize) -> bool {
+    if n == 1 {
+        return a[0] > 0.0;
+    }
+    a.iter().all(|v| v.is_finite()) && nalgebra::Cholesky::new(DMatrix::from_row_slice(n, n, a)).is_some()
+}
+
 /// The eigenvalues of a symmetric n×n matrix (row-major), ascending.
 pub(crate) fn symmetric_eigenvalues(a: &[f64], n: usize) -> Vec<f64> {
     if n == 0 {

@@ -16,6 +16,9 @@ pub(crate) struct Start {
     pub q: Vec<f64>,
     /// The final time guessed (or fixed).
     pub tf: f64,
+    /// The algebraic controls at t0, from their `guess` lines (else 0): the first start of
+    /// the inner Newton on ∂H/∂u = 0.
+    pub algebraic: Vec<f64>,
 }
 
 pub(crate) fn start(
@@ -81,5 +84,9 @@ pub(crate) fn start(
         q.push(tf);
     }
     q.extend(std::iter::repeat_n(0.0, d.multipliers.len()));
-    Start { s, y, q, tf }
+    let algebraic = (0..p.controls.len())
+        .filter(|&k| d.controls[k].law.is_none())
+        .map(|k| guesses.get(&GuessTarget::Control(k)).map_or(0.0, |&e| at(e, p.t0_value, tf)))
+        .collect();
+    Start { s, y, q, tf, algebraic }
 }

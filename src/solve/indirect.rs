@@ -52,6 +52,7 @@ pub(crate) fn solve(
     let values: FxHashMap<Sym, f64> = bvp.constants.iter().copied().collect();
     let mut fns = CompiledBvp::new(arena, bvp)?;
     let start = guess::start(arena, p, d, &values, opts.nodes());
+    fns.seed_algebraic(&start.algebraic);
     let solver_opts = opts.solver_options();
     let timer = Instant::now();
     let (report, smoothing) = if bvp.nonsmooth {
