@@ -243,3 +243,16 @@ fn the_final_time_stays_after_the_start() {
     }
     assert!(!(s.succeeded() && s.final_time <= 0.0));
 }
+
+/// A static problem whose only stationary point is a maximum of a minimised objective has
+/// no answer: one status that says so, and no success.
+#[test]
+fn a_static_problem_with_only_a_maximum_says_no_minimum() {
+    let Some(Compiled::Static(c)) = ocp::compile("variable x, y\nminimize x*y\nsubject to x + y = 0\n").0 else {
+        panic!("does not compile")
+    };
+    let s = solve_static(&c).unwrap();
+    assert_eq!(s.candidates.len(), 1);
+    assert_eq!(s.status(), "no_minimum");
+    assert!(!s.succeeded());
+}

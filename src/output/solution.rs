@@ -168,7 +168,7 @@ pub fn trajectory_json(s: &OcpSolution) -> Value {
 
 pub fn static_text(s: &StaticSolution) -> String {
     let mut o = String::new();
-    let status = if s.candidates.is_empty() { "no stationary point found" } else { "converged" };
+    let status = s.status().replace('_', " ");
     let _ = writeln!(
         o,
         "status           {status} ({} stationary points from {} starts)",
@@ -207,7 +207,8 @@ pub fn static_json(s: &StaticSolution) -> Value {
         })
         .collect();
     json!({
-        "status": if s.candidates.is_empty() { "no_stationary_point" } else { "converged" },
+        "status": s.status(),
+        "success": s.succeeded(),
         "candidates": cand,
         "optimum": s.optimum.map(|i| cand[i].clone()),
         "starts": s.starts,

@@ -37,7 +37,7 @@ impl Solution {
     pub fn succeeded(&self) -> bool {
         match self {
             Solution::Ocp(s) => s.status.succeeded(),
-            Solution::Static(s) => s.optimum.is_some(),
+            Solution::Static(s) => s.succeeded(),
         }
     }
 }

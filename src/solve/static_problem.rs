@@ -29,6 +29,23 @@ pub struct Candidate {
     pub kind: PointKind,
 }
 
+impl StaticSolution {
+    /// `converged` (an optimum of the wanted kind was found), `no_minimum` / `no_maximum`
+    /// (stationary points, none of that kind), `no_stationary_point`.
+    pub fn status(&self) -> &'static str {
+        match (self.optimum, self.candidates.is_empty(), self.maximize) {
+            (Some(_), _, _) => "converged",
+            (None, true, _) => "no_stationary_point",
+            (None, false, false) => "no_minimum",
+            (None, false, true) => "no_maximum",
+        }
+    }
+
+    pub fn succeeded(&self) -> bool {
+        self.optimum.is_some()
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct StaticSolution {
     pub candidates: Vec<Candidate>,
@@ -36,6 +53,8 @@ pub struct StaticSolution {
     pub optimum: Option<usize>,
     pub starts: usize,
     pub solve_seconds: f64,
+    /// Whether the objective is maximised (the optimum is then the best maximum).
+    pub maximize: bool,
 }
 
 /// The Lagrange conditions, their Jacobian and the objective as one tape.
@@ -117,7 +136,13 @@ pub(crate) fn solve(
         .filter(|(_, c)| c.kind == wanted)
         .min_by(|a, b| (sign * a.1.objective).total_cmp(&(sign * b.1.objective)))
         .map(|(i, _)| i);
-    Ok(StaticSolution { candidates, optimum, starts: STARTS, solve_seconds: start.elapsed().as_secs_f64() })
+    Ok(StaticSolution {
+        candidates,
+        optimum,
+        starts: STARTS,
+        solve_seconds: start.elapsed().as_secs_f64(),
+        maximize: p.maximize,
+    })
 }
 
 /// Newton on the Lagrange conditions from deterministic quasi-random (Halton) starts in a
