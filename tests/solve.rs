@@ -248,11 +248,69 @@ fn the_final_time_stays_after_the_start() {
 /// no answer: one status that says so, and no success.
 #[test]
 fn a_static_problem_with_only_a_maximum_says_no_minimum() {
-    let Some(Compiled::Static(c)) = ocp::compile("variable x, y\nminimize x*y\nsubject to x + y = 0\n").0 else {
+    let Some(Compiled::Static(c)) = ocp::compile("variable x, y\nminimize x*y\nsubject to x + y = 0\n").0
+    else {
         panic!("does not compile")
     };
     let s = solve_static(&c).unwrap();
     assert_eq!(s.candidates.len(), 1);
     assert_eq!(s.status(), "no_minimum");
     assert!(!s.succeeded());
+}
+
+/// Free-final-time linear–quadratic problems from no guess at all (zero costates make the
+/// free-time condition independent of every unknown: the solve pins tf first). Closed forms:
+/// - x' = u, min ∫(1 + u²), x: 0 → 1: u = 1, tf = 1, J = 2;
+/// - rest-to-rest double integrator from x = 10, min ∫(1 + u²/2): J(tf) = tf + 600/tf³, so
+///   tf = 1800^(1/4), J = tf + 600/tf³;
+/// - free final state, min (x(tf) − 5)² + tf + ∫u²: u = 5/(1 + tf) constant, tf = 4, J = 9;
+/// - the lecture's double integrator (terminal cost αtf²/2): tf = 1800^(1/5).
+#[test]
+fn free_time_linear_quadratic_problems_solve_from_no_guess() {
+    let one = solve_source(
+        "time t in [0, tf]\nstate x\ncontrol u\nx' = u\nminimize integral(1 + u^2)\nx(0) = 0, x(tf) = 1\n",
+    );
+    assert!(
+        one.succeeded() && rel(one.final_time, 1.0) < 1e-6 && rel(one.cost, 2.0) < 1e-6,
+        "{}",
+        one.final_time
+    );
+    let two = solve_source(
+        "time t in [0, tf]\nstate x, v\ncontrol u\nx' = v\nv' = u\nminimize integral(1 + u^2/2)\nx(0) = 10, v(0) = 0\nx(tf) = 0, v(tf) = 0\n",
+    );
+    let tf = 1800f64.powf(0.25);
+    assert!(two.succeeded() && rel(two.final_time, tf) < 1e-5, "tf = {}", two.final_time);
+    assert!(rel(two.cost, tf + 600.0 / tf.powi(3)) < 1e-5, "J = {}", two.cost);
+    let free = solve_source(
+        "time t in [0, tf]\nstate x\ncontrol u\nx' = u\nminimize (x(tf) - 5)^2 + tf + integral(u^2)\nx(0) = 0\n",
+    );
+    assert!(
+        free.succeeded() && rel(free.final_time, 4.0) < 1e-6 && rel(free.cost, 9.0) < 1e-6,
+        "{}",
+        free.final_time
+    );
+    let src =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/double_integrator.ocp"))
+            .unwrap();
+    assert!(!src.contains("guess"));
+    let di = solve_source(&src);
+    assert!(di.succeeded() && rel(di.final_time, 1800f64.powf(0.2)) < 1e-6);
+}
+
+/// The lecture's pendulum with its guess lines removed: the cold start reaches the
+/// lecture's answer.
+#[test]
+fn the_pendulum_solves_without_its_guess_lines() {
+    let src =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/pendulum.ocp")).unwrap();
+    let src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
+    let s = solve_source(&src);
+    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
+    assert!(
+        rel(s.final_time, 3.6473730) < 1e-6 && rel(s.cost, 2630.87712) < 1e-6,
+        "{} {}",
+        s.final_time,
+        s.cost
+    );
+    assert!(s.report.log.iter().any(|l| l.contains("pinned")), "{:?}", s.report.log);
 }

@@ -1,11 +1,12 @@
 //! The indirect method's driver: the derived BVP → the collocation solver (with smoothing
 //! continuation for nonsmooth laws) → the trajectory, the cost and the verification.
 
+use super::cold::Pinned;
 use super::minimum::{self, Hamiltonian, MinimumPrinciple};
 use super::trajectory::{self, Clock, Pointwise, Solved, Trajectory};
 use super::verify::{self, Verification};
 use super::{SolveError, SolveOptions, SolveStatus, guess};
-use crate::derive::{Bvp, Derivation, LawKind};
+use crate::derive::{BcKind, Bvp, Derivation, LawKind};
 use crate::model::Ocp;
 use crate::numeric::CompiledBvp;
 use crate::solver::{self, Event, Observer, Options, Order, Report, Status};
@@ -58,7 +59,21 @@ pub(crate) fn solve(
     let (report, smoothing) = if bvp.nonsmooth {
         continuation(arena, bvp, &mut fns, start.s, start.y, start.q, &solver_opts, observer)?
     } else {
-        (solver::solve(&mut fns, start.s, start.y, start.q, &solver_opts, observer), None)
+        let free_time = d.boundary_conditions.iter().position(|b| b.kind == BcKind::FreeTime);
+        let first = solver::solve(
+            &mut fns,
+            start.s.clone(),
+            start.y.clone(),
+            start.q.clone(),
+            &solver_opts,
+            observer,
+        );
+        match free_time {
+            Some(row) if first.status == Status::Singular => {
+                (pinned_then_free(&mut fns, row, first, &start, &solver_opts, observer), None)
+            }
+            _ => (first, None),
+        }
     };
     let solve_seconds = timer.elapsed().as_secs_f64();
     let sol = &report.solution;
@@ -105,6 +120,48 @@ pub(crate) fn solve(
         smoothing,
         report,
     })
+}
+
+/// A cold start that found the Newton matrix singular: solve with tf pinned at its guess
+/// (see `cold`), then the free-time problem from that solution. Reports the free solve if
+/// it ran, else the first attempt; `tried` lists every stage.
+fn pinned_then_free(
+    fns: &mut CompiledBvp,
+    row: usize,
+    first: Report,
+    start: &guess::Start,
+    opts: &Options,
+    observer: &mut dyn Observer,
+) -> Report {
+    let mut log = first.log.clone();
+    log.push(format!("singular from the guess: solving with tf pinned at {} first", start.tf));
+    observer.event(&Event::Stage(&format!("cold start: tf pinned at {}", start.tf)));
+    let mut pinned = Pinned { inner: fns, row, param: 0, value: start.tf };
+    // Only a start for the free-time solve: a loose tolerance and order 4 (the more robust
+    // from a poor guess) are enough.
+    let loose = Options {
+        tol: opts.tol.max(1e-3),
+        bc_tol: opts.bc_tol.max(1e-3),
+        order: Order::Four,
+        ..opts.clone()
+    };
+    let fixed =
+        solver::solve(&mut pinned, start.s.clone(), start.y.clone(), start.q.clone(), &loose, observer);
+    log.push(format!("tf pinned: {}, {} nodes", fixed.status.name(), fixed.solution.nodes()));
+    if fixed.status != Status::Converged {
+        let mut r = first;
+        r.log = log;
+        return r;
+    }
+    observer.event(&Event::Stage("free final time, from the pinned solution"));
+    let sol = fixed.solution;
+    let mut free = solver::solve(fns, sol.s, sol.y, sol.q, opts, observer);
+    log.push(format!("free tf from it: {}", free.status.name()));
+    free.newton_iterations += fixed.newton_iterations + first.newton_iterations;
+    free.jacobians += fixed.jacobians + first.jacobians;
+    log.append(&mut free.log);
+    free.log = log;
+    free
 }
 
 /// Continuation for nonsmooth laws: solve with the kinks smoothed at decreasing scales, each

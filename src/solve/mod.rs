@@ -2,6 +2,7 @@
 //! file ([`indirect`](self) today; the direct method's and the simulator's come beside it);
 //! `solve` picks one from [`Method`] and the derivations available.
 
+mod cold;
 mod guess;
 mod indirect;
 mod minimum;
