@@ -314,3 +314,19 @@ fn the_pendulum_solves_without_its_guess_lines() {
     );
     assert!(s.report.log.iter().any(|l| l.contains("pinned")), "{:?}", s.report.log);
 }
+
+/// A tolerance below roundoff: the residual sits near 1e-14 whatever the mesh. The solve
+/// says so after a few passes instead of refining to the node cap.
+#[test]
+fn a_tolerance_below_roundoff_is_reported_not_chased() {
+    let mut opts = options(1e-15);
+    opts.set_max_nodes(200_000).unwrap();
+    let s = solve_ocp(&ocp_problem("min_energy"), &opts).unwrap();
+    assert_eq!(s.status, SolveStatus::Failed(Status::Roundoff));
+    assert!(
+        s.report.solution.nodes() < 1000 && s.report.mesh_passes <= 5,
+        "{} nodes",
+        s.report.solution.nodes()
+    );
+    assert!(!s.succeeded());
+}

@@ -239,5 +239,8 @@ fn solver_hint(status: &Status) -> &'static str {
         Status::MaxPasses => {
             "the tolerance was not met within the mesh passes: loosen --tol or give a better guess"
         }
+        Status::Roundoff => {
+            "the residual is at roundoff and refining the mesh does not lower it: --tol is below what double precision gives here; use --tol 1e-12 or more"
+        }
     }
 }

@@ -158,6 +158,9 @@ pub enum Status {
     NonFinite(String),
     /// Mesh passes exhausted without meeting the tolerance.
     MaxPasses,
+    /// The residual is at roundoff and refinement no longer lowers it: the tolerance asked
+    /// for is below what double precision gives on this problem.
+    Roundoff,
 }
 
 impl Status {
@@ -169,6 +172,7 @@ impl Status {
             Status::MaxNodes => "max_nodes",
             Status::NonFinite(_) => "non_finite",
             Status::MaxPasses => "max_passes",
+            Status::Roundoff => "roundoff",
         }
     }
 }
@@ -239,6 +243,15 @@ pub fn solve(
     report
 }
 
+/// Whether refinement stopped helping at roundoff: the last three passes' residuals are all
+/// tiny and within a factor of 2 of each other (a refined mesh lowers a truncation error by
+/// far more than that).
+fn at_roundoff(history: &[f64]) -> bool {
+    let [.., a, b, c] = history else { return false };
+    let (lo, hi) = (a.min(*b).min(*c), a.max(*b).max(*c));
+    hi < 1e-11 && hi <= 2.0 * lo
+}
+
 /// The mesh-pass loop; returns the final status, `sol` holding the last iterate.
 fn mesh_passes(
     fns: &mut dyn Functions,
@@ -247,6 +260,7 @@ fn mesh_passes(
     report: &mut Report,
     observer: &mut dyn Observer,
 ) -> Status {
+    let mut history: Vec<f64> = Vec::new();
     for pass in 1..=opts.max_passes {
         report.mesh_passes = pass;
         let mut sys = System::new(sol.n, fns.k(), &sol.s, fns.separated(), opts.order);
@@ -267,6 +281,13 @@ fn mesh_passes(
         ));
         if max_residual < opts.tol && bc_residual < opts.bc_tol {
             return Status::Converged;
+        }
+        history.push(max_residual);
+        if at_roundoff(&history) {
+            report.log.push(format!(
+                "the residual has stayed near {max_residual:.1e} for three passes while the mesh grew: roundoff"
+            ));
+            return Status::Roundoff;
         }
         // solve_bvp's insertion rule first (the user's mesh may be far too coarse for the
         // residual to mean much), equidistribution with coarsening after that.
