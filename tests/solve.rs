@@ -132,7 +132,8 @@ fn free_time_free_state_by_hand() {
 
 #[test]
 fn minimum_time_bang_bang() {
-    let s = solve("min_time", 1e-6);
+    let s = solve_ocp(&ocp_problem("min_time"), &options(1e-6)).unwrap();
+    assert!(s.succeeded());
     assert!((s.final_time - 2.0).abs() < 1e-5, "tf = {}", s.final_time);
 }
 
@@ -329,4 +330,20 @@ fn a_tolerance_below_roundoff_is_reported_not_chased() {
         s.report.solution.nodes()
     );
     assert!(!s.succeeded());
+}
+
+/// A smoothed bang-bang solution is reported as such, with the control that produced its
+/// states: re-integrating with the reported control reproduces them.
+#[test]
+fn a_smoothed_solution_is_consistent_with_its_control() {
+    let s = solve_ocp(&ocp_problem("min_time"), &SolveOptions::default()).unwrap();
+    let SolveStatus::ConvergedSmoothed(eps) = s.status else { panic!("{}", s.status.name()) };
+    assert!(eps > 0.0 && s.smoothing == Some(eps));
+    assert!(s.verification.reintegration_miss < 1e-6, "miss {}", s.verification.reintegration_miss);
+    assert!(s.minimum_principle.holds());
+    let a = s.trajectory.names.iter().position(|n| n == "a").unwrap();
+    let first = s.trajectory.rows[0][a];
+    let last = s.trajectory.rows[s.trajectory.rows.len() - 1][a];
+    // From x = 1 at rest to 0 at rest: full braking towards 0, then full thrust back.
+    assert!(first < -0.99 && last > 0.99, "a from {first} to {last}");
 }

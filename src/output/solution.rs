@@ -29,9 +29,17 @@ fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple) {
     );
     if mp.not_checked > 0 {
         let _ = write!(o, " ({} not checked", mp.not_checked);
-        if let Some((a, b)) = mp.singular_span {
-            let _ =
-                write!(o, ": switching function ≈ 0 on t in [{a:.6}, {b:.6}], a singular arc is suspected");
+        match mp.singular_span {
+            Some((a, b)) if mp.singular_arc => {
+                let _ = write!(
+                    o,
+                    ": switching function ≈ 0 on t in [{a:.6}, {b:.6}], a singular arc is suspected"
+                );
+            }
+            Some((a, b)) => {
+                let _ = write!(o, ": switching function ≈ 0 at a switch, t in [{a:.6}, {b:.6}]");
+            }
+            None => {}
         }
         let _ = write!(o, ")");
     }
@@ -137,7 +145,8 @@ pub fn summary_json(s: &OcpSolution) -> Value {
                 "worst_time": mp.worst_time,
                 "better_control": mp.better_control,
                 "violation_span": mp.violation_span.map(|(a, b)| [a, b]),
-                "singular_arc_span": mp.singular_span.map(|(a, b)| [a, b]),
+                "switching_zero_span": mp.singular_span.map(|(a, b)| [a, b]),
+                "singular_arc_suspected": mp.singular_arc,
                 "scan": mp.scan,
             },
         },

@@ -79,7 +79,7 @@ pub(crate) fn solve(
     let sol = &report.solution;
     let final_time = if p.tf.is_free() { sol.q.first().copied().unwrap_or(f64::NAN) } else { start.tf };
     let clock = Clock { rescaled: bvp.rescaled, t0: p.t0_value, tf: final_time };
-    let mut point = Pointwise::new(arena, p, d, &values, fns)?;
+    let mut point = Pointwise::new(arena, p, d, &values, fns, smoothing)?;
     let solved = Solved { arena, p, d, sol, clock };
     let (trajectory, nodes) = trajectory::trajectory(&solved, &mut point, opts.samples());
     let cost = trajectory::cost(&solved, &mut point, &nodes, &values);
@@ -92,7 +92,7 @@ pub(crate) fn solve(
         controls: &nodes.controls,
         tf: p.tf.is_free().then_some(final_time),
     };
-    let minimum_principle = minimum::check(p, d, &mut hamiltonian, &at_nodes);
+    let minimum_principle = minimum::check(p, d, &mut hamiltonian, &at_nodes, smoothing);
     let status = if report.status != Status::Converged {
         SolveStatus::Failed(report.status.clone())
     } else if final_time.partial_cmp(&p.t0_value) != Some(std::cmp::Ordering::Greater) {

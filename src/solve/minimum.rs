@@ -41,8 +41,11 @@ pub struct MinimumPrinciple {
     pub better_control: Option<Vec<f64>>,
     /// Times of the first and last violation.
     pub violation_span: Option<(f64, f64)>,
-    /// Times of the first and last node on a suspected singular arc.
+    /// Times of the first and last node where a switching function ≈ 0.
     pub singular_span: Option<(f64, f64)>,
+    /// Whether those nodes span more than 1% of the horizon (a singular arc is suspected),
+    /// rather than the neighbourhood of an isolated switch.
+    pub singular_arc: bool,
     /// What was scanned, in words.
     pub scan: String,
 }
@@ -138,7 +141,16 @@ pub(crate) struct Nodes<'a> {
     pub tf: Option<f64>,
 }
 
-pub(crate) fn check(p: &Ocp, d: &Derivation, h: &mut Hamiltonian, nodes: &Nodes<'_>) -> MinimumPrinciple {
+/// `smoothing`: the scale of the smoothed law that produced the solution, if any; a smoothed
+/// control is within about ε·(width of its range) of the exact minimiser in H, and is allowed
+/// that much.
+pub(crate) fn check(
+    p: &Ocp,
+    d: &Derivation,
+    h: &mut Hamiltonian,
+    nodes: &Nodes<'_>,
+    smoothing: Option<f64>,
+) -> MinimumPrinciple {
     let m = p.controls.len();
     let n = nodes.t.len();
     let mut out = MinimumPrinciple::default();
@@ -148,6 +160,8 @@ pub(crate) fn check(p: &Ocp, d: &Derivation, h: &mut Hamiltonian, nodes: &Nodes<
     }
     let ranges = ranges(p, d, nodes.controls);
     out.scan = describe(p, &ranges);
+    let width: f64 = ranges.iter().filter(|r| r.bounded).map(|r| r.hi - r.lo).sum();
+    let allowance = smoothing.map_or(0.0, |eps| 10.0 * eps * (1.0 + width));
     let stride = n.div_ceil(MAX_SCANNED).max(1);
     for i in 0..n {
         let t = nodes.t[i];
@@ -159,7 +173,8 @@ pub(crate) fn check(p: &Ocp, d: &Derivation, h: &mut Hamiltonian, nodes: &Nodes<
         }
         h.at(t, (nodes.z)(i), nodes.tf);
         let h_star = h.h(u);
-        let tol = 1e-7 * (1.0 + h_star.abs());
+        let exact = 1e-7 * (1.0 + h_star.abs());
+        let tol = exact + allowance;
         // Legendre–Clebsch on the interior, non-linear components.
         let interior: Vec<usize> = (0..m)
             .filter(|&j| {
@@ -167,7 +182,7 @@ pub(crate) fn check(p: &Ocp, d: &Derivation, h: &mut Hamiltonian, nodes: &Nodes<
             })
             .collect();
         let lc = legendre_clebsch(h.hessian(), m, &interior);
-        let singular = switching_singular(h, u, &ranges, tol);
+        let singular = switching_singular(h, u, &ranges, exact);
         if singular || lc == Definite::Singular {
             out.not_checked += 1;
             if singular {
@@ -191,6 +206,9 @@ pub(crate) fn check(p: &Ocp, d: &Derivation, h: &mut Hamiltonian, nodes: &Nodes<
             out.violations += 1;
             extend(&mut out.violation_span, t);
         }
+    }
+    if let (Some((a, b)), Some(t0), Some(t1)) = (out.singular_span, nodes.t.first(), nodes.t.last()) {
+        out.singular_arc = b - a > 0.01 * (t1 - t0);
     }
     out
 }

@@ -73,6 +73,7 @@ impl Pointwise {
         d: &Derivation,
         values: &FxHashMap<Sym, f64>,
         fns: CompiledBvp,
+        smoothing: Option<f64>,
     ) -> Result<Self, SolveError> {
         let mut inputs = vec![p.time];
         inputs.extend(p.states.iter().map(|s| s.sym));
@@ -81,11 +82,20 @@ impl Pointwise {
         if let FinalTime::Free { sym, .. } = &p.tf {
             inputs.push(*sym);
         }
-        let laws: FxHashMap<Sym, ExprId> =
-            d.controls.iter().filter_map(|c| c.law.map(|l| (c.sym, l))).collect();
         let mut arena = arena.clone();
-        let mut outs: Vec<ExprId> =
-            d.controls.iter().map(|c| c.law.unwrap_or_else(|| arena.var(c.sym))).collect();
+        // A solution of the smoothed problem is reported with the smoothed law: the control
+        // that produced its states.
+        let law = |arena: &mut Arena, l: ExprId| match smoothing {
+            Some(eps) => arena.smooth(l, eps),
+            None => l,
+        };
+        let laws: FxHashMap<Sym, ExprId> =
+            d.controls.iter().filter_map(|c| c.law.map(|l| (c.sym, law(&mut arena, l)))).collect();
+        let mut outs: Vec<ExprId> = d
+            .controls
+            .iter()
+            .map(|c| laws.get(&c.sym).copied().unwrap_or_else(|| arena.var(c.sym)))
+            .collect();
         for &f in &p.dynamics {
             outs.push(arena.subs(f, &laws));
         }
