@@ -347,3 +347,23 @@ fn a_smoothed_solution_is_consistent_with_its_control() {
     // From x = 1 at rest to 0 at rest: full braking towards 0, then full thrust back.
     assert!(first < -0.99 && last > 0.99, "a from {first} to {last}");
 }
+
+/// The independent re-integration (diffsol) agrees on a stiff boundary layer (it switches to
+/// the implicit TR-BDF2) and on an unstable system (it restarts on each of 16 segments, so
+/// roundoff is not amplified over the horizon): no false alarm on right answers.
+#[test]
+fn the_reintegration_agrees_on_stiff_and_unstable_right_answers() {
+    let stiff = solve_source(
+        "constant k = 1e5\ntime t in [0, 1]\nstate x, y\ncontrol u\nx' = -k*(x - y)\ny' = u\nminimize integral(u^2) + (y(1) - 1)^2\nx(0) = 0, y(0) = 0\n",
+    );
+    assert_eq!(stiff.status, SolveStatus::Converged);
+    assert_eq!(stiff.verification.integrator, Some(ocp::solve::Integrator::TrBdf2));
+    assert!(stiff.verification.agrees() && stiff.verification.reintegration_miss < 1e-8);
+    // x' = 20x + u from 1 to 0 on [0, 1]: J = 40/(1 - exp(-40)).
+    let unstable = solve_source(
+        "time t in [0, 1]\nstate x\ncontrol u\nx' = 20*x + u\nminimize integral(u^2)\nx(0) = 1, x(1) = 0\n",
+    );
+    assert_eq!(unstable.status, SolveStatus::Converged);
+    assert!(rel(unstable.cost, 40.0) < 1e-6, "J = {}", unstable.cost);
+    assert!(unstable.verification.agrees() && unstable.verification.reintegration_miss < 1e-6);
+}

@@ -74,8 +74,12 @@ pub fn summary_text(s: &OcpSolution) -> String {
     let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
     if s.status.solved() {
         let v = &s.verification;
-        let _ =
-            writeln!(o, "verification     re-integrated states miss x(tf) by {:.3e}", v.reintegration_miss);
+        let by = v.integrator.map_or(String::new(), |i| format!(" ({})", i.name()));
+        let _ = writeln!(
+            o,
+            "verification     states re-integrated{by} on 16 segments: largest miss {:.3e} (allowed {:.1e})",
+            v.reintegration_miss, v.allowed_miss
+        );
         if let Some(d) = v.hamiltonian_drift {
             let _ = writeln!(
                 o,
@@ -134,6 +138,9 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "smoothing": s.smoothing,
         "verification": {
             "reintegration_miss": solved(v.reintegration_miss),
+            "integrator": v.integrator.map(|i| i.name()),
+            "allowed_miss": v.allowed_miss,
+            "agrees": v.agrees(),
             "hamiltonian_drift": v.hamiltonian_drift.filter(|_| s.status.solved()),
             "free_time_condition": v.free_time_condition.filter(|_| s.status.solved()),
             "minimum_principle": {

@@ -83,7 +83,7 @@ pub(crate) fn solve(
     let solved = Solved { arena, p, d, sol, clock };
     let (trajectory, nodes) = trajectory::trajectory(&solved, &mut point, opts.samples());
     let cost = trajectory::cost(&solved, &mut point, &nodes, &values);
-    let verification = verify::verify(&solved, &mut point, &nodes);
+    let verification = verify::verify(&solved, &mut point, &nodes, opts.tol());
     let mut hamiltonian = Hamiltonian::new(arena, p, d, &values)?;
     let z_at = |i: usize| sol.at(i);
     let at_nodes = minimum::Nodes {
@@ -99,6 +99,8 @@ pub(crate) fn solve(
         SolveStatus::FinalTimeNotAfterStart
     } else if !minimum_principle.holds() {
         SolveStatus::NotMinimum
+    } else if !verification.agrees() {
+        SolveStatus::Unverified
     } else if let Some(eps) = smoothing {
         SolveStatus::ConvergedSmoothed(eps)
     } else {
@@ -215,6 +217,9 @@ pub fn hint(status: &SolveStatus) -> &'static str {
         SolveStatus::Converged | SolveStatus::ConvergedSmoothed(_) => "",
         SolveStatus::NotMinimum => {
             "the BVP converged to an extremal whose control does not minimise H (dH/du = 0 holds, but at a maximum or saddle of H): give `guess` lines for the control or the costates near the minimising branch"
+        }
+        SolveStatus::Unverified => {
+            "the dynamics re-integrated with the solved control do not reproduce the solved states (see the verification line): the solution is not trustworthy; try a tighter --tol, more --nodes, or other guesses"
         }
         SolveStatus::FinalTimeNotAfterStart => {
             "the BVP converged to a final time at or before the initial time, which is no solution: give `guess tf = …` (a positive horizon) and guesses for the costates, or check that the target can be reached"

@@ -16,7 +16,7 @@ pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
 pub use static_problem::{Candidate, PointKind, StaticSolution};
 pub use trajectory::Trajectory;
-pub use verify::Verification;
+pub use verify::{Integrator, Verification};
 
 use crate::diagnostic::Diagnostic;
 use crate::numeric::TapeError;
@@ -58,6 +58,9 @@ pub enum SolveStatus {
     NotMinimum,
     /// The BVP converged to a final time at or before the initial time.
     FinalTimeNotAfterStart,
+    /// The BVP converged, but re-integrating the dynamics with its control does not
+    /// reproduce its states (or the integration did not finish).
+    Unverified,
     /// The collocation solver did not converge.
     Failed(solver::Status),
 }
@@ -69,6 +72,7 @@ impl SolveStatus {
             SolveStatus::ConvergedSmoothed(_) => "converged_smoothed",
             SolveStatus::NotMinimum => "not_minimum",
             SolveStatus::FinalTimeNotAfterStart => "final_time_not_after_start",
+            SolveStatus::Unverified => "unverified",
             SolveStatus::Failed(s) => s.name(),
         }
     }

@@ -1,5 +1,5 @@
-//! Independent checks of a solved trajectory: the dynamics re-integrated by an adaptive
-//! RK45 with the solved control, the drift of H for autonomous problems, and the free-time
+//! Independent checks of a solved trajectory: the dynamics re-integrated by diffsol with
+//! the solved control, the drift of H for autonomous problems, and the free-time
 //! condition.
 
 use super::trajectory::{Clock, NodeValues, Pointwise, Solved};
@@ -8,18 +8,28 @@ use crate::solver::{Functions, Solution};
 
 #[derive(Clone, Debug)]
 pub struct Verification {
-    /// Largest difference at tf between the collocation states and an adaptive RK45
-    /// re-integration of the dynamics with the solved control.
+    /// Largest difference between the collocation states and an adaptive re-integration of
+    /// the dynamics with the solved control, over 16 segments of the horizon, each started
+    /// from the collocation state (NaN: it did not finish).
     pub reintegration_miss: f64,
+    /// The integrator that did it.
+    pub integrator: Option<Integrator>,
+    /// The largest miss that still verifies the solution (see [`allowed_miss`]).
+    pub allowed_miss: f64,
     /// For autonomous problems: max |H(t) - H(t0)| along the solution.
     pub hamiltonian_drift: Option<f64>,
     /// For a free final time: H(tf) + dh/dtf.
     pub free_time_condition: Option<f64>,
 }
 
-pub(crate) fn verify(solved: &Solved<'_>, point: &mut Pointwise, nodes: &NodeValues) -> Verification {
+pub(crate) fn verify(
+    solved: &Solved<'_>,
+    point: &mut Pointwise,
+    nodes: &NodeValues,
+    tol: f64,
+) -> Verification {
     let Solved { arena, p, d, sol, ref clock } = *solved;
-    let reintegration_miss = reintegrate(sol, point, clock, p.states.len());
+    let (reintegration_miss, integrator) = reintegrate(sol, point, clock, p.states.len());
     let autonomous = !arena.depends_on(d.hamiltonian, &[p.time]);
     let h = &nodes.hamiltonian;
     let hamiltonian_drift = autonomous.then(|| h.iter().map(|v| (v - h[0]).abs()).fold(0.0, f64::max));
@@ -30,71 +40,167 @@ pub(crate) fn verify(solved: &Solved<'_>, point: &mut Pointwise, nodes: &NodeVal
             fns.bc(sol.at(0), sol.at(sol.nodes() - 1), &sol.q, &mut r, None);
             r[j]
         });
-    Verification { reintegration_miss, hamiltonian_drift, free_time_condition }
+    let scale = (0..sol.nodes())
+        .flat_map(|i| sol.at(i)[..p.states.len()].iter().copied())
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    let allowed_miss = allowed_miss(tol, scale);
+    Verification { reintegration_miss, integrator, allowed_miss, hamiltonian_drift, free_time_condition }
 }
 
-/// Dormand–Prince RK45 with adaptive steps on the state equations, the control taken from
-/// the collocation solution (its costates at the same time); returns max |x_rk(tf) - x(tf)|.
-fn reintegrate(sol: &Solution, point: &mut Pointwise, clock: &Clock, nx: usize) -> f64 {
-    let (s0, s1) = (sol.s[0], sol.s[sol.nodes() - 1]);
+/// What an independent re-integration may miss by on a solution computed to `tol`: the
+/// collocation error is about `tol` relative to the states' size; three orders of magnitude
+/// more leave room for the error control of either method, and anything beyond is a
+/// trajectory the dynamics do not produce.
+pub(crate) fn allowed_miss(tol: f64, scale: f64) -> f64 {
+    (1e3 * tol).max(1e-6) * (1.0 + scale)
+}
+
+impl Verification {
+    /// Whether the re-integration agrees with the solution.
+    pub fn agrees(&self) -> bool {
+        self.reintegration_miss <= self.allowed_miss
+    }
+}
+
+/// How the dynamics were re-integrated.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Integrator {
+    /// Tsitouras 5(4), explicit (diffsol).
+    Tsit45,
+    /// TR-BDF2, L-stable implicit (diffsol), after the explicit method gave up on stiffness.
+    TrBdf2,
+}
+
+impl Integrator {
+    pub fn name(self) -> &'static str {
+        match self {
+            Integrator::Tsit45 => "Tsit45",
+            Integrator::TrBdf2 => "TR-BDF2",
+        }
+    }
+}
+
+/// Explicit steps allowed before the problem is taken as stiff.
+const EXPLICIT_STEPS: usize = 20_000;
+const IMPLICIT_STEPS: usize = 200_000;
+
+/// Segments of the re-integration: each starts from the collocation state at a mesh node,
+/// so that an unstable system does not amplify roundoff over the whole horizon into a miss.
+const SEGMENTS: usize = 16;
+
+/// The state equations re-integrated by diffsol on [`SEGMENTS`] pieces of the mesh, each
+/// from the collocation state at its start, with the control taken from the collocation
+/// solution (its costates at the same time): explicit Tsit45 first, TR-BDF2 if that meets
+/// stiffness. Returns the largest miss at a segment's end and the method (the implicit one if
+/// any segment needed it), or NaN.
+fn reintegrate(sol: &Solution, point: &mut Pointwise, clock: &Clock, nx: usize) -> (f64, Option<Integrator>) {
+    let m = sol.nodes();
+    let k = SEGMENTS.min(m - 1).max(1);
+    let mut worst = 0.0f64;
+    let mut used = Integrator::Tsit45;
+    for j in 0..k {
+        let (a, b) = (j * (m - 1) / k, (j + 1) * (m - 1) / k);
+        if a == b {
+            continue;
+        }
+        match segment(sol, point, clock, nx, a, b) {
+            (miss, Some(i)) if miss.is_finite() => {
+                worst = worst.max(miss);
+                if i == Integrator::TrBdf2 {
+                    used = i;
+                }
+            }
+            _ => return (f64::NAN, None),
+        }
+    }
+    (worst, Some(used))
+}
+
+/// One segment, from node `a` to node `b`.
+fn segment(
+    sol: &Solution,
+    point: &mut Pointwise,
+    clock: &Clock,
+    nx: usize,
+    a: usize,
+    b: usize,
+) -> (f64, Option<Integrator>) {
+    use diffsol::{NalgebraLU, NalgebraMat, OdeBuilder, OdeSolverMethod, OdeSolverStopReason, Vector};
+    use std::cell::RefCell;
+    let (s0, s1) = (sol.s[a], sol.s[b]);
     let (t0, t1) = (clock.time(s0), clock.time(s1));
+    if t1.partial_cmp(&t0) != Some(std::cmp::Ordering::Greater) || nx == 0 {
+        return (f64::NAN, None);
+    }
     let scale = (s1 - s0) / (t1 - t0);
     let spline = sol.spline();
-    let mut z = vec![0.0; sol.n];
-    let mut rhs = |tt: f64, x: &[f64], dx: &mut [f64]| {
-        let si = s0 + (tt - t0) * scale;
-        spline.eval(si.clamp(s0, s1), &mut z, None);
+    let x0: Vec<f64> = sol.at(a)[..nx].to_vec();
+    let cell = RefCell::new((point, vec![0.0; sol.n]));
+    let f = |x: &[f64], t: f64, y: &mut [f64]| {
+        let (point, z) = &mut *cell.borrow_mut();
+        let si = (s0 + (t - t0) * scale).clamp(s0, s1);
+        spline.eval(si, z, None);
         z[..nx].copy_from_slice(x);
-        dx.copy_from_slice(point.eval(clock, si, &z, &sol.q).dynamics);
+        y.copy_from_slice(point.eval(clock, si, z, &sol.q).dynamics);
     };
-    #[rustfmt::skip]
-    const A: [[f64; 6]; 6] = [
-        [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
-        [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
-        [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0, 0.0],
-        [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0],
-        [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
-    ];
-    const C: [f64; 6] = [0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0];
-    const E: [f64; 7] =
-        [71.0 / 57600.0, 0.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0];
-    let mut x: Vec<f64> = sol.at(0)[..nx].to_vec();
-    let mut k = vec![vec![0.0; nx]; 7];
-    let (mut xs, mut x5) = (vec![0.0; nx], vec![0.0; nx]);
-    let mut tt = t0;
-    let mut h = (t1 - t0) / 100.0;
-    let (rtol, atol) = (1e-10, 1e-10);
-    let mut steps = 0;
-    while tt < t1 && steps < 200_000 {
-        steps += 1;
-        h = h.min(t1 - tt);
-        rhs(tt, &x, &mut k[0]);
-        for (stage, row) in A.iter().enumerate() {
-            for i in 0..nx {
-                xs[i] = x[i] + h * (0..=stage).map(|j| row[j] * k[j][i]).sum::<f64>();
+    // J·v by a forward difference: only the implicit method needs it, and only to converge.
+    let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| {
+        let norm = v.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        if norm == 0.0 {
+            y.fill(0.0);
+            return;
+        }
+        let size = x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+        let h = 1e-7 * size / norm;
+        let shifted: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + h * b).collect();
+        let mut base = vec![0.0; x.len()];
+        f(x, t, &mut base);
+        f(&shifted, t, y);
+        for (yi, bi) in y.iter_mut().zip(&base) {
+            *yi = (*yi - bi) / h;
+        }
+    };
+    let Ok(problem) = OdeBuilder::<NalgebraMat<f64>>::new()
+        .t0(t0)
+        .h0((t1 - t0) / 100.0)
+        .rtol(1e-10)
+        .atol([1e-10])
+        .rhs_implicit(|x, _p, t, y| f(x, t, y), |x, _p, t, v, y| jv(x, t, v, y))
+        .init(|_p, _t, y| y.copy_from_slice(&x0), nx)
+        .build()
+    else {
+        return (f64::NAN, None);
+    };
+    let end = sol.at(b);
+    let miss = |y: &[f64]| (0..nx).map(|i| (y[i] - end[i]).abs()).fold(0.0, f64::max);
+    macro_rules! run {
+        ($solver:expr, $limit:expr) => {{
+            let mut steps = 0;
+            let mut ok = $solver.set_stop_time(t1).is_ok();
+            while ok {
+                match $solver.step() {
+                    Ok(OdeSolverStopReason::TstopReached) => break,
+                    Ok(_) if steps < $limit => steps += 1,
+                    _ => ok = false,
+                }
             }
-            rhs(tt + C[stage] * h, &xs, &mut k[stage + 1]);
-        }
-        for i in 0..nx {
-            x5[i] = x[i] + h * (0..6).map(|j| A[5][j] * k[j][i]).sum::<f64>();
-        }
-        let err = (0..nx)
-            .map(|i| {
-                let e = h * (0..7).map(|j| E[j] * k[j][i]).sum::<f64>();
-                (e / (atol + rtol * x5[i].abs().max(x[i].abs()))).powi(2)
+            ok.then(|| {
+                let y = $solver.state().y;
+                miss(&(0..nx).map(|i| y.get_index(i)).collect::<Vec<f64>>())
             })
-            .sum::<f64>();
-        let err = (err / nx as f64).sqrt();
-        if !err.is_finite() {
-            return f64::NAN;
-        }
-        if err <= 1.0 {
-            tt += h;
-            std::mem::swap(&mut x, &mut x5);
-        }
-        h *= (0.9 * err.max(1e-10).powf(-0.2)).clamp(0.2, 5.0);
+        }};
     }
-    let end = sol.at(sol.nodes() - 1);
-    (0..nx).map(|i| (x[i] - end[i]).abs()).fold(0.0, f64::max)
+    if let Ok(mut s) = problem.tsit45()
+        && let Some(m) = run!(s, EXPLICIT_STEPS)
+        && m.is_finite()
+    {
+        return (m, Some(Integrator::Tsit45));
+    }
+    match problem.tr_bdf2::<NalgebraLU<f64>>() {
+        Ok(mut s) => match run!(s, IMPLICIT_STEPS) {
+            Some(m) => (m, Some(Integrator::TrBdf2)),
+            None => (f64::NAN, None),
+        },
+        Err(_) => (f64::NAN, None),
+    }
 }
