@@ -58,6 +58,9 @@ struct SolveArgs {
     /// --tol <= 1e-7, else 4.
     #[arg(long, value_parser = parse_order)]
     order: Option<Order>,
+    /// Newton iterations per mesh (a Jacobian for at most every 2.5 of them).
+    #[arg(long, default_value_t = SolveOptions::DEFAULT_MAX_NEWTON)]
+    max_newton: usize,
     /// Write the trajectory (t, states, controls, costates) as CSV, or JSON for a .json file.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -85,7 +88,8 @@ impl SolveArgs {
         o.set_tol(self.tol)?
             .set_max_nodes(self.max_nodes)?
             .set_nodes(self.nodes)?
-            .set_samples(self.samples)?;
+            .set_samples(self.samples)?
+            .set_max_newton(self.max_newton)?;
         Ok(o)
     }
 }

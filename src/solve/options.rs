@@ -50,14 +50,17 @@ pub struct SolveOptions {
     max_nodes: usize,
     samples: Option<usize>,
     order: Option<Order>,
+    max_newton: usize,
 }
 
 impl SolveOptions {
     pub const DEFAULT_TOL: f64 = 1e-6;
     pub const DEFAULT_NODES: usize = 50;
     pub const DEFAULT_MAX_NODES: usize = 100_000;
+    pub const DEFAULT_MAX_NEWTON: usize = 30;
     /// The option names, as `:set` and `--…` spell them.
-    pub const KEYS: [&'static str; 6] = ["method", "tol", "nodes", "max-nodes", "samples", "order"];
+    pub const KEYS: [&'static str; 7] =
+        ["method", "tol", "nodes", "max-nodes", "samples", "order", "max-newton"];
 
     pub fn method(&self) -> Method {
         self.method
@@ -73,6 +76,10 @@ impl SolveOptions {
     }
     pub fn samples(&self) -> Option<usize> {
         self.samples
+    }
+    /// Newton iterations per mesh.
+    pub fn max_newton(&self) -> usize {
+        self.max_newton
     }
     /// The order asked for (`None`: automatic).
     pub fn order_choice(&self) -> Option<Order> {
@@ -122,6 +129,13 @@ impl SolveOptions {
         self.samples = samples;
         Ok(self)
     }
+    pub fn set_max_newton(&mut self, n: usize) -> Result<&mut Self, OptionError> {
+        if !(1..=10_000).contains(&n) {
+            return Err(OptionError(format!("max-newton must be between 1 and 10000, not {n}")));
+        }
+        self.max_newton = n;
+        Ok(self)
+    }
     pub fn set_order(&mut self, order: Option<Order>) -> &mut Self {
         self.order = order;
         self
@@ -149,6 +163,9 @@ impl SolveOptions {
             "order" => {
                 self.set_order(parse_order_choice(value)?);
             }
+            "max-newton" => {
+                self.set_max_newton(parse_count(value, "max-newton")?)?;
+            }
             _ => {
                 return Err(OptionError(format!(
                     "unknown option `{key}` (options: {})",
@@ -162,13 +179,14 @@ impl SolveOptions {
     /// The options as `:set` shows them.
     pub fn describe(&self) -> String {
         format!(
-            "method {}, tol {:e}, nodes {}, max-nodes {}, samples {}, order {}",
+            "method {}, tol {:e}, nodes {}, max-nodes {}, samples {}, order {}, max-newton {}",
             self.method.name(),
             self.tol,
             self.nodes,
             self.max_nodes,
             self.samples.map_or("mesh".to_string(), |k| k.to_string()),
-            self.order.map_or("auto", Order::name_short)
+            self.order.map_or("auto", Order::name_short),
+            self.max_newton
         )
     }
 
@@ -179,6 +197,9 @@ impl SolveOptions {
             bc_tol: self.tol,
             max_nodes: self.max_nodes,
             order: self.order(),
+            // A Jacobian for every 2.5 iterations at most: 12 for the default 30.
+            max_iterations: self.max_newton,
+            max_jacobians: (self.max_newton * 2 / 5).max(1),
             ..solver::Options::default()
         }
     }
@@ -193,6 +214,7 @@ impl Default for SolveOptions {
             max_nodes: Self::DEFAULT_MAX_NODES,
             samples: None,
             order: None,
+            max_newton: Self::DEFAULT_MAX_NEWTON,
         }
     }
 }

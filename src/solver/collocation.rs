@@ -662,6 +662,7 @@ impl System {
         let mut res = vec![0.0; dim];
         let mut trial_res = vec![0.0; dim];
         self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
+        let first_norm = res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs()));
         let mut lu: Option<Factor> = None;
         let floors = fns.parameter_lower_bounds();
         let mut step = Vec::new();
@@ -761,6 +762,16 @@ impl System {
         sol.q.copy_from_slice(&x[mn..]);
         sol.f.copy_from_slice(&self.f);
         sol.stages = self.stages.clone();
+        if !done {
+            let norm = res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs()));
+            let at_limit = iteration >= opts.max_iterations || jacobians >= opts.max_jacobians;
+            let falling = norm < 1e-2 * first_norm;
+            report.log.push(format!(
+                "Newton stopped after {iteration} iterations and {jacobians} Jacobians{}: |F| from {first_norm:.2e} to {norm:.2e}{}",
+                if at_limit { " (the limit)" } else { "" },
+                if at_limit && falling { ", still falling: raise --max-newton" } else { "" }
+            ));
+        }
         if done { Ok(()) } else { Err(Status::NewtonFailed) }
     }
 }
