@@ -33,6 +33,8 @@ pub struct CompiledBvp {
     /// Names of the differential unknowns and parameters, and the residuals as text.
     names: Vec<String>,
     bc_texts: Vec<String>,
+    /// Names of the algebraic controls.
+    alg_names: Vec<String>,
 }
 
 fn flat(rows: &[Vec<ExprId>]) -> Vec<ExprId> {
@@ -108,6 +110,7 @@ impl CompiledBvp {
                 .map(|&s| arena.sym_name(s).to_string())
                 .collect(),
             bc_texts: bvp.residuals.iter().map(|&r| arena.text(r)).collect(),
+            alg_names: bvp.unknowns[nd..].iter().map(|&s| arena.sym_name(s).to_string()).collect(),
         })
     }
 
@@ -255,6 +258,23 @@ impl Functions for CompiledBvp {
 
     fn parameter_lower_bounds(&self) -> Vec<Option<f64>> {
         self.param_lower.clone()
+    }
+
+    fn why_nonfinite(&mut self, s: f64, y: &[f64], q: &[f64]) -> Option<String> {
+        if self.m == 0 || self.algebraic(s, y, q).is_some() {
+            return None;
+        }
+        let names: Vec<String> = self.alg_names.iter().map(|n| format!("`{n}`")).collect();
+        let zero = y[self.nd / 2..].iter().all(|v| *v == 0.0);
+        Some(format!(
+            "dH/du = 0 has no root for {} here{}",
+            names.join(", "),
+            if zero {
+                " (with zero costates it holds for every value: give `guess` lines for the costates)"
+            } else {
+                ""
+            }
+        ))
     }
 
     fn unknown_name(&self, i: usize) -> String {

@@ -238,6 +238,9 @@ fn solver_hint(status: &Status) -> &'static str {
             "the Newton matrix is singular: check that the boundary conditions determine the problem, and try a guess with non-zero costates"
         }
         Status::MaxNodes => "the mesh would exceed --max-nodes: loosen --tol or raise --max-nodes",
+        Status::NonFinite(at) if at.contains("dH/du = 0 has no root") => {
+            "give `guess` lines for the costates (and the control) so that dH/du = 0 has a root from the start"
+        }
         Status::NonFinite(_) => {
             "a NaN or infinity appeared: the guess may leave the domain of a function (log, sqrt, division); give `guess` lines"
         }

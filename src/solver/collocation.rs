@@ -272,7 +272,8 @@ impl System {
                 fns.rhs(self.s[i], rest, q, f, None);
             }
             if f.iter().any(|v| !v.is_finite()) {
-                return Err(format!("the right-hand side at s = {}", self.s[i]));
+                let at = format!("node {} of {m}", i + 1);
+                return Err(nonfinite(fns, self.s[i], rest, q, f, &at));
             }
         }
         if self.order == Order::Six {
@@ -299,7 +300,8 @@ impl System {
                 fns.rhs(sm, &self.ym, q, fm, None);
             }
             if fm.iter().any(|v| !v.is_finite()) {
-                return Err(format!("the right-hand side at s = {sm}"));
+                let at = format!("the midpoint of interval {} of {}", i + 1, m - 1);
+                return Err(nonfinite(fns, sm, &self.ym, q, fm, &at));
             }
             for a in 0..n {
                 out[i * n + a] = yj[a] - yi[a] - h / 6.0 * (fi[a] + 4.0 * fm[a] + fj[a]);
@@ -367,7 +369,8 @@ impl System {
                 fns.rhs(t, &w.arg, q, &mut w.out_k, None);
             }
             if w.out_k.iter().any(|v| !v.is_finite()) {
-                return Err(format!("the right-hand side at s = {t}"));
+                let at = format!("a stage of interval {} of {}", i + 1, self.m - 1);
+                return Err(nonfinite(fns, t, &w.arg, q, &w.out_k, &at));
             }
             w.kv[r * n..(r + 1) * n].copy_from_slice(&w.out_k);
             if jac {
@@ -680,6 +683,15 @@ impl System {
                 }
                 self.residual(fns, &x, &mut res, true).map_err(Status::NonFinite)?;
                 self.jacobian_values();
+                // An overflow in a derivative is not a singular matrix: say which it is.
+                if let Some(j) = self.vals.iter().position(|v| !v.is_finite()) {
+                    return Err(Status::NonFinite(format!(
+                        "the Jacobian of the collocation equations (entry {} of {} is {}): a derivative overflows at this iterate",
+                        j + 1,
+                        self.vals.len(),
+                        self.vals[j]
+                    )));
+                }
                 let f = match self.factor() {
                     Ok(f) => f,
                     Err(status) => {
@@ -691,6 +703,7 @@ impl System {
                 report.jacobians += 1;
                 step = self.solve(&f, &res);
                 if step.iter().any(|v| !v.is_finite()) {
+                    report.log.push("the Newton step overflowed: the matrix is numerically singular".into());
                     return Err(Status::Singular);
                 }
                 cost = scaled_norm2(&step, &x);
@@ -790,4 +803,18 @@ fn fraction_to_bound(q: &[f64], step: &[f64], floors: &[Option<f64>]) -> f64 {
         }
     }
     alpha
+}
+
+/// Where a right-hand side went non-finite, in words: which equation, at which point, and
+/// why when the problem can tell (`Functions::why_nonfinite`).
+fn nonfinite(fns: &mut dyn Functions, s: f64, y: &[f64], q: &[f64], f: &[f64], at: &str) -> String {
+    let which: Vec<String> = f
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| !v.is_finite())
+        .take(3)
+        .map(|(j, _)| fns.unknown_name(j))
+        .collect();
+    let why = fns.why_nonfinite(s, y, q).map_or(String::new(), |w| format!(": {w}"));
+    format!("the right-hand side of {} at s = {s:.6}, {at}{why}", which.join(", "))
 }

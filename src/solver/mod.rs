@@ -50,6 +50,10 @@ pub trait Functions {
     fn unknown_name(&self, i: usize) -> String {
         format!("unknown {}", i + 1)
     }
+    /// Why the right-hand side is not finite at this point, when the problem can tell.
+    fn why_nonfinite(&mut self, _s: f64, _y: &[f64], _q: &[f64]) -> Option<String> {
+        None
+    }
     /// A name for boundary residual `j`, for messages.
     fn bc_name(&self, j: usize) -> String {
         format!("boundary condition ({})", j + 1)
