@@ -177,7 +177,8 @@ fn a_failed_solve_exits_non_zero_with_a_hint() {
     let dir = std::env::temp_dir().join(format!("ocp-fail-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let f = dir.join("bad.ocp");
-    std::fs::write(&f, "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n").unwrap();
+    // An unreachable target: v' = a - v with |a| <= 1 never reaches v = 2.
+    std::fs::write(&f, "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a - v\nminimize tf\nx(0) = 0, v(0) = 0\nv(tf) = 2\n").unwrap();
     let o = ocp(&["solve", f.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     let out = stdout(&o);

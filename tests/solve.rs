@@ -173,14 +173,26 @@ fn circle_minimum_and_maximum() {
 }
 
 #[test]
-fn a_bad_guess_gets_an_honest_status() {
-    let src = "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n";
+fn an_unreachable_target_gets_an_honest_status() {
+    // v' = a - v with |a| <= 1 never reaches v = 2: no solution, and the solve says so.
+    let src = "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a - v\nminimize tf\nx(0) = 0, v(0) = 0\nv(tf) = 2\n";
     let Some(Compiled::Ocp(c)) = ocp::compile(src).0 else { panic!("does not compile") };
     let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
-    // Zero costates and v = 0 make the Newton matrix singular: said so, with a hint.
-    assert_ne!(s.report.status, Status::Converged);
-    assert!(!s.succeeded());
+    assert!(!s.succeeded(), "{}: tf = {}", s.status.name(), s.final_time);
     assert!(!ocp::solve::hint(&s.status).is_empty());
+    assert!(s.report.log.iter().any(|l| l.contains("homotopy")), "{:?}", s.report.log);
+}
+
+/// Minimum time from no guess at all: the cold start (a control penalty, tf pinned at
+/// growing horizons, then freed) reaches the bang-bang answer tf = 2, reported as the
+/// smoothed approximation it is.
+#[test]
+fn minimum_time_from_no_guess() {
+    let s = solve_source(
+        "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n",
+    );
+    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
+    assert!((s.final_time - 2.0).abs() < 1e-5, "tf = {}", s.final_time);
 }
 
 fn solve_source(src: &str) -> OcpSolution {

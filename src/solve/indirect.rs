@@ -56,25 +56,29 @@ pub(crate) fn solve(
     fns.seed_algebraic(&start.algebraic);
     let solver_opts = opts.solver_options();
     let timer = Instant::now();
-    let (report, smoothing) = if bvp.nonsmooth {
-        continuation(arena, bvp, &mut fns, start.s, start.y, start.q, &solver_opts, observer)?
-    } else {
-        let free_time = d.boundary_conditions.iter().position(|b| b.kind == BcKind::FreeTime);
-        let first = solver::solve(
-            &mut fns,
-            start.s.clone(),
-            start.y.clone(),
-            start.q.clone(),
-            &solver_opts,
-            observer,
-        );
-        match free_time {
-            Some(row) if first.status == Status::Singular => {
-                (pinned_then_free(&mut fns, row, first, &start, &solver_opts, observer), None)
+    let begin = Begin { s: start.s.clone(), y: start.y.clone(), q: start.q.clone() };
+    let (mut report, mut smoothing) = solve_bvp(arena, d, &mut fns, begin, &solver_opts, observer)?;
+    if report.status != Status::Converged && !p.controls.is_empty() {
+        // A cold start that failed: a homotopy on a control penalty in the cost may reach a start.
+        let begin = Begin { s: start.s.clone(), y: start.y.clone(), q: start.q.clone() };
+        let (from, mut log) = homotopy(arena, p, begin, &solver_opts, observer)?;
+        if let Some(from) = from {
+            observer.event(&Event::Stage("the problem itself, from the homotopy's solution"));
+            let (mut again, eps) = solve_bvp(arena, d, &mut fns, from, &solver_opts, observer)?;
+            log.push(format!("the problem from the homotopy's solution: {}", again.status.name()));
+            if again.status == Status::Converged {
+                let mut tried = std::mem::take(&mut report.log);
+                tried.append(&mut log);
+                tried.append(&mut again.log);
+                again.log = tried;
+                (report, smoothing) = (again, eps);
+            } else {
+                report.log.append(&mut log);
             }
-            _ => (first, None),
+        } else {
+            report.log.append(&mut log);
         }
-    };
+    }
     let solve_seconds = timer.elapsed().as_secs_f64();
     let sol = &report.solution;
     let final_time = if p.tf.is_free() { sol.q.first().copied().unwrap_or(f64::NAN) } else { start.tf };
@@ -124,21 +128,124 @@ pub(crate) fn solve(
     })
 }
 
-/// A cold start that found the Newton matrix singular: solve with tf pinned at its guess
-/// (see `cold`), then the free-time problem from that solution. Reports the free solve if
-/// it ran, else the first attempt; `tried` lists every stage.
+/// Where a BVP solve starts: mesh, values, parameters.
+#[derive(Clone)]
+struct Begin {
+    s: Vec<f64>,
+    y: Vec<f64>,
+    q: Vec<f64>,
+}
+
+impl Begin {
+    fn from(sol: &solver::Solution) -> Self {
+        Begin { s: sol.s.clone(), y: sol.y.clone(), q: sol.q.clone() }
+    }
+}
+
+/// The derived BVP solved from `begin`: through smoothing continuation when its law is
+/// nonsmooth, with the pinned-tf cold start when the Newton matrix is singular from the
+/// start. Returns the report and the smoothing scale of an approximate solution.
+fn solve_bvp(
+    arena: &Arena,
+    d: &Derivation,
+    fns: &mut CompiledBvp,
+    begin: Begin,
+    opts: &Options,
+    observer: &mut dyn Observer,
+) -> Result<(Report, Option<f64>), SolveError> {
+    let free_time = d.boundary_conditions.iter().position(|b| b.kind == BcKind::FreeTime);
+    if d.bvp.nonsmooth {
+        continuation(arena, &d.bvp, fns, free_time, begin, opts, observer)
+    } else {
+        Ok((run(fns, free_time, begin, opts, observer), None))
+    }
+}
+
+/// One solve, and the pinned-tf cold start if it is singular from the start.
+fn run(
+    fns: &mut CompiledBvp,
+    free_time: Option<usize>,
+    begin: Begin,
+    opts: &Options,
+    observer: &mut dyn Observer,
+) -> Report {
+    let first = solver::solve(fns, begin.s.clone(), begin.y.clone(), begin.q.clone(), opts, observer);
+    match free_time {
+        Some(row) if first.status == Status::Singular => {
+            pinned_then_free(fns, row, first, &begin, opts, observer)
+        }
+        _ => first,
+    }
+}
+
+/// Weights of the control penalty in the homotopy, decreasing.
+const PENALTIES: [f64; 4] = [1.0, 0.1, 0.01, 0.001];
+
+/// A cold start by homotopy: the problem with `w·Σ ((u − mid)/half-width)²` added to its
+/// running cost (bounded controls; `w·u²` for unbounded ones), solved for decreasing `w`,
+/// each from the last. The penalty makes H strictly convex in the controls, so the law is
+/// explicit and the pinned-tf start applies even to minimum-time problems. Returns the last
+/// solution reached (a start for the problem itself), and what was tried.
+fn homotopy(
+    arena: &Arena,
+    p: &Ocp,
+    begin: Begin,
+    opts: &Options,
+    observer: &mut dyn Observer,
+) -> Result<(Option<Begin>, Vec<String>), SolveError> {
+    let mut arena = arena.clone();
+    let mut log = Vec::new();
+    let mut at = begin;
+    let mut reached = None;
+    for w in PENALTIES {
+        let mut pw = p.clone();
+        let mut terms = vec![p.running];
+        for c in &p.controls {
+            let u = arena.var(c.sym);
+            let (mid, half) = match &c.bounds {
+                Some(b) => (0.5 * (b.lo_value + b.hi_value), 0.5 * (b.hi_value - b.lo_value)),
+                None => (0.0, 1.0),
+            };
+            let shift = arena.num(-mid);
+            let centred = arena.add2(u, shift);
+            let sq = arena.powi(centred, 2);
+            let weight = arena.num(w / (half * half));
+            terms.push(arena.mul2(weight, sq));
+        }
+        pw.running = arena.add(&terms);
+        let Ok(dw) = crate::derive::derive_ocp(&pw, &mut arena) else {
+            log.push(format!("homotopy: the problem with control penalty {w} cannot be derived"));
+            break;
+        };
+        let mut fw = CompiledBvp::new(&arena, &dw.bvp)?;
+        observer.event(&Event::Stage(&format!("homotopy: control penalty {w}")));
+        let (mut r, _) = solve_bvp(&arena, &dw, &mut fw, at.clone(), opts, observer)?;
+        log.push(format!("homotopy, control penalty {w}: {}, {} nodes", r.status.name(), r.solution.nodes()));
+        if r.status != Status::Converged {
+            log.append(&mut r.log);
+            break;
+        }
+        at = Begin::from(&r.solution);
+        reached = Some(at.clone());
+    }
+    Ok((reached, log))
+}
+
+/// A cold start that found the Newton matrix singular: solve with tf pinned (see `cold`),
+/// at its guess and, if that fixed-time problem has no solution (a horizon too short for
+/// bounded controls), at 2, 4 and 8 times it; then the free-time problem from the first
+/// pinned solution. Reports the free solve if it ran, else the first attempt; `tried` lists
+/// every stage.
 fn pinned_then_free(
     fns: &mut CompiledBvp,
     row: usize,
     first: Report,
-    start: &guess::Start,
+    start: &Begin,
     opts: &Options,
     observer: &mut dyn Observer,
 ) -> Report {
+    let tf0 = start.q.first().copied().unwrap_or(1.0);
     let mut log = first.log.clone();
-    log.push(format!("singular from the guess: solving with tf pinned at {} first", start.tf));
-    observer.event(&Event::Stage(&format!("cold start: tf pinned at {}", start.tf)));
-    let mut pinned = Pinned { inner: fns, row, param: 0, value: start.tf };
     // Only a start for the free-time solve: a loose tolerance and order 4 (the more robust
     // from a poor guess) are enough.
     let loose = Options {
@@ -147,20 +254,40 @@ fn pinned_then_free(
         order: Order::Four,
         ..opts.clone()
     };
-    let fixed =
-        solver::solve(&mut pinned, start.s.clone(), start.y.clone(), start.q.clone(), &loose, observer);
-    log.push(format!("tf pinned: {}, {} nodes", fixed.status.name(), fixed.solution.nodes()));
-    if fixed.status != Status::Converged {
+    let mut fixed = None;
+    let (mut iterations, mut jacobians) = (first.newton_iterations, first.jacobians);
+    for factor in [1.0, 2.0, 4.0, 8.0] {
+        let tf = tf0 * factor;
+        observer.event(&Event::Stage(&format!("cold start: tf pinned at {tf}")));
+        let mut q = start.q.clone();
+        if let Some(t) = q.first_mut() {
+            *t = tf;
+        }
+        let mut pinned = Pinned { inner: &mut *fns, row, param: 0, value: tf };
+        let r = solver::solve(&mut pinned, start.s.clone(), start.y.clone(), q, &loose, observer);
+        log.push(format!(
+            "singular from the guess; with tf pinned at {tf}: {}, {} nodes",
+            r.status.name(),
+            r.solution.nodes()
+        ));
+        iterations += r.newton_iterations;
+        jacobians += r.jacobians;
+        if r.status == Status::Converged {
+            fixed = Some(r);
+            break;
+        }
+    }
+    let Some(fixed) = fixed else {
         let mut r = first;
         r.log = log;
         return r;
-    }
+    };
     observer.event(&Event::Stage("free final time, from the pinned solution"));
     let sol = fixed.solution;
     let mut free = solver::solve(fns, sol.s, sol.y, sol.q, opts, observer);
     log.push(format!("free tf from it: {}", free.status.name()));
-    free.newton_iterations += fixed.newton_iterations + first.newton_iterations;
-    free.jacobians += fixed.jacobians + first.jacobians;
+    free.newton_iterations += iterations;
+    free.jacobians += jacobians;
     log.append(&mut free.log);
     free.log = log;
     free
@@ -175,32 +302,30 @@ fn continuation(
     arena: &Arena,
     bvp: &Bvp,
     exact: &mut CompiledBvp,
-    s: Vec<f64>,
-    y: Vec<f64>,
-    q: Vec<f64>,
+    free_time: Option<usize>,
+    begin: Begin,
     opts: &Options,
     observer: &mut dyn Observer,
 ) -> Result<(Report, Option<f64>), SolveError> {
     let mut arena = arena.clone();
     let mut best: Option<(Report, f64)> = None;
-    let (mut s, mut y, mut q) = (s, y, q);
+    let mut at = begin;
     let mut log = Vec::new();
     for eps in [1.0, 0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4] {
         let smooth = bvp.smoothed(&mut arena, eps);
         let mut fns = CompiledBvp::new(&arena, &smooth)?;
         observer.event(&Event::Stage(&format!("smoothing eps = {eps:e}")));
-        let r = solver::solve(&mut fns, s.clone(), y.clone(), q.clone(), opts, observer);
+        let mut r = run(&mut fns, free_time, at.clone(), opts, observer);
         log.push(format!("smoothing eps = {eps:e}: {}, {} nodes", r.status.name(), r.solution.nodes()));
         if r.status != Status::Converged {
+            log.append(&mut r.log);
             break;
         }
-        s = r.solution.s.clone();
-        y = r.solution.y.clone();
-        q = r.solution.q.clone();
+        at = Begin::from(&r.solution);
         best = Some((r, eps));
     }
     observer.event(&Event::Stage("exact nonsmooth law"));
-    let r = solver::solve(exact, s, y, q, opts, observer);
+    let r = run(exact, free_time, at, opts, observer);
     log.push(format!("exact nonsmooth law: {}", r.status.name()));
     let (mut chosen, eps) = match best {
         Some((b, eps)) if r.status != Status::Converged => (b, Some(eps)),
