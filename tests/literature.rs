@@ -44,3 +44,29 @@ fn brachistochrone() {
     assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
     assert!((s.final_time - 1.80160312245).abs() < 1e-8, "tf = {}", s.final_time);
 }
+
+/// The Goddard rocket: h(tf) = 1.01284 (COPS 3.0), bang–singular–bang thrust, from no guess
+/// at all. The exact bang-bang law cannot hold a singular arc, so the answer is the smoothed
+/// one and says so; the reported thrust is the one that produced the states (the
+/// re-integration agrees), and the singular arc is named.
+#[test]
+fn goddard_rocket() {
+    let s = solve_file("goddard", 1e-6, str::to_string);
+    assert!(
+        matches!(s.status, ocp::solve::SolveStatus::ConvergedSmoothed(_)),
+        "{} {:?}",
+        s.status.name(),
+        s.report.log
+    );
+    assert!((s.cost - 1.01284).abs() < 1e-4, "h(tf) = {}", s.cost);
+    assert!(s.verification.agrees(), "miss {}", s.verification.reintegration_miss);
+    let mp = &s.minimum_principle;
+    assert!(mp.holds() && mp.singular_arc, "{mp:?}");
+    let (a, b) = mp.singular_span.unwrap();
+    assert!(a > 0.0 && b < s.final_time && b - a > 0.02, "singular arc [{a}, {b}]");
+    // On the singular arc the thrust is strictly between its bounds.
+    let k = s.trajectory.names.iter().position(|n| n == "T").unwrap();
+    let mid = s.trajectory.t.iter().position(|&t| t > 0.5 * (a + b)).unwrap();
+    let thrust = s.trajectory.rows[mid][k];
+    assert!(thrust > 0.1 && thrust < 3.4, "T = {thrust} at t = {}", s.trajectory.t[mid]);
+}

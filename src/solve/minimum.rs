@@ -173,8 +173,7 @@ pub(crate) fn check(
         }
         h.at(t, (nodes.z)(i), nodes.tf);
         let h_star = h.h(u);
-        let exact = 1e-7 * (1.0 + h_star.abs());
-        let tol = exact + allowance;
+        let tol = 1e-7 * (1.0 + h_star.abs()) + allowance;
         // Legendre–Clebsch on the interior, non-linear components.
         let interior: Vec<usize> = (0..m)
             .filter(|&j| {
@@ -182,7 +181,8 @@ pub(crate) fn check(
             })
             .collect();
         let lc = legendre_clebsch(h.hessian(), m, &interior);
-        let singular = switching_singular(h, u, &ranges, exact);
+        // Within the smoothing layer the exact law does not determine a linear control.
+        let singular = switching_singular(h, u, &ranges, tol);
         if singular || lc == Definite::Singular {
             out.not_checked += 1;
             if singular {

@@ -44,13 +44,12 @@ pub(crate) struct Solved<'a> {
     pub clock: Clock,
 }
 
-/// The controls, dynamics, running cost and Hamiltonian at one point, from the states and
+/// The controls, running cost and Hamiltonian at one point, from the states and
 /// costates there (algebraic controls solved for on the way, by the compiled BVP).
 pub(crate) struct Pointwise {
     pub fns: CompiledBvp,
     tape: Tape,
     n_controls: usize,
-    n_states: usize,
     algebraic: usize,
     tf_free: bool,
     input: Vec<f64>,
@@ -61,7 +60,6 @@ pub(crate) struct Pointwise {
 /// What [`Pointwise::eval`] returns.
 pub(crate) struct Point<'a> {
     pub controls: &'a [f64],
-    pub dynamics: &'a [f64],
     pub running: f64,
     pub hamiltonian: f64,
 }
@@ -96,9 +94,6 @@ impl Pointwise {
             .iter()
             .map(|c| laws.get(&c.sym).copied().unwrap_or_else(|| arena.var(c.sym)))
             .collect();
-        for &f in &p.dynamics {
-            outs.push(arena.subs(f, &laws));
-        }
         outs.push(arena.subs(p.running, &laws));
         outs.push(arena.subs(d.hamiltonian, &laws));
         let tape = Tape::compile(&arena, &inputs, values, &outs).map_err(SolveError::from)?;
@@ -109,7 +104,6 @@ impl Pointwise {
             input: Vec::with_capacity(inputs.len()),
             tape,
             n_controls: d.controls.len(),
-            n_states: p.states.len(),
             algebraic: d.controls.iter().filter(|c| c.law.is_none()).count(),
             tf_free: p.tf.is_free(),
         })
@@ -130,13 +124,8 @@ impl Pointwise {
             self.input.push(clock.tf);
         }
         self.tape.eval(&self.input, &mut self.regs, &mut self.out);
-        let (m, n) = (self.n_controls, self.n_states);
-        Point {
-            controls: &self.out[..m],
-            dynamics: &self.out[m..m + n],
-            running: self.out[m + n],
-            hamiltonian: self.out[m + n + 1],
-        }
+        let m = self.n_controls;
+        Point { controls: &self.out[..m], running: self.out[m], hamiltonian: self.out[m + 1] }
     }
 }
 

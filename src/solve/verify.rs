@@ -4,7 +4,11 @@
 
 use super::trajectory::{Clock, NodeValues, Pointwise, Solved};
 use crate::derive::BcKind;
+use crate::model::{FinalTime, Ocp};
+use crate::numeric::{Tape, TapeError};
 use crate::solver::{Functions, Solution};
+use crate::symbolic::{Arena, Sym};
+use rustc_hash::FxHashMap;
 
 #[derive(Clone, Debug)]
 pub struct Verification {
@@ -29,7 +33,11 @@ pub(crate) fn verify(
     tol: f64,
 ) -> Verification {
     let Solved { arena, p, d, sol, ref clock } = *solved;
-    let (reintegration_miss, integrator) = reintegrate(sol, point, clock, p.states.len());
+    let values: FxHashMap<Sym, f64> = d.bvp.constants.iter().copied().collect();
+    let (reintegration_miss, integrator) = match Dynamics::new(arena, p, &values) {
+        Ok(mut dynamics) => reintegrate(sol, point, &mut dynamics, clock, p.states.len()),
+        Err(_) => (f64::NAN, None),
+    };
     let autonomous = !arena.depends_on(d.hamiltonian, &[p.time]);
     let h = &nodes.hamiltonian;
     let hamiltonian_drift = autonomous.then(|| h.iter().map(|v| (v - h[0]).abs()).fold(0.0, f64::max));
@@ -59,6 +67,50 @@ impl Verification {
     /// Whether the re-integration agrees with the solution.
     pub fn agrees(&self) -> bool {
         self.reintegration_miss <= self.allowed_miss
+    }
+}
+
+/// The dynamics `f(t, x, u)` with the control as an input.
+pub(crate) struct Dynamics {
+    tape: Tape,
+    input: Vec<f64>,
+    regs: Vec<f64>,
+    out: Vec<f64>,
+    nx: usize,
+    m: usize,
+    tf_free: bool,
+}
+
+impl Dynamics {
+    fn new(arena: &Arena, p: &Ocp, values: &FxHashMap<Sym, f64>) -> Result<Self, TapeError> {
+        let mut inputs = vec![p.time];
+        inputs.extend(p.states.iter().map(|s| s.sym));
+        inputs.extend(p.controls.iter().map(|c| c.sym));
+        if let FinalTime::Free { sym, .. } = &p.tf {
+            inputs.push(*sym);
+        }
+        let tape = Tape::compile(arena, &inputs, values, &p.dynamics)?;
+        Ok(Dynamics {
+            regs: vec![0.0; tape.n_registers()],
+            out: vec![0.0; tape.n_outputs()],
+            input: vec![0.0; inputs.len()],
+            tape,
+            nx: p.states.len(),
+            m: p.controls.len(),
+            tf_free: p.tf.is_free(),
+        })
+    }
+
+    fn eval(&mut self, t: f64, x: &[f64], u: &[f64], tf: f64) -> &[f64] {
+        let (nx, m) = (self.nx, self.m);
+        self.input[0] = t;
+        self.input[1..1 + nx].copy_from_slice(x);
+        self.input[1 + nx..1 + nx + m].copy_from_slice(u);
+        if self.tf_free {
+            self.input[1 + nx + m] = tf;
+        }
+        self.tape.eval(&self.input, &mut self.regs, &mut self.out);
+        &self.out
     }
 }
 
@@ -93,7 +145,13 @@ const SEGMENTS: usize = 16;
 /// solution (its costates at the same time): explicit Tsit45 first, TR-BDF2 if that meets
 /// stiffness. Returns the largest miss at a segment's end and the method (the implicit one if
 /// any segment needed it), or NaN.
-fn reintegrate(sol: &Solution, point: &mut Pointwise, clock: &Clock, nx: usize) -> (f64, Option<Integrator>) {
+fn reintegrate(
+    sol: &Solution,
+    point: &mut Pointwise,
+    dynamics: &mut Dynamics,
+    clock: &Clock,
+    nx: usize,
+) -> (f64, Option<Integrator>) {
     let m = sol.nodes();
     let k = SEGMENTS.min(m - 1).max(1);
     let mut worst = 0.0f64;
@@ -103,7 +161,7 @@ fn reintegrate(sol: &Solution, point: &mut Pointwise, clock: &Clock, nx: usize) 
         if a == b {
             continue;
         }
-        match segment(sol, point, clock, nx, a, b) {
+        match segment(sol, point, dynamics, clock, nx, a, b) {
             (miss, Some(i)) if miss.is_finite() => {
                 worst = worst.max(miss);
                 if i == Integrator::TrBdf2 {
@@ -117,9 +175,11 @@ fn reintegrate(sol: &Solution, point: &mut Pointwise, clock: &Clock, nx: usize) 
 }
 
 /// One segment, from node `a` to node `b`.
+#[allow(clippy::too_many_arguments)]
 fn segment(
     sol: &Solution,
     point: &mut Pointwise,
+    dynamics: &mut Dynamics,
     clock: &Clock,
     nx: usize,
     a: usize,
@@ -135,13 +195,15 @@ fn segment(
     let scale = (s1 - s0) / (t1 - t0);
     let spline = sol.spline();
     let x0: Vec<f64> = sol.at(a)[..nx].to_vec();
-    let cell = RefCell::new((point, vec![0.0; sol.n]));
+    let cell = RefCell::new((point, dynamics, vec![0.0; sol.n]));
+    // The control is the solution's, as a function of time (open loop): on a singular arc a
+    // law re-evaluated at the re-integrated state would amplify any difference.
     let f = |x: &[f64], t: f64, y: &mut [f64]| {
-        let (point, z) = &mut *cell.borrow_mut();
+        let (point, dynamics, z) = &mut *cell.borrow_mut();
         let si = (s0 + (t - t0) * scale).clamp(s0, s1);
         spline.eval(si, z, None);
-        z[..nx].copy_from_slice(x);
-        y.copy_from_slice(point.eval(clock, si, z, &sol.q).dynamics);
+        let u = point.eval(clock, si, z, &sol.q).controls;
+        y.copy_from_slice(dynamics.eval(t, x, u, clock.tf));
     };
     // J·v by a forward difference: only the implicit method needs it, and only to converge.
     let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| {
