@@ -70,3 +70,30 @@ fn goddard_rocket() {
     let thrust = s.trajectory.rows[mid][k];
     assert!(thrust > 0.1 && thrust < 3.4, "T = {thrust} at t = {}", s.trajectory.t[mid]);
 }
+
+fn solve_source(src: &str, tol: f64) -> OcpSolution {
+    let Some(Compiled::Ocp(c)) = ocp::compile(src).0 else { panic!("does not compile") };
+    let mut opts = SolveOptions::default();
+    opts.set_tol(tol).unwrap();
+    ocp::solve::solve_ocp(&c, &opts, &mut ()).unwrap()
+}
+
+/// Zermelo's navigation problem in a uniform current (Zermelo 1931; Bryson & Ho sec. 2.7):
+/// speed V = 1 in a current w = 0.5 along x, from the origin to (1, 1) in minimum time. The
+/// heading is constant, θ = π/4 + asin(w/(V√2)), and tf = 1/(V sin θ). The heading enters H
+/// through cos and sin: the opposite heading also makes ∂H/∂θ vanish (a maximum of H); from
+/// no guess and from a costate guess of the wrong sign the solve must find the minimum.
+#[test]
+fn zermelo_in_a_uniform_current() {
+    let theta = std::f64::consts::FRAC_PI_4 + (0.5 / 2f64.sqrt()).asin();
+    let tf = 1.0 / theta.sin();
+    let base = "constant V = 1, w = 0.5\ntime t in [0, tf]\nstate x, y\ncontrol theta\nx' = V*cos(theta) + w\ny' = V*sin(theta)\nminimize tf\nx(0) = 0, y(0) = 0\nx(tf) = 1, y(tf) = 1\n";
+    for guess in ["", "guess tf = 1, p_x = 1, p_y = 1, theta = 4\n"] {
+        let s = solve_source(&format!("{base}{guess}"), 1e-8);
+        assert!(s.succeeded(), "guess `{guess}`: {} {:?}", s.status.name(), s.report.log);
+        assert!((s.final_time - tf).abs() < 1e-7, "guess `{guess}`: tf = {} vs {tf}", s.final_time);
+        let k = s.trajectory.names.iter().position(|n| n == "theta").unwrap();
+        let heading = s.trajectory.rows[0][k].rem_euclid(std::f64::consts::TAU);
+        assert!((heading - theta).abs() < 1e-6, "heading {heading} vs {theta}");
+    }
+}
