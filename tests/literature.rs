@@ -37,12 +37,16 @@ fn maximum_radius_orbit_transfer() {
 }
 
 /// The brachistochrone from (0, 10) to (10, 5), g = 9.80665: the cycloid through both
-/// points, tf = 1.80160312245 (../shared/checks).
+/// points, tf = 1.80160312245 (../shared/checks); with the example's guess lines and without.
 #[test]
 fn brachistochrone() {
-    let s = solve_file("brachistochrone", 1e-8, str::to_string);
-    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
-    assert!((s.final_time - 1.80160312245).abs() < 1e-8, "tf = {}", s.final_time);
+    let no_guess =
+        |src: &str| src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
+    for edit in [str::to_string as fn(&str) -> String, no_guess] {
+        let s = solve_file("brachistochrone", 1e-8, edit);
+        assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
+        assert!((s.final_time - 1.80160312245).abs() < 1e-8, "tf = {}", s.final_time);
+    }
 }
 
 /// The Goddard rocket: h(tf) = 1.01284 (COPS 3.0), bang–singular–bang thrust, from no guess

@@ -381,13 +381,16 @@ fn the_reintegration_agrees_on_stiff_and_unstable_right_answers() {
 }
 
 /// A non-finite value is traced to its cause: here the algebraic control has no root of
-/// dH/du = 0 at zero costates (the brachistochrone from no guess), and the message says so.
+/// dH/du = 0 at zero costates (the orbit transfer from no guess: the thrust angle enters H
+/// only through the costates of the velocities), and the message says so.
 #[test]
 fn a_non_finite_value_names_its_cause() {
-    let s = solve_source(
-        "constant g = 9.80665\ntime t in [0, tf]\nstate x, y, v\ncontrol theta\nx' = v*sin(theta)\ny' = -v*cos(theta)\nv' = g*cos(theta)\nminimize tf\nx(0) = 0, y(0) = 10, v(0) = 0\nx(tf) = 10, y(tf) = 5\n",
-    );
+    let src =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/orbit_raising.ocp"))
+            .unwrap();
+    let src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
+    let s = solve_source(&src);
     let SolveStatus::Failed(Status::NonFinite(at)) = &s.status else { panic!("{}", s.status.name()) };
-    assert!(at.contains("`theta`") && at.contains("costates") && at.contains("node 1"), "{at}");
+    assert!(at.contains("`phi`") && at.contains("costates") && at.contains("node 1"), "{at}");
     assert!(ocp::solve::hint(&s.status).contains("guess"));
 }

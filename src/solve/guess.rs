@@ -79,6 +79,7 @@ pub(crate) fn start(
             y.push(guesses.get(&GuessTarget::Costate(k)).map_or(0.0, |&e| at(e, t, tf)));
         }
     }
+    drift(arena, p, values, &guesses, &s, &physical, tf, &mut y);
     let mut q = Vec::new();
     if tf_sym.is_some() {
         q.push(tf);
@@ -89,4 +90,62 @@ pub(crate) fn start(
         .map(|k| guesses.get(&GuessTarget::Control(k)).map_or(0.0, |&e| at(e, p.t0_value, tf)))
         .collect();
     Start { s, y, q, tf, algebraic }
+}
+
+/// States with an initial value and nothing at the end (and no `guess`) start as the
+/// dynamics carry them from x(t0), by explicit Euler on the nodes, with the controls at
+/// their guess (else the middle of their bounds, else 0), rather than as a constant: a
+/// constant speed 0, say, can make the Newton matrix singular where the speed multiplies
+/// the control.
+#[allow(clippy::too_many_arguments)]
+fn drift(
+    arena: &Arena,
+    p: &Ocp,
+    values: &FxHashMap<Sym, f64>,
+    guesses: &FxHashMap<&GuessTarget, ExprId>,
+    s: &[f64],
+    physical: &dyn Fn(f64) -> f64,
+    tf: f64,
+    y: &mut [f64],
+) {
+    let nx = p.states.len();
+    let drifting: Vec<usize> = (0..nx)
+        .filter(|&k| {
+            p.initial[k].is_some()
+                && p.final_fixed[k].is_none()
+                && !guesses.contains_key(&GuessTarget::State(k))
+        })
+        .collect();
+    if drifting.is_empty() {
+        return;
+    }
+    let tf_sym = match &p.tf {
+        FinalTime::Free { sym, .. } => Some(*sym),
+        FinalTime::Fixed { .. } => None,
+    };
+    let row = 2 * nx;
+    for i in 0..s.len() - 1 {
+        let t = physical(s[i]);
+        let dt = physical(s[i + 1]) - t;
+        let mut env: FxHashMap<Sym, f64> = values.clone();
+        env.insert(p.time, t);
+        if let Some(sym) = tf_sym {
+            env.insert(sym, tf);
+        }
+        for (k, st) in p.states.iter().enumerate() {
+            env.insert(st.sym, y[i * row + k]);
+        }
+        for (j, c) in p.controls.iter().enumerate() {
+            let u = match guesses.get(&GuessTarget::Control(j)) {
+                Some(&e) => eval(arena, e, &|s| env.get(&s).copied()).unwrap_or(0.0),
+                None => c.bounds.as_ref().map_or(0.0, |b| 0.5 * (b.lo_value + b.hi_value)),
+            };
+            env.insert(c.sym, u);
+        }
+        for &k in &drifting {
+            let f = eval(arena, p.dynamics[k], &|s| env.get(&s).copied()).unwrap_or(0.0);
+            let next = y[i * row + k] + dt * f;
+            y[(i + 1) * row + k] = if next.is_finite() { next } else { y[i * row + k] };
+        }
+    }
 }
