@@ -59,25 +59,9 @@ pub(crate) fn solve(
     let begin = Begin { s: start.s.clone(), y: start.y.clone(), q: start.q.clone() };
     let (mut report, mut smoothing) = solve_bvp(arena, d, &mut fns, begin, &solver_opts, observer)?;
     if report.status != Status::Converged && !p.controls.is_empty() {
-        // A cold start that failed: a homotopy on a control penalty in the cost may reach a start.
         let begin = Begin { s: start.s.clone(), y: start.y.clone(), q: start.q.clone() };
-        let (from, mut log) = homotopy(arena, p, begin, &solver_opts, observer)?;
-        if let Some(from) = from {
-            observer.event(&Event::Stage("the problem itself, from the homotopy's solution"));
-            let (mut again, eps) = solve_bvp(arena, d, &mut fns, from, &solver_opts, observer)?;
-            log.push(format!("the problem from the homotopy's solution: {}", again.status.name()));
-            if again.status == Status::Converged {
-                let mut tried = std::mem::take(&mut report.log);
-                tried.append(&mut log);
-                tried.append(&mut again.log);
-                again.log = tried;
-                (report, smoothing) = (again, eps);
-            } else {
-                report.log.append(&mut log);
-            }
-        } else {
-            report.log.append(&mut log);
-        }
+        (report, smoothing) =
+            with_homotopy(arena, p, d, &mut fns, begin, report, smoothing, &solver_opts, observer)?;
     }
     let solve_seconds = timer.elapsed().as_secs_f64();
     let sol = &report.solution;
@@ -126,6 +110,40 @@ pub(crate) fn solve(
         smoothing,
         report,
     })
+}
+
+/// A cold start that failed (`first`): a homotopy on a control penalty in the cost may
+/// reach a start for the problem itself. Keeps `first` (with the stages in its `tried`)
+/// unless the problem then converges.
+#[allow(clippy::too_many_arguments)]
+fn with_homotopy(
+    arena: &Arena,
+    p: &Ocp,
+    d: &Derivation,
+    fns: &mut CompiledBvp,
+    begin: Begin,
+    mut first: Report,
+    smoothing: Option<f64>,
+    opts: &Options,
+    observer: &mut dyn Observer,
+) -> Result<(Report, Option<f64>), SolveError> {
+    let (from, mut log) = homotopy(arena, p, begin, opts, observer)?;
+    let Some(from) = from else {
+        first.log.append(&mut log);
+        return Ok((first, smoothing));
+    };
+    observer.event(&Event::Stage("the problem itself, from the homotopy's solution"));
+    let (mut again, eps) = solve_bvp(arena, d, fns, from, opts, observer)?;
+    log.push(format!("the problem from the homotopy's solution: {}", again.status.name()));
+    if again.status != Status::Converged {
+        first.log.append(&mut log);
+        return Ok((first, smoothing));
+    }
+    let mut tried = std::mem::take(&mut first.log);
+    tried.append(&mut log);
+    tried.append(&mut again.log);
+    again.log = tried;
+    Ok((again, eps))
 }
 
 /// Where a BVP solve starts: mesh, values, parameters.

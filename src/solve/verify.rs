@@ -205,23 +205,7 @@ fn segment(
         let u = point.eval(clock, si, z, &sol.q).controls;
         y.copy_from_slice(dynamics.eval(t, x, u, clock.tf));
     };
-    // J·v by a forward difference: only the implicit method needs it, and only to converge.
-    let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| {
-        let norm = v.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-        if norm == 0.0 {
-            y.fill(0.0);
-            return;
-        }
-        let size = x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
-        let h = 1e-7 * size / norm;
-        let shifted: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + h * b).collect();
-        let mut base = vec![0.0; x.len()];
-        f(x, t, &mut base);
-        f(&shifted, t, y);
-        for (yi, bi) in y.iter_mut().zip(&base) {
-            *yi = (*yi - bi) / h;
-        }
-    };
+    let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| forward_difference(&f, x, t, v, y);
     let Ok(problem) = OdeBuilder::<NalgebraMat<f64>>::new()
         .t0(t0)
         .h0((t1 - t0) / 100.0)
@@ -233,7 +217,7 @@ fn segment(
     else {
         return (f64::NAN, None);
     };
-    let end = sol.at(b);
+    let end = &sol.at(b)[..nx];
     let miss = |y: &[f64]| (0..nx).map(|i| (y[i] - end[i]).abs()).fold(0.0, f64::max);
     macro_rules! run {
         ($solver:expr, $limit:expr) => {{
@@ -264,5 +248,23 @@ fn segment(
             None => (f64::NAN, None),
         },
         Err(_) => (f64::NAN, None),
+    }
+}
+
+/// J·v by a forward difference: only the implicit method needs it, and only to converge.
+fn forward_difference(f: &dyn Fn(&[f64], f64, &mut [f64]), x: &[f64], t: f64, v: &[f64], y: &mut [f64]) {
+    let norm = v.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    if norm == 0.0 {
+        y.fill(0.0);
+        return;
+    }
+    let size = x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+    let h = 1e-7 * size / norm;
+    let shifted: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + h * b).collect();
+    let mut base = vec![0.0; x.len()];
+    f(x, t, &mut base);
+    f(&shifted, t, y);
+    for (yi, bi) in y.iter_mut().zip(&base) {
+        *yi = (*yi - bi) / h;
     }
 }

@@ -579,30 +579,17 @@ impl Arena {
 
     /// Whether a nonsmooth function (abs, min, max, sign) occurs in the expression.
     pub fn is_nonsmooth(&self, e: ExprId) -> bool {
-        let mut seen = rustc_hash::FxHashSet::default();
-        let mut stack = vec![e];
-        while let Some(x) = stack.pop() {
-            if !seen.insert(x) {
-                continue;
-            }
-            match self.node(x) {
-                Node::Call(f, v) => {
-                    if f.is_nonsmooth() {
-                        return true;
-                    }
-                    stack.extend(v.iter());
-                }
-                Node::Add(v) | Node::Mul(v) => stack.extend(v.iter()),
-                Node::Pow(b, x) => stack.extend([*b, *x]),
-                _ => {}
-            }
-        }
-        false
+        self.find_call(e, &|f, _| f.is_nonsmooth()).is_some()
     }
 
     /// The first call of a nonsmooth function (abs, min, max, sign) whose arguments depend on
     /// one of `syms`.
     pub fn nonsmooth_in(&self, e: ExprId, syms: &[Sym]) -> Option<ExprId> {
+        self.find_call(e, &|f, args| f.is_nonsmooth() && args.iter().any(|&a| self.depends_on(a, syms)))
+    }
+
+    /// The first function call in `e` (each shared node once) that `pred` accepts.
+    fn find_call(&self, e: ExprId, pred: &dyn Fn(Func, &[ExprId]) -> bool) -> Option<ExprId> {
         let mut seen = rustc_hash::FxHashSet::default();
         let mut stack = vec![e];
         while let Some(x) = stack.pop() {
@@ -611,7 +598,7 @@ impl Arena {
             }
             match self.node(x) {
                 Node::Call(f, v) => {
-                    if f.is_nonsmooth() && v.iter().any(|&a| self.depends_on(a, syms)) {
+                    if pred(*f, v) {
                         return Some(x);
                     }
                     stack.extend(v.iter());
