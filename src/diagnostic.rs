@@ -134,14 +134,24 @@ fn to_codespan(d: &Diagnostic, source: &str) -> cs::Diagnostic<()> {
         .with_notes(d.hints.iter().map(|h| format!("hint: {h}")).collect())
 }
 
+/// At most this many diagnostics are rendered; the rest are counted in one line.
+pub const MAX_SHOWN: usize = 20;
+
+/// The line that stands for the diagnostics not shown.
+fn more(diags: &[Diagnostic]) -> Option<String> {
+    (diags.len() > MAX_SHOWN)
+        .then(|| format!("… and {} more diagnostics (fix the ones above first)\n", diags.len() - MAX_SHOWN))
+}
+
 /// Renders diagnostics as text (no colour), as the CLI prints them.
 pub fn render(diags: &[Diagnostic], file_name: &str, source: &str) -> String {
     let file = SimpleFile::new(file_name, source);
     let config = term::Config::default();
     let mut out = String::new();
-    for d in diags {
+    for d in diags.iter().take(MAX_SHOWN) {
         let _ = term::emit_to_string(&mut out, &config, &file, &to_codespan(d, source));
     }
+    out.extend(more(diags));
     out
 }
 
@@ -154,7 +164,10 @@ pub fn emit(
 ) {
     let file = SimpleFile::new(file_name, source);
     let config = term::Config::default();
-    for d in diags {
+    for d in diags.iter().take(MAX_SHOWN) {
         let _ = term::emit_to_write_style(writer, &config, &file, &to_codespan(d, source));
+    }
+    if let Some(line) = more(diags) {
+        let _ = writer.write_all(line.as_bytes());
     }
 }

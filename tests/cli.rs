@@ -207,3 +207,24 @@ fn solve_plots_svg_and_png() {
     assert_eq!(o.status.code(), Some(2));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A thousand copies of one mistake give twenty diagnostics and a count, not megabytes.
+#[test]
+fn many_errors_are_capped() {
+    let dir = std::env::temp_dir().join(format!("ocp-many-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("many.ocp");
+    let src: String =
+        std::iter::once("state x\n".to_string()).chain((0..1000).map(|i| format!("x' = y{i}\n"))).collect();
+    std::fs::write(&f, src).unwrap();
+    let o = ocp(&["check", f.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert!(
+        err.contains("and 9") && err.contains("more diagnostics"),
+        "{}",
+        &err[err.len().saturating_sub(300)..]
+    );
+    assert!(err.len() < 20_000, "{} bytes", err.len());
+    std::fs::remove_dir_all(&dir).ok();
+}
