@@ -66,7 +66,7 @@ pub fn summary_text(s: &OcpSolution) -> String {
             let _ = writeln!(o, "{name:<17}{v:.10}");
         }
     }
-    let _ = writeln!(o, "method           {}", s.order.describe());
+    let _ = writeln!(o, "method           {}, {}", s.method.name(), s.order.describe());
     let _ = writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
     let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
     let _ = writeln!(o, "max residual     {:.3e}", r.max_residual);
@@ -133,6 +133,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "max_residual": r.max_residual,
         "bc_residual": r.bc_residual,
         "solve_seconds": s.solve_seconds,
+        "method": s.method.name(),
         "order": s.order.value(),
         "nonsmooth": s.nonsmooth,
         "smoothing": s.smoothing,

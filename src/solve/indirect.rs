@@ -27,7 +27,9 @@ pub struct OcpSolution {
     pub verification: Verification,
     pub minimum_principle: MinimumPrinciple,
     pub solve_seconds: f64,
-    /// The collocation method used.
+    /// The family of methods that produced it (`--method` resolved), and the collocation
+    /// method used.
+    pub method: super::Method,
     pub order: Order,
     pub nonsmooth: bool,
     /// For a nonsmooth law that the exact solve could not finish: the smoothing scale of
@@ -105,6 +107,7 @@ pub(crate) fn solve(
         trajectory,
         verification,
         solve_seconds,
+        method: super::Method::Indirect,
         order: solver_opts.order,
         nonsmooth: d.controls.iter().any(|c| matches!(c.kind, LawKind::Clamped | LawKind::BangBang)),
         smoothing,
