@@ -228,3 +228,26 @@ fn many_errors_are_capped() {
     assert!(err.len() < 20_000, "{} bytes", err.len());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A refused option says which rule it broke, briefly; a failed solve reports no numbers
+/// it did not compute.
+#[test]
+fn refusals_name_the_rule_and_failures_report_no_numbers() {
+    let o = ocp(&["solve", "examples/min_energy.ocp", "--tol", "1e300"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("tol must be a number between 0 and 1") && err.len() < 400, "{err}");
+    let o = ocp(&["solve", "examples/min_energy.ocp", "--nodes", "200000"]);
+    assert!(stderr(&o).contains("nodes (200000) must not exceed max-nodes (100000)"));
+    let dir = std::env::temp_dir().join(format!("ocp-null-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("nan.ocp");
+    std::fs::write(&f, "time t in [0, 1]\nstate x\ncontrol u\nx' = sqrt(x) + u\nminimize integral(u^2)\nx(0) = 0, x(1) = 1\n").unwrap();
+    let o = ocp(&["solve", f.to_str().unwrap(), "--json"]);
+    assert_eq!(o.status.code(), Some(1));
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["status"], "non_finite");
+    assert!(j["cost"].is_null() && j["final_time"].is_null() && j["success"] == false, "{j}");
+    assert!(j["message"].as_str().unwrap().contains("`p_x`"));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -223,7 +223,7 @@ fn check_tol(tol: f64) -> Result<f64, OptionError> {
     if tol > 0.0 && tol.is_finite() && tol < 1.0 {
         Ok(tol)
     } else {
-        Err(OptionError(format!("tol must be a number between 0 and 1 (exclusive), not {tol}")))
+        Err(OptionError(format!("tol must be a number between 0 and 1 (exclusive), not {tol:e}")))
     }
 }
 
@@ -272,6 +272,8 @@ mod tests {
         let mut o = SolveOptions::default();
         assert!(o.set("tol", "-1").is_err());
         assert!(o.set("tol", "nan").is_err());
+        assert!(o.set("tol", "1e300").is_err_and(|e| e.0.len() < 80));
+        assert!(o.set("max-newton", "0").is_err());
         assert!(o.set("order", "5").is_err());
         assert!(o.set("method", "5").is_err());
         assert!(o.set("nodes", "1").is_err());

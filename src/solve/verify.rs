@@ -271,3 +271,25 @@ fn forward_difference(f: &Rhs<'_>, x: &[f64], t: f64, v: &[f64], y: &mut [f64]) 
         *yi = (*yi - bi) / h;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_miss_beyond_the_allowance_does_not_verify() {
+        let v = |miss: f64, allowed: f64| Verification {
+            reintegration_miss: miss,
+            integrator: Some(Integrator::Tsit45),
+            allowed_miss: allowed,
+            hamiltonian_drift: None,
+            free_time_condition: None,
+        };
+        assert!(v(1e-9, allowed_miss(1e-6, 1.0)).agrees());
+        // The case: a miss of 1.0 on states of size 1 at tol 1e-6.
+        assert!(!v(1.0, allowed_miss(1e-6, 1.0)).agrees());
+        // An integration that did not finish verifies nothing.
+        assert!(!v(f64::NAN, allowed_miss(1e-6, 1.0)).agrees());
+        assert_eq!(allowed_miss(1e-12, 0.0), 1e-6);
+    }
+}
