@@ -703,8 +703,10 @@ impl System {
                 report.jacobians += 1;
                 step = self.solve(&f, &res);
                 if step.iter().any(|v| !v.is_finite()) {
-                    report.log.push("the Newton step overflowed: the matrix is numerically singular".into());
-                    return Err(Status::Singular);
+                    return Err(Status::NonFinite(
+                        "the Newton step (it overflowed: the matrix is numerically singular or badly scaled at this iterate)"
+                            .into(),
+                    ));
                 }
                 cost = scaled_norm2(&step, &x);
                 lu = Some(f);
