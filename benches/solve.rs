@@ -50,6 +50,16 @@ fn scaling(bencher: divan::Bencher, nodes: usize) {
 /// lecture mesh (n = 8 + tf, N = 50), plus the one residual estimate of the mesh pass.
 #[divan::bench(args = [Order::Four, Order::Six], sample_count = 50)]
 fn newton_iteration(bencher: divan::Bencher, order: Order) {
+    one_iteration(bencher, order, |fns| fns);
+}
+
+/// One Newton iteration on the pendulum's lecture mesh from a fixed guess, with the
+/// compiled BVP wrapped by `wrap`.
+fn one_iteration<F: ocp::solver::Functions>(
+    bencher: divan::Bencher,
+    order: Order,
+    wrap: impl Fn(ocp::numeric::CompiledBvp) -> F,
+) {
     let c = compiled("pendulum");
     let d = c.indirect.as_ref().unwrap();
     let guess = [5.0, 1.5, -0.2, 0.1, -10.0, -5.0, 5.0, 10.0];
@@ -58,7 +68,7 @@ fn newton_iteration(bencher: divan::Bencher, order: Order) {
     let y: Vec<f64> = (0..nodes).flat_map(|_| guess).collect();
     let opts =
         ocp::solver::Options { max_iterations: 1, max_passes: 1, order, ..ocp::solver::Options::default() };
-    let mut fns = ocp::numeric::CompiledBvp::new(&c.arena, &d.bvp).unwrap();
+    let mut fns = wrap(ocp::numeric::CompiledBvp::new(&c.arena, &d.bvp).unwrap());
     bencher.bench_local(|| {
         ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts, &mut ()).newton_iterations
     });
@@ -98,16 +108,5 @@ fn newton_iteration_sparse_lu(bencher: divan::Bencher, order: Order) {
             self.0.bc(ya, yb, q, r, jac)
         }
     }
-    let c = compiled("pendulum");
-    let d = c.indirect.as_ref().unwrap();
-    let guess = [5.0, 1.5, -0.2, 0.1, -10.0, -5.0, 5.0, 10.0];
-    let nodes = 50;
-    let s: Vec<f64> = (0..nodes).map(|i| i as f64 / (nodes - 1) as f64).collect();
-    let y: Vec<f64> = (0..nodes).flat_map(|_| guess).collect();
-    let opts =
-        ocp::solver::Options { max_iterations: 1, max_passes: 1, order, ..ocp::solver::Options::default() };
-    let mut fns = Unseparated(ocp::numeric::CompiledBvp::new(&c.arena, &d.bvp).unwrap());
-    bencher.bench_local(|| {
-        ocp::solver::solve(&mut fns, s.clone(), y.clone(), vec![5.0], &opts, &mut ()).newton_iterations
-    });
+    one_iteration(bencher, order, Unseparated);
 }
