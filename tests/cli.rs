@@ -251,3 +251,20 @@ fn refusals_name_the_rule_and_failures_report_no_numbers() {
     assert!(j["message"].as_str().unwrap().contains("`p_x`"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Boundary times are told apart relative to the interval: on [0, 1e-12], x(1e-12) is the
+/// final value, not a second (contradictory) initial one.
+#[test]
+fn boundary_times_are_compared_relative_to_the_interval() {
+    let dir = std::env::temp_dir().join(format!("ocp-tiny-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("tiny.ocp");
+    std::fs::write(
+        &f,
+        "time t in [0, 1e-12]\nstate x\ncontrol u\nx' = u\nminimize integral(u^2)\nx(0) = 0, x(1e-12) = 1\n",
+    )
+    .unwrap();
+    let o = ocp(&["check", f.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -346,9 +346,19 @@ impl Checker<'_> {
             _ => {
                 let e = self.lower(arg, Ctx::Constant)?;
                 let v = self.value_of(e, arg.span)?;
-                let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + b.abs());
+                // Relative to the interval and the times themselves, so that on [0, 1e-12] the
+                // value 1e-12 is the final time, not the initial one.
+                let width = match &tf {
+                    FinalTime::Fixed { value, .. } => (value - t0).abs(),
+                    FinalTime::Free { .. } => 0.0,
+                };
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(width);
+                let nearer_t0 = match &tf {
+                    FinalTime::Fixed { value, .. } => (v - t0).abs() <= (v - value).abs(),
+                    FinalTime::Free { .. } => true,
+                };
                 match &tf {
-                    _ if close(v, t0) => At::T0,
+                    _ if close(v, t0) && nearer_t0 => At::T0,
                     FinalTime::Fixed { value, .. } if close(v, *value) => At::Tf,
                     _ => {
                         let d = Diagnostic::error(
