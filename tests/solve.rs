@@ -394,3 +394,11 @@ fn a_non_finite_value_names_its_cause() {
     assert!(at.contains("`phi`") && at.contains("costates") && at.contains("node 1"), "{at}");
     assert!(ocp::solve::hint(&s.status).contains("guess"));
 }
+
+/// An inflection of H is not a minimum: H = u³ (p = 0) has ∂H/∂u = 0 and ∂²H/∂u² = 0 at
+/// u = 0, so second order does not decide, but the scan finds a lower H; never "converged".
+#[test]
+fn an_inflection_of_h_is_not_a_minimum() {
+    let s = solve_source("time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(u^3)\nx(0) = 0\n");
+    assert_eq!(s.status, SolveStatus::NotMinimum, "J = {}", s.cost);
+}

@@ -59,14 +59,16 @@ pub(crate) fn start(
     let fixed =
         |c: &Option<Condition>| c.as_ref().and_then(|c| eval(arena, c.value, &|s| values.get(&s).copied()));
     let nx = p.states.len();
+    let ends: Vec<(Option<f64>, Option<f64>)> =
+        (0..nx).map(|k| (fixed(&p.initial[k]), fixed(&p.final_fixed[k]))).collect();
     let mut y = Vec::with_capacity(nodes * 2 * nx);
     for &si in &s {
         let t = physical(si);
         let frac = (t - p.t0_value) / (tf - p.t0_value);
-        for k in 0..nx {
+        for (k, end) in ends.iter().enumerate() {
             let v = match guesses.get(&GuessTarget::State(k)) {
                 Some(&e) => at(e, t, tf),
-                None => match (fixed(&p.initial[k]), fixed(&p.final_fixed[k])) {
+                None => match *end {
                     (Some(x0), Some(x1)) => x0 + frac * (x1 - x0),
                     (Some(x0), None) => x0,
                     (None, Some(x1)) => x1,

@@ -58,10 +58,9 @@ pub(crate) fn solve(
     fns.seed_algebraic(&start.algebraic);
     let solver_opts = opts.solver_options();
     let timer = Instant::now();
-    let begin = Begin { s: start.s.clone(), y: start.y.clone(), q: start.q.clone() };
-    let (mut report, mut smoothing) = solve_bvp(arena, d, &mut fns, begin, &solver_opts, observer)?;
+    let begin = Begin { s: start.s, y: start.y, q: start.q };
+    let (mut report, mut smoothing) = solve_bvp(arena, d, &mut fns, begin.clone(), &solver_opts, observer)?;
     if report.status != Status::Converged && !p.controls.is_empty() {
-        let begin = Begin { s: start.s.clone(), y: start.y.clone(), q: start.q.clone() };
         (report, smoothing) =
             with_homotopy(arena, p, d, &mut fns, begin, report, smoothing, &solver_opts, observer)?;
     }
@@ -70,9 +69,9 @@ pub(crate) fn solve(
     let final_time = if p.tf.is_free() { sol.q.first().copied().unwrap_or(f64::NAN) } else { start.tf };
     let clock = Clock { rescaled: bvp.rescaled, t0: p.t0_value, tf: final_time };
     let mut point = Pointwise::new(arena, p, d, &values, fns, smoothing)?;
-    let solved = Solved { arena, p, d, sol, clock };
+    let solved = Solved { arena, p, d, sol, clock, values: &values };
     let (trajectory, nodes) = trajectory::trajectory(&solved, &mut point, opts.samples());
-    let cost = trajectory::cost(&solved, &mut point, &nodes, &values);
+    let cost = trajectory::cost(&solved, &mut point, &nodes);
     let verification = verify::verify(&solved, &mut point, &nodes, opts.tol());
     let mut hamiltonian = Hamiltonian::new(arena, p, d, &values)?;
     let z_at = |i: usize| sol.at(i);

@@ -183,14 +183,9 @@ pub(crate) fn check(
         let lc = legendre_clebsch(h.hessian(), m, &interior);
         // Within the smoothing layer the exact law does not determine a linear control.
         let singular = switching_singular(h, u, &ranges, tol);
-        if singular || lc == Definite::Singular {
-            out.not_checked += 1;
-            if singular {
-                extend(&mut out.singular_span, t);
-            }
-            continue;
-        }
-        let mut failed = lc == Definite::No;
+        // The scan runs on singular nodes too: a degenerate second order (an inflection of H,
+        // say) does not excuse a lower H elsewhere.
+        let mut lower = false;
         if i % stride == 0 || i == n - 1 {
             let (best, h_best) = scan(h, u, &ranges);
             let margin = h_star - h_best;
@@ -199,12 +194,19 @@ pub(crate) fn check(
                 out.worst_time = Some(t);
                 out.better_control = (margin > tol).then_some(best);
             }
-            failed |= margin > tol;
+            lower = margin > tol;
         }
-        out.checked += 1;
-        if failed {
+        if lower || lc == Definite::No {
+            out.checked += 1;
             out.violations += 1;
             extend(&mut out.violation_span, t);
+        } else if singular || lc == Definite::Singular {
+            out.not_checked += 1;
+            if singular {
+                extend(&mut out.singular_span, t);
+            }
+        } else {
+            out.checked += 1;
         }
     }
     if let (Some((a, b)), Some(t0), Some(t1)) = (out.singular_span, nodes.t.first(), nodes.t.last()) {

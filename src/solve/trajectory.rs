@@ -42,6 +42,8 @@ pub(crate) struct Solved<'a> {
     pub d: &'a Derivation,
     pub sol: &'a Solution,
     pub clock: Clock,
+    /// The constants' values.
+    pub values: &'a FxHashMap<Sym, f64>,
 }
 
 /// The controls, running cost and Hamiltonian at one point, from the states and
@@ -152,7 +154,7 @@ pub(crate) fn trajectory(
     point: &mut Pointwise,
     samples: Option<usize>,
 ) -> (Trajectory, NodeValues) {
-    let Solved { arena, p, d, sol, ref clock } = *solved;
+    let Solved { arena, p, d, sol, ref clock, .. } = *solved;
     let nx = p.states.len();
     let mut names: Vec<String> = p.states.iter().map(|s| s.name.clone()).collect();
     names.extend(d.controls.iter().map(|c| c.name.clone()));
@@ -199,13 +201,8 @@ pub(crate) fn trajectory(
 /// The cost as the user wrote it: the terminal part at the solved end values, plus the
 /// running part by Boole's rule on each interval (order 6, so the cost is as accurate as
 /// either collocation method), its interior points from the continuous solution.
-pub(crate) fn cost(
-    solved: &Solved<'_>,
-    point: &mut Pointwise,
-    nodes: &NodeValues,
-    values: &FxHashMap<Sym, f64>,
-) -> f64 {
-    let Solved { arena, p, sol, ref clock, .. } = *solved;
+pub(crate) fn cost(solved: &Solved<'_>, point: &mut Pointwise, nodes: &NodeValues) -> f64 {
+    let Solved { arena, p, sol, ref clock, values, .. } = *solved;
     let spline = sol.spline();
     let mut z = vec![0.0; sol.n];
     let mut running = 0.0;

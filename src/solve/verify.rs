@@ -32,9 +32,8 @@ pub(crate) fn verify(
     nodes: &NodeValues,
     tol: f64,
 ) -> Verification {
-    let Solved { arena, p, d, sol, ref clock } = *solved;
-    let values: FxHashMap<Sym, f64> = d.bvp.constants.iter().copied().collect();
-    let (reintegration_miss, integrator) = match Dynamics::new(arena, p, &values) {
+    let Solved { arena, p, d, sol, ref clock, values } = *solved;
+    let (reintegration_miss, integrator) = match Dynamics::new(arena, p, values) {
         Ok(mut dynamics) => reintegrate(sol, point, &mut dynamics, clock, p.states.len()),
         Err(_) => (f64::NAN, None),
     };
