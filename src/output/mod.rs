@@ -12,6 +12,7 @@ pub mod text;
 pub use json::json;
 pub use latex::latex;
 pub use plot::PlotFormat;
+pub use solution::{nlp_log_header, nlp_log_line};
 pub use text::{Section, text};
 
 use crate::derive::{BcKind, Derivation};

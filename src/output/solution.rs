@@ -232,3 +232,30 @@ pub fn static_json(s: &StaticSolution) -> Value {
         "solve_seconds": s.solve_seconds,
     })
 }
+
+/// The column header of the interior-point log (IPOPT's columns).
+pub fn nlp_log_header() -> String {
+    format!(
+        "{:>5} {:>14} {:>8} {:>8} {:>6} {:>8} {:>6} {:>8} {:>8} {:>3}",
+        "iter", "objective", "inf_pr", "inf_du", "lg(mu)", "||d||", "lg(rg)", "alpha_du", "alpha_pr", "ls"
+    )
+}
+
+/// One line of the interior-point log; restoration iterations are marked `r`.
+pub fn nlp_log_line(it: &crate::solver::nlp::Iteration) -> String {
+    let lg = |v: f64| if v > 0.0 { format!("{:.1}", v.log10()) } else { "-".to_string() };
+    format!(
+        "{:>4}{} {:>14.7e} {:>8.2e} {:>8.2e} {:>6.1} {:>8.2e} {:>6} {:>8.2e} {:>8.2e} {:>3}",
+        it.iter,
+        if it.restoration { "r" } else { " " },
+        it.objective,
+        it.inf_pr,
+        it.inf_du,
+        it.mu.log10(),
+        it.step,
+        lg(it.regularization),
+        it.alpha_du,
+        it.alpha_pr,
+        it.line_search_trials
+    )
+}

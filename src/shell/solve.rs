@@ -45,6 +45,12 @@ impl Observer for Progress {
                     "pass {pass}: {nodes} nodes, max residual {max_residual:.2e}, bc residual {bc_residual:.2e}"
                 ),
                 Event::Stage(s) => eprintln!("{s}"),
+                Event::Nlp(it) => {
+                    if it.iter == 0 && !it.restoration {
+                        eprintln!("{}", ocp::output::nlp_log_header());
+                    }
+                    eprintln!("{}", ocp::output::nlp_log_line(it));
+                }
             }
         } else if self.live {
             let line = match e {
@@ -55,6 +61,10 @@ impl Observer for Progress {
                     format!("mesh pass {pass}: {nodes} nodes, residual {max_residual:.2e}")
                 }
                 Event::Stage(s) => s.to_string(),
+                Event::Nlp(it) => format!(
+                    "interior point {}: objective {:.6e}, infeasibility {:.1e}, dual {:.1e}",
+                    it.iter, it.objective, it.inf_pr, it.inf_du
+                ),
             };
             eprint!("\r\x1b[K{line}");
             let _ = std::io::stderr().flush();

@@ -13,6 +13,7 @@
 mod banded;
 mod collocation;
 mod mesh;
+pub mod nlp;
 
 pub use mesh::Spline;
 
@@ -124,6 +125,8 @@ pub enum Event<'a> {
     MeshPass { pass: usize, nodes: usize, max_residual: f64, bc_residual: f64 },
     /// A stage of a driver (a continuation step, a fallback), in words.
     Stage(&'a str),
+    /// An iteration of the interior-point NLP solver.
+    Nlp(&'a nlp::Iteration),
 }
 
 pub trait Observer {
