@@ -3,189 +3,30 @@
 //! the published optima; infeasible and unbounded problems; random convex QPs whose KKT
 //! conditions are checked here, independently of the solver's own measure.
 
+#[path = "support/hock_schittkowski.rs"]
+mod hock_schittkowski;
+#[path = "support/ocp_shaped.rs"]
+mod ocp_shaped;
 #[path = "support/symbolic_nlp.rs"]
 mod symbolic_nlp;
 
-use ocp::solver::nlp::{self, Barrier, Options, Report, Start, Status};
+use hock_schittkowski::hock_schittkowski;
+use ocp::solver::nlp::{self, Barrier, Options, Problem, Report, Start, Status};
 use proptest::prelude::*;
 use symbolic_nlp::{Row, SymbolicNlp};
 
 const INF: f64 = f64::INFINITY;
 
-fn run(problem: &mut SymbolicNlp, x0: &[f64], options: &Options) -> Report {
+fn run(problem: &mut dyn Problem, x0: &[f64], options: &Options) -> Report {
     nlp::solve(problem, &Start { x: x0.to_vec(), multipliers: None }, options, &mut ())
         .expect("valid problem")
-}
-
-struct Hs {
-    name: &'static str,
-    vars: Vec<(&'static str, f64, f64)>,
-    objective: &'static str,
-    rows: Vec<Row<'static>>,
-    x0: Vec<f64>,
-    x_star: Vec<f64>,
-    f_star: f64,
-}
-
-fn free(names: &[&'static str]) -> Vec<(&'static str, f64, f64)> {
-    names.iter().map(|&n| (n, -INF, INF)).collect()
-}
-
-fn hock_schittkowski() -> Vec<Hs> {
-    let s7 = 7f64.sqrt();
-    vec![
-        Hs {
-            name: "hs1",
-            vars: vec![("x1", -INF, INF), ("x2", -1.5, INF)],
-            objective: "100*(x2 - x1^2)^2 + (1 - x1)^2",
-            rows: vec![],
-            x0: vec![-2.0, 1.0],
-            x_star: vec![1.0, 1.0],
-            f_star: 0.0,
-        },
-        Hs {
-            name: "hs6",
-            vars: free(&["x1", "x2"]),
-            objective: "(1 - x1)^2",
-            rows: vec![Row(0.0, "10*(x2 - x1^2)", 0.0)],
-            x0: vec![-1.2, 1.0],
-            x_star: vec![1.0, 1.0],
-            f_star: 0.0,
-        },
-        Hs {
-            name: "hs7",
-            vars: free(&["x1", "x2"]),
-            objective: "log(1 + x1^2) - x2",
-            rows: vec![Row(4.0, "(1 + x1^2)^2 + x2^2", 4.0)],
-            x0: vec![2.0, 2.0],
-            x_star: vec![0.0, 3f64.sqrt()],
-            f_star: -(3f64.sqrt()),
-        },
-        Hs {
-            name: "hs11",
-            vars: free(&["x1", "x2"]),
-            objective: "(x1 - 5)^2 + x2^2 - 25",
-            rows: vec![Row(0.0, "x2 - x1^2", INF)],
-            x0: vec![4.9, 0.1],
-            x_star: vec![1.234772825, 1.524663929],
-            f_star: -8.498464223,
-        },
-        Hs {
-            name: "hs12",
-            vars: free(&["x1", "x2"]),
-            objective: "x1^2/2 + x2^2 - x1*x2 - 7*x1 - 7*x2",
-            rows: vec![Row(0.0, "25 - 4*x1^2 - x2^2", INF)],
-            x0: vec![0.0, 0.0],
-            x_star: vec![2.0, 3.0],
-            f_star: -30.0,
-        },
-        Hs {
-            name: "hs14",
-            vars: free(&["x1", "x2"]),
-            objective: "(x1 - 2)^2 + (x2 - 1)^2",
-            rows: vec![Row(0.0, "x1 - 2*x2 + 1", 0.0), Row(0.0, "1 - x1^2/4 - x2^2", INF)],
-            x0: vec![2.0, 2.0],
-            x_star: vec![(s7 - 1.0) / 2.0, (s7 + 1.0) / 4.0],
-            f_star: 9.0 - 23.0 * s7 / 8.0,
-        },
-        Hs {
-            name: "hs15",
-            vars: vec![("x1", -INF, 0.5), ("x2", -INF, INF)],
-            objective: "100*(x2 - x1^2)^2 + (1 - x1)^2",
-            rows: vec![Row(1.0, "x1*x2", INF), Row(0.0, "x1 + x2^2", INF)],
-            x0: vec![-2.0, 1.0],
-            x_star: vec![0.5, 2.0],
-            f_star: 306.5,
-        },
-        Hs {
-            name: "hs21",
-            vars: vec![("x1", 2.0, 50.0), ("x2", -50.0, 50.0)],
-            objective: "x1^2/100 + x2^2 - 100",
-            rows: vec![Row(10.0, "10*x1 - x2", INF)],
-            x0: vec![-1.0, -1.0],
-            x_star: vec![2.0, 0.0],
-            f_star: -99.96,
-        },
-        Hs {
-            name: "hs28",
-            vars: free(&["x1", "x2", "x3"]),
-            objective: "(x1 + x2)^2 + (x2 + x3)^2",
-            rows: vec![Row(1.0, "x1 + 2*x2 + 3*x3", 1.0)],
-            x0: vec![-4.0, 1.0, 1.0],
-            x_star: vec![0.5, -0.5, 0.5],
-            f_star: 0.0,
-        },
-        Hs {
-            name: "hs35",
-            vars: vec![("x1", 0.0, INF), ("x2", 0.0, INF), ("x3", 0.0, INF)],
-            objective: "9 - 8*x1 - 6*x2 - 4*x3 + 2*x1^2 + 2*x2^2 + x3^2 + 2*x1*x2 + 2*x1*x3",
-            rows: vec![Row(-INF, "x1 + x2 + 2*x3", 3.0)],
-            x0: vec![0.5, 0.5, 0.5],
-            x_star: vec![4.0 / 3.0, 7.0 / 9.0, 4.0 / 9.0],
-            f_star: 1.0 / 9.0,
-        },
-        Hs {
-            name: "hs39",
-            vars: free(&["x1", "x2", "x3", "x4"]),
-            objective: "-x1",
-            rows: vec![Row(0.0, "x2 - x1^3 - x3^2", 0.0), Row(0.0, "x1^2 - x2 - x4^2", 0.0)],
-            x0: vec![2.0; 4],
-            x_star: vec![1.0, 1.0, 0.0, 0.0],
-            f_star: -1.0,
-        },
-        Hs {
-            name: "hs43",
-            vars: free(&["x1", "x2", "x3", "x4"]),
-            objective: "x1^2 + x2^2 + 2*x3^2 + x4^2 - 5*x1 - 5*x2 - 21*x3 + 7*x4",
-            rows: vec![
-                Row(0.0, "8 - x1^2 - x2^2 - x3^2 - x4^2 - x1 + x2 - x3 + x4", INF),
-                Row(0.0, "10 - x1^2 - 2*x2^2 - x3^2 - 2*x4^2 + x1 + x4", INF),
-                Row(0.0, "5 - 2*x1^2 - x2^2 - x3^2 - 2*x1 + x2 + x4", INF),
-            ],
-            x0: vec![0.0; 4],
-            x_star: vec![0.0, 1.0, 2.0, -1.0],
-            f_star: -44.0,
-        },
-        Hs {
-            name: "hs48",
-            vars: free(&["x1", "x2", "x3", "x4", "x5"]),
-            objective: "(x1 - 1)^2 + (x2 - x3)^2 + (x4 - x5)^2",
-            rows: vec![Row(5.0, "x1 + x2 + x3 + x4 + x5", 5.0), Row(-3.0, "x3 - 2*(x4 + x5)", -3.0)],
-            x0: vec![3.0, 5.0, -3.0, 2.0, -2.0],
-            x_star: vec![1.0; 5],
-            f_star: 0.0,
-        },
-        Hs {
-            name: "hs71",
-            vars: vec![("x1", 1.0, 5.0), ("x2", 1.0, 5.0), ("x3", 1.0, 5.0), ("x4", 1.0, 5.0)],
-            objective: "x1*x4*(x1 + x2 + x3) + x3",
-            rows: vec![Row(25.0, "x1*x2*x3*x4", INF), Row(40.0, "x1^2 + x2^2 + x3^2 + x4^2", 40.0)],
-            x0: vec![1.0, 5.0, 5.0, 1.0],
-            x_star: vec![1.0, 4.7429994, 3.8211503, 1.3794082],
-            f_star: 17.0140173,
-        },
-        Hs {
-            name: "hs100",
-            vars: free(&["x1", "x2", "x3", "x4", "x5", "x6", "x7"]),
-            objective: "(x1 - 10)^2 + 5*(x2 - 12)^2 + x3^4 + 3*(x4 - 11)^2 + 10*x5^6 + 7*x6^2 + x7^4 - 4*x6*x7 - 10*x6 - 8*x7",
-            rows: vec![
-                Row(0.0, "127 - 2*x1^2 - 3*x2^4 - x3 - 4*x4^2 - 5*x5", INF),
-                Row(0.0, "282 - 7*x1 - 3*x2 - 10*x3^2 - x4 + x5", INF),
-                Row(0.0, "196 - 23*x1 - x2^2 - 6*x6^2 + 8*x7", INF),
-                Row(0.0, "-4*x1^2 - x2^2 + 3*x1*x2 - 2*x3^2 - 5*x6 + 11*x7", INF),
-            ],
-            x0: vec![1.0, 2.0, 0.0, 4.0, 0.0, 1.0, 1.0],
-            x_star: vec![2.330499, 1.951372, -0.4775414, 4.365726, -0.624487, 1.038131, 1.594227],
-            f_star: 680.6300573,
-        },
-    ]
 }
 
 fn check_hs(barrier: Barrier) {
     let options = Options { barrier, ..Options::default() };
     let mut failures = Vec::new();
     for hs in hock_schittkowski() {
-        let mut p = SymbolicNlp::new(&hs.vars, hs.objective, &hs.rows);
+        let mut p = hs.problem();
         let r = run(&mut p, &hs.x0, &options);
         let dx = r.x.iter().zip(&hs.x_star).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         let df = (r.objective - hs.f_star).abs() / hs.f_star.abs().max(1.0);
@@ -303,7 +144,7 @@ fn fixed_variables_are_held() {
 #[test]
 fn warm_start_takes_few_iterations() {
     let hs = hock_schittkowski().into_iter().find(|h| h.name == "hs71").unwrap();
-    let mut p = SymbolicNlp::new(&hs.vars, hs.objective, &hs.rows);
+    let mut p = hs.problem();
     let cold = run(&mut p, &hs.x0, &Options::default());
     assert_eq!(cold.status, Status::Optimal);
     let warm = nlp::solve(
@@ -320,7 +161,7 @@ fn warm_start_takes_few_iterations() {
 #[test]
 fn iteration_limit_is_not_a_success() {
     let hs = hock_schittkowski().into_iter().find(|h| h.name == "hs100").unwrap();
-    let mut p = SymbolicNlp::new(&hs.vars, hs.objective, &hs.rows);
+    let mut p = hs.problem();
     let r = run(&mut p, &hs.x0, &Options { max_iter: 3, ..Options::default() });
     assert_eq!(r.status, Status::IterationLimit);
 }
@@ -415,4 +256,89 @@ proptest! {
             if y > 0.0 { prop_assert!((y * (ax[j] - hi)).abs() < 1e-7, "y = {} but row {} is off its upper bound", y, j); }
         }
     }
+}
+
+/// Started on a maximum of f (∇f = 0 there), the solver must not stop: the second-order
+/// test sees the negative curvature and the perturbed restart goes to a minimiser.
+#[test]
+fn stationary_maximum_is_not_optimal() {
+    let mut p = SymbolicNlp::new(&[("x", -INF, INF)], "x^4 - 2*x^2", &[]);
+    let r = run(&mut p, &[0.0], &Options::default());
+    assert_eq!(r.status, Status::Optimal);
+    assert!((r.x[0].abs() - 1.0).abs() < 1e-8 && (r.objective + 1.0).abs() < 1e-12, "{:?}", r);
+    // x·y is a saddle at 0; on the line x = y it is x², a minimum.
+    let mut p = SymbolicNlp::new(&[("x", -INF, INF), ("y", -INF, INF)], "x*y", &[Row(0.0, "x - y", 0.0)]);
+    let r = run(&mut p, &[0.0, 0.0], &Options::default());
+    assert_eq!(r.status, Status::Optimal);
+    assert!(r.x[0].abs() < 1e-6 && r.x[1].abs() < 1e-6);
+    // On x + y = 0 from the stationary point 0: unbounded below (the objective is −x²).
+    let mut p = SymbolicNlp::new(&[("x", -INF, INF), ("y", -INF, INF)], "x*y", &[Row(0.0, "x + y", 0.0)]);
+    let r = run(&mut p, &[0.0, 0.0], &Options::default());
+    assert!(matches!(r.status, Status::Unbounded | Status::Diverging), "{:?}", r);
+}
+
+/// The validation problem of the notes (§4.6): min ½∫₀¹(x² + u²), x' = u, x(0) = 1, by
+/// trapezoidal collocation on 20 intervals, x(0) a fixed variable. J* = ½·tanh 1; the
+/// trapezoidal rule's error at N = 20 is 2.7e-4.
+#[test]
+fn trapezoidal_lq_matches_its_discretisation_error() {
+    let n = 20;
+    let h = 1.0 / n as f64;
+    let names: Vec<(String, String)> = (0..=n).map(|k| (format!("x{k}"), format!("u{k}"))).collect();
+    let mut vars = Vec::new();
+    for (k, (x, u)) in names.iter().enumerate() {
+        vars.push((x.as_str(), if k == 0 { 1.0 } else { -INF }, if k == 0 { 1.0 } else { INF }));
+        vars.push((u.as_str(), -INF, INF));
+    }
+    let objective = (0..=n)
+        .map(|k| {
+            let w = if k == 0 || k == n { h / 2.0 } else { h };
+            format!("{}*(x{k}^2 + u{k}^2)", 0.5 * w)
+        })
+        .collect::<Vec<_>>()
+        .join(" + ");
+    let defects: Vec<String> =
+        (0..n).map(|k| format!("x{} - x{k} - {}*(u{k} + u{})", k + 1, h / 2.0, k + 1)).collect();
+    let rows: Vec<Row<'_>> = defects.iter().map(|d| Row(0.0, d.as_str(), 0.0)).collect();
+    let mut p = SymbolicNlp::new(&vars, &objective, &rows);
+    let r = run(&mut p, &vec![0.0; 2 * (n + 1)], &Options::default());
+    assert_eq!(r.status, Status::Optimal);
+    let j_star = 0.5 * 1f64.tanh();
+    let error = r.objective - j_star;
+    assert!((error - 2.7e-4).abs() < 0.1e-4, "J − J* = {error:e}");
+    // Costates from the defect multipliers: λ(t_{k+½}) ≈ −ν_k (here λ = −u).
+    for k in [0, n / 2, n - 1] {
+        let t = (k as f64 + 0.5) * h;
+        let lambda = (1.0 - t).sinh() / 1f64.cosh();
+        assert!(
+            (-r.multipliers.y[k] / 1.0 - lambda).abs() < 2e-3,
+            "k = {k}: {} vs {lambda}",
+            -r.multipliers.y[k]
+        );
+    }
+}
+
+/// The hand-written transcription's derivatives against finite differences, then a solve.
+#[test]
+fn transcribed_pendulum_solves() {
+    let mut p = ocp_shaped::Pendulum { stages: 200, horizon: 5.0, a: 4.0, umax: 0.8 };
+    let (n, m) = p.dimensions();
+    let x: Vec<f64> = (0..n).map(|i| (0.37 * i as f64).sin()).collect();
+    let jp = p.jacobian_pattern();
+    let mut jac = vec![0.0; jp.len()];
+    p.jacobian(&x, &mut jac);
+    let (mut g0, mut g1) = (vec![0.0; m], vec![0.0; m]);
+    let eps = 1e-6;
+    for (k, &(r, c)) in jp.iter().enumerate().step_by(7) {
+        let mut xp = x.clone();
+        xp[c] += eps;
+        p.constraints(&x, &mut g0);
+        p.constraints(&xp, &mut g1);
+        assert!(((g1[r] - g0[r]) / eps - jac[k]).abs() < 1e-5, "Jacobian entry ({r}, {c})");
+    }
+    let start = p.start();
+    let r = run(&mut p, &start, &Options::default());
+    assert_eq!(r.status, Status::Optimal);
+    assert!(r.iterations < 60, "{} iterations", r.iterations);
+    assert!(r.x.iter().skip(2).step_by(3).all(|u| u.abs() <= 0.8 + 1e-7));
 }

@@ -284,6 +284,10 @@ mod tests {
 
     /// A random symmetric KKT-shaped matrix, its inertia by dense eigenvalues as the oracle.
     fn check(threshold: SupernodalThreshold, seed: u64) {
+        check_with(&mut SparseLdlt::new(threshold), seed);
+    }
+
+    fn check_with(solver: &mut dyn KktSolver, seed: u64) {
         let mut state = seed;
         let mut rand = || {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -332,7 +336,6 @@ mod tests {
             negative: eigen.iter().filter(|&&e| e < 0.0).count(),
             zero: 0,
         };
-        let mut solver = SparseLdlt::new(threshold);
         solver.analyse(&pattern).unwrap();
         let inertia = solver.factor(&pattern, &values).unwrap();
         assert_eq!(inertia, expected, "seed {seed}");
@@ -343,6 +346,10 @@ mod tests {
         pattern.multiply(&values, &x, &mut kx);
         let err = kx.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         assert!(err < 1e-8, "residual {err}, seed {seed}");
+    }
+
+    pub(super) fn check_banded(seed: u64) {
+        check_with(&mut crate::solver::nlp::BandedLdlt::new(), seed);
     }
 
     #[test]
@@ -356,6 +363,16 @@ mod tests {
     fn inertia_and_solve_match_dense_supernodal() {
         for seed in 0..30 {
             check(SupernodalThreshold::FORCE_SUPERNODAL, seed);
+        }
+    }
+}
+
+#[cfg(test)]
+mod banded_tests {
+    #[test]
+    fn banded_inertia_and_solve_match_dense() {
+        for seed in 0..30 {
+            super::tests::check_banded(seed);
         }
     }
 }

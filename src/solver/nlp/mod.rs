@@ -15,12 +15,15 @@
 //! Architecture invariant: like the collocation solver, this knows nothing of the language
 //! or of optimal control; it sees numbers through [`Problem`].
 
+mod banded;
 mod ipm;
 pub mod kkt;
+mod model;
 mod restoration;
 
 use std::fmt;
 
+pub use banded::BandedLdlt;
 pub use kkt::{Inertia, KktError, KktPattern, KktSolver, SparseLdlt};
 
 /// Bounds at or beyond this magnitude are absent (IPOPT's `nlp_lower_bound_inf`).
@@ -143,6 +146,9 @@ pub enum Status {
     NonFinite,
     /// The line search failed and so did the restoration phase.
     RestorationFailed,
+    /// A stationary point that is not a minimum (negative curvature along the constraints:
+    /// a saddle or a maximum), to which perturbed restarts returned.
+    NotMinimum,
 }
 
 impl Status {
@@ -156,6 +162,7 @@ impl Status {
             Status::Diverging => "diverging",
             Status::NonFinite => "non_finite",
             Status::RestorationFailed => "restoration_failed",
+            Status::NotMinimum => "not_minimum",
         }
     }
 
@@ -247,4 +254,3 @@ pub fn solve_with(
 ) -> Result<Report, InvalidProblem> {
     ipm::run(problem, start, options, kkt, observer, None)
 }
-

@@ -10,7 +10,8 @@
 // Parallel arrays (w, its bounds, z, the step) are indexed together throughout.
 #![allow(clippy::needless_range_loop)]
 
-use super::ipm::{self, Filter, Model};
+use super::ipm::{self, Filter};
+use super::model::Model;
 use super::{Options, Problem, SparseLdlt, Start};
 use crate::solver::Observer;
 
