@@ -29,7 +29,8 @@ fn hock_schittkowski(bencher: divan::Bencher, name: &str) {
     // What is timed is a correct solve.
     let r = nlp::solve(&mut p, &start, &options, &mut ()).unwrap();
     let dx = r.x.iter().zip(&hs.x_star).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    assert!(r.status.success() && dx < 1e-6 && (r.objective - hs.f_star).abs() < 1e-6, "{name}: {r:?}");
+    let df = (r.objective - hs.f_star).abs() / hs.f_star.abs().max(1.0);
+    assert!(r.status.success() && dx < 1e-6 && df < 1e-6, "{name}: {r:?}");
     bencher.bench_local(|| nlp::solve(&mut p, &start, &options, &mut ()).unwrap().objective);
 }
 
@@ -50,4 +51,17 @@ fn pendulum_sparse_ldlt(bencher: divan::Bencher, stages: usize) {
 #[divan::bench(args = [1_000, 10_000, 100_000], sample_count = 5)]
 fn pendulum_banded_ldlt(bencher: divan::Bencher, stages: usize) {
     ten_iterations(bencher, stages, || Box::new(nlp::BandedLdlt::new()));
+}
+
+/// A whole solve to tol 1e-8 (12–16 iterations), as bench/compare_ipopt.py times IPOPT.
+#[divan::bench(args = [1_000, 10_000], sample_count = 5)]
+fn pendulum_solve(bencher: divan::Bencher, stages: usize) {
+    let mut p = ocp_shaped::Pendulum { stages, horizon: 5.0, a: 4.0, umax: 0.8 };
+    let start = Start { x: p.start(), multipliers: None };
+    let options = Options::default();
+    let r = nlp::solve_with(&mut p, &start, &options, &mut nlp::BandedLdlt::new(), &mut ()).unwrap();
+    assert!(r.status.success());
+    bencher.bench_local(|| {
+        nlp::solve_with(&mut p, &start, &options, &mut nlp::BandedLdlt::new(), &mut ()).unwrap().objective
+    });
 }

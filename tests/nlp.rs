@@ -70,9 +70,12 @@ fn hs2_local_and_global_minimisers() {
     assert!((r.x[0] - 1.224370748525).abs() < 1e-6 && (r.objective - 0.0504261879).abs() < 1e-6, "{:?}", r);
 }
 
-/// HS13: the optimum (1, 0) is a cusp where the constraint qualification fails; IPOPT
-/// also ends near it only to a loose tolerance. Here: near the optimum, and never a false
-/// `optimal` far from it.
+/// HS13: at the optimum (1, 0) the constraint qualification fails (the active gradients
+/// are parallel and ∇f is not in their span): no multipliers exist there, and a KKT-based
+/// method can only approach it along the central path with multipliers growing without
+/// bound (about μ^⅓ away at μ = 2.5e-9). IPOPT (3.14, CasADi 3.8.2) reports
+/// `Solve_Succeeded` at x1 = 1.0027, f = 0.99458 from this start; this solver reports
+/// `acceptable`, never `optimal`, near the optimum.
 #[test]
 fn hs13_degenerate() {
     let mut p = SymbolicNlp::new(
@@ -81,9 +84,9 @@ fn hs13_degenerate() {
         &[Row(0.0, "(1 - x1)^3 - x2", INF)],
     );
     let r = run(&mut p, &[-2.0, -2.0], &Options::default());
-    let far = (r.x[0] - 1.0).abs() > 1e-2 || r.x[1].abs() > 1e-2;
-    assert!(!(r.status.success() && far), "{} at {:?}", r.status, r.x);
-    assert!((r.objective - 1.0).abs() < 2e-2, "{} at {:?}, f = {}", r.status, r.x, r.objective);
+    assert_eq!(r.status, Status::Acceptable, "{r:?}");
+    assert!((r.x[0] - 1.0).abs() < 1e-2 && r.x[1].abs() < 1e-6, "{:?}", r.x);
+    assert!((r.objective - 1.0).abs() < 1e-2, "f = {}", r.objective);
 }
 
 #[test]
