@@ -121,6 +121,9 @@ fn constant_values(p: &Ocp, arena: &mut Arena) -> FxHashMap<Sym, f64> {
 }
 
 pub fn derive_ocp(p: &Ocp, arena: &mut Arena) -> Result<Derivation, Vec<Diagnostic>> {
+    if p.has_path_constraints() {
+        return Err(path_refusals(p));
+    }
     // H = g + p^T f
     let mut terms = vec![p.running];
     for (st, &f) in p.states.iter().zip(&p.dynamics) {
@@ -317,4 +320,23 @@ pub fn derive_static(p: &StaticProblem, arena: &mut Arena) -> StaticDerivation {
     let unknowns: Vec<Sym> = p.variables.iter().map(|v| v.sym).chain(multipliers.iter().copied()).collect();
     let jacobian = conditions.iter().map(|&c| unknowns.iter().map(|&u| arena.diff(c, u)).collect()).collect();
     StaticDerivation { lagrangian, multipliers, conditions, unknowns, jacobian }
+}
+
+/// Path constraints and state bounds are the direct method's: one diagnostic on each.
+fn path_refusals(p: &Ocp) -> Vec<Diagnostic> {
+    let hint = "the direct method handles it: `ocp solve --method direct` (or `auto`)";
+    let states = p.states.iter().filter(|s| s.bounds.is_some()).map(|s| {
+        Diagnostic::error(
+            s.span,
+            format!("the indirect method cannot treat the bounds on the state `{}`", s.name),
+        )
+        .with_label("a state bound")
+        .with_hint(hint)
+    });
+    let path = p.path.iter().map(|c| {
+        Diagnostic::error(c.span, "the indirect method cannot treat path constraints")
+            .with_label("a path constraint")
+            .with_hint(hint)
+    });
+    states.chain(path).collect()
 }

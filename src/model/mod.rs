@@ -40,6 +40,26 @@ pub struct State {
     /// `p_x(t0)` and `p_x(tf)`.
     pub costate_at_t0: Sym,
     pub costate_at_tf: Sym,
+    /// `state x in [lo, hi]`: bounds over the whole horizon (the direct method's).
+    pub bounds: Option<Bounds>,
+}
+
+/// A path constraint `lo ≤ g(x, u, t) ≤ hi` over the horizon (`lo = hi`: an equality; an
+/// absent side is infinite).
+#[derive(Clone, Debug)]
+pub struct PathConstraint {
+    pub expr: ExprId,
+    pub lo: f64,
+    pub hi: f64,
+    pub span: Span,
+}
+
+/// `let name = expr`: substituted wherever it is used.
+#[derive(Clone, Debug)]
+pub struct Let {
+    pub name: String,
+    pub expr: ExprId,
+    pub span: Span,
 }
 
 #[derive(Clone, Debug)]
@@ -129,7 +149,18 @@ pub struct Ocp {
     pub final_fixed: Vec<Option<Condition>>,
     /// Terminal manifold constraints `psi(x(tf), tf) = 0`.
     pub manifolds: Vec<Condition>,
+    /// `subject to` lines, in order.
+    pub path: Vec<PathConstraint>,
+    pub lets: Vec<Let>,
     pub guesses: Vec<Guess>,
+}
+
+impl Ocp {
+    /// Whether anything beyond control bounds constrains the path (only the direct method
+    /// treats it).
+    pub fn has_path_constraints(&self) -> bool {
+        !self.path.is_empty() || self.states.iter().any(|s| s.bounds.is_some())
+    }
 }
 
 /// A decision variable of a static problem.
@@ -151,6 +182,7 @@ pub struct StaticProblem {
     pub maximize: bool,
     /// Constraints `h_i = 0` (left minus right side).
     pub constraints: Vec<Condition>,
+    pub lets: Vec<Let>,
 }
 
 // One value per compilation: the size difference of the variants does not matter.

@@ -51,10 +51,19 @@ fn problem_fields(a: &Arena, p: &Ocp) -> Value {
             json!({ "name": c.name, "bounds": bounds })
         })
         .collect();
+    let bound = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+    let path: Vec<Value> = p
+        .path
+        .iter()
+        .map(|c| json!({ "expr": a.text(c.expr), "lower": bound(c.lo), "upper": bound(c.hi) }))
+        .collect();
     json!({
         "problem": p.name,
         "kind": "optimal_control",
         "states": p.states.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
+        "state_bounds": map(p.states.iter().filter_map(|s| s.bounds.as_ref().map(|b| (s.name.clone(), json!([b.lo_value, b.hi_value]))))),
+        "path_constraints": path,
+        "lets": map(p.lets.iter().map(|l| (l.name.clone(), Value::String(a.text(l.expr))))),
         "controls": controls.iter().map(|c| c["name"].clone()).collect::<Vec<_>>(),
         "control_bounds": map(controls.iter().map(|c| (c["name"].as_str().unwrap_or("").to_string(), c["bounds"].clone()))),
         "costates": p.states.iter().map(|s| a.sym_name(s.costate).to_string()).collect::<Vec<_>>(),

@@ -81,6 +81,21 @@ fn problem_paragraph(a: &Arena, p: &Ocp) -> String {
     for (st, &f) in p.states.iter().zip(&p.dynamics) {
         lines.push(format!("{}' &= {}", latex_name(&st.name), a.latex(f)));
     }
+    for c in &p.path {
+        let g = a.latex(c.expr);
+        let num = |v: f64| format!("{v}");
+        lines.push(match (c.lo.is_finite(), c.hi.is_finite()) {
+            _ if c.lo == c.hi => format!("{g} &= {}", num(c.lo)),
+            (true, true) => format!("{} \\le {g} &\\le {}", num(c.lo), num(c.hi)),
+            (false, true) => format!("{g} &\\le {}", num(c.hi)),
+            _ => format!("{g} &\\ge {}", num(c.lo)),
+        });
+    }
+    for st in p.states.iter().filter(|s| s.bounds.is_some()) {
+        if let Some(b) = &st.bounds {
+            lines.push(format!("{} \\le {} &\\le {}", a.latex(b.lo), latex_name(&st.name), a.latex(b.hi)));
+        }
+    }
     align(&mut o, &lines);
     let free = if p.tf.is_free() { format!(", ${tf}$ free") } else { String::new() };
     let _ = writeln!(o, "with ${t} \\in [{t0}, {tf}]${free}.");

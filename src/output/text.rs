@@ -93,7 +93,11 @@ fn problem(a: &Arena, p: &Ocp) -> String {
     let _ = writeln!(o, "Problem{}", p.name.as_ref().map_or(String::new(), |n| format!(" {n}")));
     let sense = if p.maximize { "maximize (as minimize of -J)" } else { "minimize" };
     let _ = writeln!(o, "  {sense:<11}J = {}", cost_text(a, p));
-    let _ = writeln!(o, "  states     {}", names(&p.states, |s| s.name.clone()));
+    let st = names(&p.states, |s| match &s.bounds {
+        Some(b) => format!("{} in [{}, {}]", s.name, a.text(b.lo), a.text(b.hi)),
+        None => s.name.clone(),
+    });
+    let _ = writeln!(o, "  states     {st}");
     if !p.controls.is_empty() {
         let ctl = names(&p.controls, |c| match &c.bounds {
             Some(b) => format!("{} in [{}, {}]", c.name, a.text(b.lo), a.text(b.hi)),
@@ -109,7 +113,27 @@ fn problem(a: &Arena, p: &Ocp) -> String {
         let head = if k == 0 { "dynamics" } else { "" };
         let _ = writeln!(o, "  {head:<11}{}' = {}", st.name, a.text(f));
     }
+    for (k, c) in p.path.iter().enumerate() {
+        let head = if k == 0 { "subject to" } else { "" };
+        let _ = writeln!(o, "  {head:<11}{}", path_text(a, c));
+    }
+    for (k, l) in p.lets.iter().enumerate() {
+        let head = if k == 0 { "let" } else { "" };
+        let _ = writeln!(o, "  {head:<11}{} = {}", l.name, a.text(l.expr));
+    }
     o
+}
+
+/// `lo <= g <= hi`, `g <= hi`, `g >= lo` or `g = c`, as written in a file.
+pub(crate) fn path_text(a: &Arena, c: &crate::model::PathConstraint) -> String {
+    let g = a.text(c.expr);
+    match (c.lo.is_finite(), c.hi.is_finite()) {
+        _ if c.lo == c.hi => format!("{g} = {}", c.lo),
+        (true, true) => format!("{} <= {g} <= {}", c.lo, c.hi),
+        (false, true) => format!("{g} <= {}", c.hi),
+        (true, false) => format!("{g} >= {}", c.lo),
+        (false, false) => g,
+    }
 }
 
 fn costates(a: &Arena, p: &Ocp, d: &Derivation) -> String {

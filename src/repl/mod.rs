@@ -96,10 +96,11 @@ impl Session {
         if let Ok(stmts) = parse_file(&self.source()) {
             for s in stmts {
                 match s.kind {
-                    StmtKind::State(ids) | StmtKind::Variable(ids) => {
-                        out.extend(ids.into_iter().map(|i| i.name))
+                    StmtKind::Variable(ids) => out.extend(ids.into_iter().map(|i| i.name)),
+                    StmtKind::State(ds) | StmtKind::Control(ds) => {
+                        out.extend(ds.into_iter().map(|d| d.name.name))
                     }
-                    StmtKind::Control(cs) => out.extend(cs.into_iter().map(|c| c.name.name)),
+                    StmtKind::Let(ds) => out.extend(ds.into_iter().map(|d| d.name.name)),
                     StmtKind::Constant(ds) => out.extend(ds.into_iter().map(|d| d.name.name)),
                     StmtKind::Time { var, .. } => out.push(var.name),
                     _ => {}

@@ -76,10 +76,38 @@ pub struct Interval {
     pub span: Span,
 }
 
+/// A declared state or control, with bounds `name in [lo, hi]` when given.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ControlDecl {
+pub struct Declared {
     pub name: Ident,
     pub bounds: Option<Interval>,
+}
+
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Relation {
+    Le,
+    Ge,
+    Eq,
+}
+
+/// `first rel expr [rel expr]` after `subject to`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Constraint {
+    pub first: Expr,
+    pub rest: Vec<(Relation, Span, Expr)>,
+    pub span: Span,
+}
+
+impl Constraint {
+    /// The constraint as an equation `lhs = rhs`, if that is what it is.
+    pub fn as_equation(&self) -> Option<Equation> {
+        match &self.rest[..] {
+            [(Relation::Eq, _, rhs)] => {
+                Some(Equation { lhs: self.first.clone(), rhs: rhs.clone(), span: self.span })
+            }
+            _ => None,
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -94,11 +122,12 @@ pub enum StmtKind {
     Problem(Ident),
     Constant(Vec<Def>),
     Time { var: Ident, interval: Interval },
-    State(Vec<Ident>),
-    Control(Vec<ControlDecl>),
+    Let(Vec<Def>),
+    State(Vec<Declared>),
+    Control(Vec<Declared>),
     Variable(Vec<Ident>),
     Objective { maximize: bool, keyword: Span, expr: Expr },
-    SubjectTo(Vec<Equation>),
+    SubjectTo(Vec<Constraint>),
     Guess(Vec<Def>),
     Dynamics { state: Ident, rhs: Expr },
     Equations(Vec<Equation>),

@@ -12,9 +12,9 @@ use std::sync::LazyLock;
 struct OcpParser;
 
 /// Reserved words of the language.
-pub const KEYWORDS: [&str; 13] = [
+pub const KEYWORDS: [&str; 19] = [
     "problem", "constant", "time", "in", "state", "control", "variable", "minimize", "maximize", "integral",
-    "subject", "to", "guess",
+    "subject", "to", "guess", "let", "flat", "flatmap", "feedback", "lyapunov", "nominal",
 ];
 
 /// Brackets may nest this deep; deeper input is rejected before parsing.
@@ -169,21 +169,10 @@ impl Builder {
                 let interval = self.interval(next(&mut it, span)?)?;
                 StmtKind::Time { var, interval }
             }
-            Rule::state => StmtKind::State(it.map(|q| self.ident(q)).collect()),
+            Rule::let_stmt => StmtKind::Let(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
+            Rule::state => StmtKind::State(it.map(|d| self.declared(d, span)).collect::<Result<_, _>>()?),
             Rule::variable => StmtKind::Variable(it.map(|q| self.ident(q)).collect()),
-            Rule::control => {
-                let mut decls = Vec::new();
-                for d in it {
-                    let mut parts = d.into_inner().filter(|q| q.as_rule() != Rule::kw_in);
-                    let name = self.ident(next(&mut parts, span)?);
-                    let bounds = match parts.next() {
-                        Some(iv) => Some(self.interval(iv)?),
-                        None => None,
-                    };
-                    decls.push(ControlDecl { name, bounds });
-                }
-                StmtKind::Control(decls)
-            }
+            Rule::control => StmtKind::Control(it.map(|d| self.declared(d, span)).collect::<Result<_, _>>()?),
             Rule::objective => {
                 let kw = next(&mut it, span)?;
                 let maximize = kw.as_rule() == Rule::kw_maximize;
@@ -191,7 +180,9 @@ impl Builder {
                 let expr = self.expr(next(&mut it, span)?)?;
                 StmtKind::Objective { maximize, keyword, expr }
             }
-            Rule::subject_to => StmtKind::SubjectTo(it.map(|q| self.equation(q)).collect::<Result<_, _>>()?),
+            Rule::subject_to => {
+                StmtKind::SubjectTo(it.map(|q| self.constraint(q)).collect::<Result<_, _>>()?)
+            }
             Rule::dynamics => {
                 let state = self.ident(next(&mut it, span)?);
                 let _prime = next(&mut it, span)?;
@@ -218,6 +209,34 @@ impl Builder {
         let lo = self.expr(next(&mut it, span)?)?;
         let hi = self.expr(next(&mut it, span)?)?;
         Ok(Interval { lo, hi, span })
+    }
+
+    fn declared(&mut self, d: Pair<Rule>, span: Span) -> Result<Declared, Diagnostic> {
+        let mut parts = d.into_inner().filter(|q| q.as_rule() != Rule::kw_in);
+        let name = self.ident(next(&mut parts, span)?);
+        let bounds = match parts.next() {
+            Some(iv) => Some(self.interval(iv)?),
+            None => None,
+        };
+        Ok(Declared { name, bounds })
+    }
+
+    fn constraint(&mut self, p: Pair<Rule>) -> Result<Constraint, Diagnostic> {
+        let span = span_of(&p);
+        let mut it = p.into_inner();
+        let first = self.expr(next(&mut it, span)?)?;
+        let mut rest = Vec::new();
+        while let Some(rel) = it.next() {
+            let rel_span = span_of(&rel);
+            let relation = match rel.into_inner().next().map(|q| q.as_rule()) {
+                Some(Rule::le) => Relation::Le,
+                Some(Rule::ge) => Relation::Ge,
+                _ => Relation::Eq,
+            };
+            let e = self.expr(next(&mut it, span)?)?;
+            rest.push((relation, rel_span, e));
+        }
+        Ok(Constraint { first, rest, span })
     }
 
     fn equation(&mut self, p: Pair<Rule>) -> Result<Equation, Diagnostic> {
@@ -301,6 +320,7 @@ fn is_keyword_rule(r: Rule) -> bool {
         r,
         Rule::kw_problem
             | Rule::kw_constant
+            | Rule::kw_let
             | Rule::kw_time
             | Rule::kw_in
             | Rule::kw_state
@@ -326,6 +346,7 @@ fn describe(rule: Rule) -> Option<&'static str> {
         Rule::call => "a function call",
         Rule::infix | Rule::add | Rule::sub | Rule::mul | Rule::div | Rule::pow => "an operator",
         Rule::prime => "`'`",
+        Rule::relation | Rule::le | Rule::ge | Rule::eq => "`=`, `<=` or `>=`",
         Rule::interval => "an interval `[lo, hi]`",
         Rule::kw_in => "`in`",
         Rule::kw_to => "`to`",
@@ -339,6 +360,8 @@ fn describe(rule: Rule) -> Option<&'static str> {
         | Rule::variable
         | Rule::objective
         | Rule::subject_to
+        | Rule::let_stmt
+        | Rule::constraint
         | Rule::guess
         | Rule::dynamics
         | Rule::equations

@@ -5,7 +5,7 @@ use crate::diagnostic::{Diagnostic, Span};
 
 /// The names the first pass found, by kind, in order.
 #[derive(Default)]
-struct Declared {
+struct Found {
     constants: Vec<Ident>,
     states: Vec<Ident>,
     controls: Vec<Ident>,
@@ -60,7 +60,7 @@ impl Checker<'_> {
             })
             .flatten()
             .collect();
-        let mut found = Declared::default();
+        let mut found = Found::default();
         for (i, s) in stmts.iter().enumerate() {
             self.declare_statement(s, i, &const_names, &mut found);
         }
@@ -69,7 +69,7 @@ impl Checker<'_> {
     }
 
     /// The names one statement declares.
-    fn declare_statement(&mut self, s: &Stmt, i: usize, const_names: &FxHashSet<&str>, found: &mut Declared) {
+    fn declare_statement(&mut self, s: &Stmt, i: usize, const_names: &FxHashSet<&str>, found: &mut Found) {
         match &s.kind {
             StmtKind::Problem(id) => {
                 if let Some(prev) = &self.problem_name {
@@ -108,10 +108,10 @@ impl Checker<'_> {
                 }
                 self.first_ocp_stmt.get_or_insert(s.span);
             }
-            StmtKind::State(ids) => {
-                for id in ids {
-                    if self.declare(id, Kind::State(found.states.len()), i) {
-                        found.states.push(id.clone());
+            StmtKind::State(decls) => {
+                for d in decls {
+                    if self.declare(&d.name, Kind::State(found.states.len()), i) {
+                        found.states.push(d.name.clone());
                     }
                 }
                 self.first_ocp_stmt.get_or_insert(s.span);
@@ -123,6 +123,13 @@ impl Checker<'_> {
                     }
                 }
                 self.first_ocp_stmt.get_or_insert(s.span);
+            }
+            StmtKind::Let(defs) => {
+                for d in defs {
+                    if self.declare(&d.name, Kind::Let(self.lets.len()), i) {
+                        self.lets.push(None);
+                    }
+                }
             }
             StmtKind::Variable(ids) => {
                 for id in ids {
@@ -155,7 +162,7 @@ impl Checker<'_> {
     /// The symbols of the declared names, created in canonical order: constants, the free
     /// final time (first among unknowns, as in `tf*x2`), costates, states, controls,
     /// variables, time.
-    fn create_symbols(&mut self, found: &Declared) {
+    fn create_symbols(&mut self, found: &Found) {
         let pi = self.arena.symbol("pi");
         self.const_syms.insert(pi);
         self.values.insert(pi, std::f64::consts::PI);
@@ -181,6 +188,7 @@ impl Checker<'_> {
                 at_tf: sym,
                 costate_at_t0: sym,
                 costate_at_tf: sym,
+                bounds: None,
             });
         }
         for id in &found.controls {

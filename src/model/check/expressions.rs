@@ -132,6 +132,27 @@ impl Checker<'_> {
         };
         let ok = match (kind, ctx) {
             (Kind::Pi | Kind::Const(_), _) => true,
+            (Kind::Let(i), _) => {
+                let Some(def) = self.lets.get(i).cloned().flatten() else { return false };
+                if !def.varying
+                    || matches!(ctx, Ctx::Dynamics | Ctx::Running | Ctx::Path | Ctx::Let | Ctx::Static)
+                {
+                    return true;
+                }
+                let d = Diagnostic::error(
+                    id.span,
+                    format!(
+                        "`{name}` depends on the states, controls or the time, so it cannot stand {}",
+                        place(ctx)
+                    ),
+                )
+                .with_label("not allowed here")
+                .with_secondary(def.span, "defined here");
+                self.err(d);
+                return false;
+            }
+            (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Let | Ctx::Path) => true,
+            (Kind::Var(_), Ctx::Let) => true,
             (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Dynamics | Ctx::Running) => true,
             (Kind::FinalTime, Ctx::Terminal | Ctx::Boundary | Ctx::Guess) => true,
             (Kind::Time, Ctx::Guess) => true,
@@ -173,18 +194,9 @@ impl Checker<'_> {
             _ => false,
         };
         if !ok {
-            let place = match ctx {
-                Ctx::Constant => "in a constant expression (bounds, time interval, boundary values)",
-                Ctx::Dynamics => "in the dynamics",
-                Ctx::Running => "inside integral()",
-                Ctx::Terminal => "in the terminal cost",
-                Ctx::Boundary => "in a boundary condition",
-                Ctx::Guess => "in a guess (use the time, the final time and constants)",
-                Ctx::Static => "in a static problem",
-            };
             let d = Diagnostic::error(
                 id.span,
-                format!("`{name}` is {} and cannot be used {place}", kind.describe()),
+                format!("`{name}` is {} and cannot be used {}", kind.describe(), place(ctx)),
             )
             .with_label("not allowed here");
             self.err(d);
@@ -199,6 +211,8 @@ impl Checker<'_> {
         let name = id.name.as_str();
         let sym = match kind {
             Kind::Pi => self.arena.symbol("pi"),
+            // Substituted: a named expression is never an unknown of its own.
+            Kind::Let(i) => return self.lets.get(i).cloned().flatten().map(|l| l.expr),
             Kind::Const(_)
             | Kind::Var(_)
             | Kind::Control(_)
@@ -315,6 +329,18 @@ impl Checker<'_> {
             return None;
         };
         self.resolve(f, ctx, false)?;
+        if ctx == Ctx::Path {
+            let d = Diagnostic::error(
+                span,
+                format!("a path constraint holds over the whole horizon: `{name}(…)` has no place in it"),
+            )
+            .with_label("a value at one time")
+            .with_hint(format!(
+                "write `{name}` for the whole path, or a boundary condition without `subject to`"
+            ));
+            self.err(d);
+            return None;
+        }
         if !matches!(ctx, Ctx::Terminal | Ctx::Boundary) {
             let d = Diagnostic::error(span, format!("`{name}(…)` (a state at a given time) is only allowed in the terminal cost and boundary conditions"))
                 .with_label("not allowed here")
@@ -378,5 +404,20 @@ impl Checker<'_> {
         let st = &self.states[k];
         let sym = if at == At::T0 { st.at_t0 } else { st.at_tf };
         Some(self.arena.var(sym))
+    }
+}
+
+/// Where an expression stands, in words, for messages.
+fn place(ctx: Ctx) -> &'static str {
+    match ctx {
+        Ctx::Constant => "in a constant expression (bounds, time interval, boundary values)",
+        Ctx::Dynamics => "in the dynamics",
+        Ctx::Running => "inside integral()",
+        Ctx::Terminal => "in the terminal cost",
+        Ctx::Boundary => "in a boundary condition",
+        Ctx::Guess => "in a guess (use the time, the final time and constants)",
+        Ctx::Static => "in a static problem",
+        Ctx::Let => "in a `let` (use states, controls, the time, constants and earlier lets)",
+        Ctx::Path => "in a path constraint (use states, controls, the time, constants and lets)",
     }
 }

@@ -25,6 +25,7 @@ enum Kind {
     Time,
     FinalTime,
     Pi,
+    Let(usize),
 }
 
 impl Kind {
@@ -36,6 +37,7 @@ impl Kind {
             Kind::Var(_) => "a variable",
             Kind::Time => "the time variable",
             Kind::FinalTime => "the final time",
+            Kind::Let(_) => "a named expression",
         }
     }
 }
@@ -61,6 +63,20 @@ enum Ctx {
     Boundary,
     Guess,
     Static,
+    /// The body of a `let`.
+    Let,
+    /// A `subject to` line of an optimal control problem.
+    Path,
+}
+
+/// A checked `let`: its body and what it depends on, which decides where it may be used.
+#[derive(Clone, Debug)]
+struct LetDef {
+    name: String,
+    expr: ExprId,
+    span: Span,
+    /// Depends on states, controls or the time (so only where they may stand).
+    varying: bool,
 }
 
 #[derive(Copy, Clone, Debug, PartialEq)]
@@ -130,6 +146,9 @@ struct Checker<'a> {
     final_fixed: Vec<Option<Condition>>,
     manifolds: Vec<Condition>,
     constraints: Vec<Condition>,
+    path: Vec<PathConstraint>,
+    /// `let` definitions by declaration order; `None` until checked (or if it failed).
+    lets: Vec<Option<LetDef>>,
     guesses: Vec<Guess>,
     /// Which state and which end each boundary-value symbol (`x(tf)`) stands for.
     boundary_of: FxHashMap<Sym, (usize, At)>,
@@ -174,6 +193,8 @@ pub fn check(src: &str, stmts: &[Stmt], arena: &mut Arena) -> (Option<Problem>, 
         final_fixed: Vec::new(),
         manifolds: Vec::new(),
         constraints: Vec::new(),
+        path: Vec::new(),
+        lets: Vec::new(),
         guesses: Vec::new(),
         boundary_of: FxHashMap::default(),
         used: FxHashSet::default(),

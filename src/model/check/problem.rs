@@ -56,6 +56,7 @@ impl Checker<'_> {
             objective: terminal,
             maximize,
             constraints: self.constraints.clone(),
+            lets: self.checked_lets(),
         }))
     }
 
@@ -130,6 +131,8 @@ impl Checker<'_> {
             initial: self.initial.clone(),
             final_fixed: self.final_fixed.clone(),
             manifolds: self.manifolds.clone(),
+            path: self.path.clone(),
+            lets: self.checked_lets(),
             guesses: self.guesses.clone(),
         }))
     }
@@ -183,5 +186,11 @@ impl Checker<'_> {
                 self.diags.push(d);
             }
         }
+    }
+}
+
+impl Checker<'_> {
+    fn checked_lets(&self) -> Vec<Let> {
+        self.lets.iter().flatten().map(|l| Let { name: l.name.clone(), expr: l.expr, span: l.span }).collect()
     }
 }

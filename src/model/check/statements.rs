@@ -6,7 +6,17 @@ use crate::diagnostic::{Diagnostic, Span};
 impl Checker<'_> {
     pub(super) fn statement(&mut self, s: &Stmt) {
         match &s.kind {
-            StmtKind::Problem(_) | StmtKind::State(_) | StmtKind::Variable(_) => {}
+            StmtKind::Problem(_) | StmtKind::Variable(_) => {}
+            StmtKind::State(decls) => {
+                for d in decls {
+                    self.state_bounds(d);
+                }
+            }
+            StmtKind::Let(defs) => {
+                for d in defs {
+                    self.let_def(d);
+                }
+            }
             StmtKind::Constant(defs) => {
                 for d in defs {
                     self.constant(d);
@@ -34,15 +44,20 @@ impl Checker<'_> {
                     self.boundary_condition(eq);
                 }
             }
-            StmtKind::SubjectTo(eqs) => {
-                if self.variables.is_empty() {
-                    let d = Diagnostic::error(s.span, "`subject to` is for static problems declared with `variable`")
-                        .with_hint("boundary conditions of an optimal control problem are plain equations such as `x1(tf) = 0`");
-                    self.err(d);
-                    return;
-                }
-                for eq in eqs {
-                    if let Some(h) = self.lower_equation(eq, Ctx::Static) {
+            StmtKind::SubjectTo(constraints) => {
+                for c in constraints {
+                    if self.variables.is_empty() {
+                        self.path_constraint(c);
+                        continue;
+                    }
+                    let Some(eq) = c.as_equation() else {
+                        let d = Diagnostic::error(c.span, "a static problem takes equality constraints only")
+                            .with_label("not an equation")
+                            .with_hint("write the constraint as `g = c`");
+                        self.err(d);
+                        continue;
+                    };
+                    if let Some(h) = self.lower_equation(&eq, Ctx::Static) {
                         self.constraints.push(Condition { value: h, span: eq.span });
                     }
                 }
@@ -110,17 +125,109 @@ impl Checker<'_> {
         self.make_boundary_symbols();
     }
 
-    pub(super) fn control_bounds(&mut self, cd: &ControlDecl) {
-        let Some(iv) = &cd.bounds else { return };
-        let Some(Decl { kind: Kind::Control(k), .. }) = self.decls.get(&cd.name.name).cloned() else {
-            return;
+    pub(super) fn state_bounds(&mut self, d: &Declared) {
+        let Some(Decl { kind: Kind::State(k), .. }) = self.decls.get(&d.name.name).cloned() else { return };
+        if let Some(b) = self.bounds(d, "state") {
+            self.states[k].bounds = Some(b);
+        }
+    }
+
+    pub(super) fn control_bounds(&mut self, d: &Declared) {
+        let Some(Decl { kind: Kind::Control(k), .. }) = self.decls.get(&d.name.name).cloned() else { return };
+        if let Some(b) = self.bounds(d, "control") {
+            self.controls[k].bounds = Some(b);
+        }
+    }
+
+    /// `let name = expr`: the body lowered once, substituted wherever the name is used.
+    pub(super) fn let_def(&mut self, d: &Def) {
+        let Some(Decl { kind: Kind::Let(i), .. }) = self.decls.get(&d.name.name).cloned() else { return };
+        let Some(expr) = self.lower(&d.value, Ctx::Let) else { return };
+        let mut varying: Vec<Sym> = self.states.iter().map(|s| s.sym).collect();
+        varying.extend(self.controls.iter().map(|c| c.sym));
+        varying.extend(self.variables.iter().map(|v| v.sym));
+        varying.extend(self.time.as_ref().map(|t| t.sym));
+        let varying = self.arena.depends_on(expr, &varying);
+        self.lets[i] = Some(LetDef { name: d.name.name.clone(), expr, span: d.name.span, varying });
+    }
+
+    /// A `subject to` line of an optimal control problem: `g R c`, `c R g`, `lo R g R hi`, or
+    /// `a R b` with both sides varying (then `a − b R 0`).
+    pub(super) fn path_constraint(&mut self, c: &Constraint) {
+        let first = self.lower(&c.first, Ctx::Path);
+        let rest: Vec<Option<ExprId>> = c.rest.iter().map(|(_, _, e)| self.lower(e, Ctx::Path)).collect();
+        let Some(first) = first else { return };
+        let Some(rest) = rest.into_iter().collect::<Option<Vec<_>>>() else { return };
+        let constant = |this: &mut Self, e: ExprId| -> Option<f64> {
+            let values = &this.values;
+            eval(this.arena, e, &|s| values.get(&s).copied()).filter(|v| v.is_finite())
         };
+        let (expr, lo, hi) = match (&c.rest[..], &rest[..]) {
+            ([(rel, _, _)], [second]) => {
+                let (a, b) = (constant(self, first), constant(self, *second));
+                // Written as `g R c`: the bound on g.
+                let (g, bound, rel) = match (a, b) {
+                    (None, Some(v)) => (first, v, *rel),
+                    (Some(v), None) => (*second, v, flip(*rel)),
+                    (Some(_), Some(_)) => {
+                        let d =
+                            Diagnostic::error(c.span, "this constraint involves no state, control or time")
+                                .with_label("constant on both sides");
+                        self.err(d);
+                        return;
+                    }
+                    (None, None) => (self.arena.sub(first, *second), 0.0, *rel),
+                };
+                match rel {
+                    Relation::Le => (g, f64::NEG_INFINITY, bound),
+                    Relation::Ge => (g, bound, f64::INFINITY),
+                    Relation::Eq => (g, bound, bound),
+                }
+            }
+            ([(r1, s1, _), (r2, s2, _)], [middle, last]) => {
+                if r1 != r2 || *r1 == Relation::Eq {
+                    let d = Diagnostic::error(
+                        s1.to(*s2),
+                        "a double-sided constraint needs `<=` twice or `>=` twice",
+                    )
+                    .with_label("mixed relations")
+                    .with_hint("write `lo <= g <= hi`");
+                    self.err(d);
+                    return;
+                }
+                let (Some(a), Some(b)) = (constant(self, first), constant(self, *last)) else {
+                    let d = Diagnostic::error(
+                        c.span,
+                        "the outer sides of a double-sided constraint must be constants",
+                    )
+                    .with_label("not constant")
+                    .with_hint("write `lo <= g <= hi` with numbers or constants for lo and hi");
+                    self.err(d);
+                    return;
+                };
+                let (lo, hi) = if *r1 == Relation::Le { (a, b) } else { (b, a) };
+                if lo > hi {
+                    let d = Diagnostic::error(c.span, format!("the bounds are empty: {lo} is above {hi}"))
+                        .with_label("no value satisfies this");
+                    self.err(d);
+                    return;
+                }
+                (*middle, lo, hi)
+            }
+            _ => return,
+        };
+        self.path.push(PathConstraint { expr, lo, hi, span: c.span });
+    }
+
+    /// `name in [lo, hi]` of a state or a control, checked.
+    fn bounds(&mut self, cd: &Declared, what: &str) -> Option<Bounds> {
+        let iv = cd.bounds.as_ref()?;
         let (Some(lo), Some(hi)) = (self.lower(&iv.lo, Ctx::Constant), self.lower(&iv.hi, Ctx::Constant))
         else {
-            return;
+            return None;
         };
         let (Some(lv), Some(hv)) = (self.value_of(lo, iv.lo.span), self.value_of(hi, iv.hi.span)) else {
-            return;
+            return None;
         };
         if lv >= hv {
             let d = Diagnostic::error(
@@ -129,15 +236,15 @@ impl Checker<'_> {
             )
             .with_label("lower bound must be below upper bound")
             .with_hint(format!(
-                "write `control {} in [{}, {}]`",
+                "write `{what} {} in [{}, {}]`",
                 cd.name.name,
                 self.text(iv.hi.span),
                 self.text(iv.lo.span)
             ));
             self.err(d);
-            return;
+            return None;
         }
-        self.controls[k].bounds = Some(Bounds { lo, hi, lo_value: lv, hi_value: hv });
+        Some(Bounds { lo, hi, lo_value: lv, hi_value: hv })
     }
 
     pub(super) fn objective(&mut self, maximize: bool, keyword: Span, e: &Expr, span: Span) {
@@ -340,5 +447,13 @@ impl Checker<'_> {
         }
         let Some(expr) = self.lower(&d.value, Ctx::Guess) else { return };
         self.guesses.push(Guess { target, expr, span: d.name.span.to(d.value.span) });
+    }
+}
+
+fn flip(r: Relation) -> Relation {
+    match r {
+        Relation::Le => Relation::Ge,
+        Relation::Ge => Relation::Le,
+        Relation::Eq => Relation::Eq,
     }
 }
