@@ -43,7 +43,7 @@ fn scaling(bencher: divan::Bencher, nodes: usize) {
     let c = compiled("min_energy");
     let mut opts = options(1e-3);
     opts.set_max_nodes(nodes * 4).unwrap().set_nodes(nodes).unwrap();
-    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().report.solution.nodes());
+    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().report.collocation().map(|r| r.solution.nodes()));
 }
 
 /// One Newton iteration (Jacobian assembly, factorisation, damped step) on the pendulum's

@@ -12,6 +12,7 @@
 
 pub mod derive;
 pub mod diagnostic;
+pub mod direct;
 pub mod model;
 pub mod numeric;
 pub mod output;

@@ -30,7 +30,7 @@ fn maximum_radius_orbit_transfer() {
                 src.to_string()
             }
         });
-        assert!(s.succeeded(), "flip {flip}: {} {:?}", s.status.name(), s.report.log);
+        assert!(s.succeeded(), "flip {flip}: {} {:?}", s.status.name(), s.report.log());
         assert!((s.cost - 1.525).abs() < 1e-3, "flip {flip}: r(tf) = {}", s.cost);
         assert!(s.minimum_principle.holds() && s.minimum_principle.checked > 0);
     }
@@ -44,7 +44,7 @@ fn brachistochrone() {
         |src: &str| src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
     for edit in [str::to_string as fn(&str) -> String, no_guess] {
         let s = solve_file("brachistochrone", 1e-8, edit);
-        assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
+        assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log());
         assert!((s.final_time - 1.80160312245).abs() < 1e-8, "tf = {}", s.final_time);
     }
 }
@@ -60,7 +60,7 @@ fn goddard_rocket() {
         matches!(s.status, ocp::solve::SolveStatus::ConvergedSmoothed(_)),
         "{} {:?}",
         s.status.name(),
-        s.report.log
+        s.report.log()
     );
     assert!((s.cost - 1.01284).abs() < 1e-4, "h(tf) = {}", s.cost);
     assert!(s.verification.agrees(), "miss {}", s.verification.reintegration_miss);
@@ -94,7 +94,7 @@ fn zermelo_in_a_uniform_current() {
     let base = "constant V = 1, w = 0.5\ntime t in [0, tf]\nstate x, y\ncontrol theta\nx' = V*cos(theta) + w\ny' = V*sin(theta)\nminimize tf\nx(0) = 0, y(0) = 0\nx(tf) = 1, y(tf) = 1\n";
     for guess in ["", "guess tf = 1, p_x = 1, p_y = 1, theta = 4\n"] {
         let s = solve_source(&format!("{base}{guess}"), 1e-8);
-        assert!(s.succeeded(), "guess `{guess}`: {} {:?}", s.status.name(), s.report.log);
+        assert!(s.succeeded(), "guess `{guess}`: {} {:?}", s.status.name(), s.report.log());
         assert!((s.final_time - tf).abs() < 1e-7, "guess `{guess}`: tf = {} vs {tf}", s.final_time);
         let k = s.trajectory.names.iter().position(|n| n == "theta").unwrap();
         let heading = s.trajectory.rows[0][k].rem_euclid(std::f64::consts::TAU);

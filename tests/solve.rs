@@ -18,9 +18,11 @@ fn ocp_problem(name: &str) -> CompiledOcp {
     }
 }
 
+/// These tests are the indirect method's: `auto` would fall back to the direct one.
 fn options(tol: f64) -> SolveOptions {
     let mut o = SolveOptions::default();
     o.set_tol(tol).unwrap();
+    o.set_method(ocp::Method::Indirect);
     o
 }
 
@@ -37,7 +39,7 @@ fn static_solution(name: &str) -> ocp::StaticSolution {
 
 fn solve(name: &str, tol: f64) -> OcpSolution {
     let s = solve_ocp(&ocp_problem(name), &options(tol)).unwrap();
-    assert!(s.succeeded(), "{name}: {} {:?}", s.status.name(), s.report.log);
+    assert!(s.succeeded(), "{name}: {} {:?}", s.status.name(), s.report.log());
     assert!(
         s.minimum_principle.holds() && s.minimum_principle.checked > 0,
         "{name}: {:?}",
@@ -103,20 +105,21 @@ fn sixth_order_is_the_default_for_tight_tolerances_and_needs_fewer_nodes() {
     let four = solve_ocp(&c, options(1e-8).set_order(Some(Order::Four))).unwrap();
     let six = solve_ocp(&c, &options(1e-8)).unwrap();
     assert_eq!(six.order, Order::Six);
-    assert_eq!(four.report.status, Status::Converged);
+    assert_eq!(four.report.collocation().unwrap().status, Status::Converged);
     assert!(rel(four.final_time, six.final_time) < 1e-9 && rel(four.cost, six.cost) < 1e-9);
     assert!(
-        six.report.solution.nodes() * 3 < four.report.solution.nodes(),
+        six.report.collocation().unwrap().solution.nodes() * 3
+            < four.report.collocation().unwrap().solution.nodes(),
         "{} vs {}",
-        six.report.solution.nodes(),
-        four.report.solution.nodes()
+        six.report.collocation().unwrap().solution.nodes(),
+        four.report.collocation().unwrap().solution.nodes()
     );
 }
 
 #[test]
 fn minimum_energy_is_linear_and_solves_in_one_newton_iteration() {
     let s = solve("min_energy", 1e-8);
-    assert_eq!(s.report.newton_iterations, 1);
+    assert_eq!(s.report.collocation().unwrap().newton_iterations, 1);
     assert!((s.cost - 6.0).abs() < 1e-10, "J = {}", s.cost);
     let u = s.trajectory.names.iter().position(|n| n == "u").unwrap();
     for (t, row) in s.trajectory.t.iter().zip(&s.trajectory.rows) {
@@ -144,7 +147,7 @@ fn every_example_solves() {
         match compiled(&name) {
             Compiled::Ocp(c) => {
                 let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
-                assert!(s.succeeded(), "{name}: {} {:?}", s.status.name(), s.report.log);
+                assert!(s.succeeded(), "{name}: {} {:?}", s.status.name(), s.report.log());
                 assert!(s.minimum_principle.holds(), "{name}: {:?}", s.minimum_principle);
                 assert!(
                     s.verification.reintegration_miss < 1e-4,
@@ -180,7 +183,7 @@ fn an_unreachable_target_gets_an_honest_status() {
     let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
     assert!(!s.succeeded(), "{}: tf = {}", s.status.name(), s.final_time);
     assert!(!ocp::solve::hint(&s.status).is_empty());
-    assert!(s.report.log.iter().any(|l| l.contains("homotopy")), "{:?}", s.report.log);
+    assert!(s.report.log().iter().any(|l| l.contains("homotopy")), "{:?}", s.report.log());
 }
 
 /// Minimum time from no guess at all: the cold start (a control penalty, tf pinned at
@@ -191,13 +194,13 @@ fn minimum_time_from_no_guess() {
     let s = solve_source(
         "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n",
     );
-    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
+    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log());
     assert!((s.final_time - 2.0).abs() < 1e-5, "tf = {}", s.final_time);
 }
 
 fn solve_source(src: &str) -> OcpSolution {
     let Some(Compiled::Ocp(c)) = ocp::compile(src).0 else { panic!("does not compile") };
-    solve_ocp(&c, &SolveOptions::default()).unwrap()
+    solve_ocp(&c, SolveOptions::default().set_method(ocp::Method::Indirect)).unwrap()
 }
 
 /// ∂H/∂u = 0 at a maximum of H is not the minimum principle: never "converged".
@@ -318,14 +321,14 @@ fn the_pendulum_solves_without_its_guess_lines() {
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/pendulum.ocp")).unwrap();
     let src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
     let s = solve_source(&src);
-    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log);
+    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log());
     assert!(
         rel(s.final_time, 3.6473730) < 1e-6 && rel(s.cost, 2630.87712) < 1e-6,
         "{} {}",
         s.final_time,
         s.cost
     );
-    assert!(s.report.log.iter().any(|l| l.contains("pinned")), "{:?}", s.report.log);
+    assert!(s.report.log().iter().any(|l| l.contains("pinned")), "{:?}", s.report.log());
 }
 
 /// A tolerance below roundoff: the residual sits near 1e-14 whatever the mesh. The solve
@@ -337,9 +340,10 @@ fn a_tolerance_below_roundoff_is_reported_not_chased() {
     let s = solve_ocp(&ocp_problem("min_energy"), &opts).unwrap();
     assert_eq!(s.status, SolveStatus::Failed(Status::Roundoff));
     assert!(
-        s.report.solution.nodes() < 1000 && s.report.mesh_passes <= 5,
+        s.report.collocation().unwrap().solution.nodes() < 1000
+            && s.report.collocation().unwrap().mesh_passes <= 5,
         "{} nodes",
-        s.report.solution.nodes()
+        s.report.collocation().unwrap().solution.nodes()
     );
     assert!(!s.succeeded());
 }

@@ -3,7 +3,9 @@
 
 mod bvp;
 pub(crate) mod dense;
+pub mod direct;
 mod tape;
 
 pub use bvp::CompiledBvp;
+pub use direct::Transcription;
 pub use tape::{Tape, TapeError};

@@ -1,6 +1,6 @@
 //! Presentation of a solve: the human summary, the JSON summary, the trajectory as CSV/JSON.
 
-use crate::solve::{MinimumPrinciple, OcpSolution, SolveStatus, StaticSolution, hint};
+use crate::solve::{MinimumPrinciple, OcpSolution, SolveStatus, SolverRun, StaticSolution, hint};
 use crate::solver::Status;
 use serde_json::{Value, json};
 use std::fmt::Write;
@@ -56,7 +56,6 @@ fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple) {
 }
 
 pub fn summary_text(s: &OcpSolution) -> String {
-    let r = &s.report;
     let mut o = String::new();
     let _ = writeln!(o, "status           {}", status_text(s));
     if s.status.solved() {
@@ -66,11 +65,33 @@ pub fn summary_text(s: &OcpSolution) -> String {
             let _ = writeln!(o, "{name:<17}{v:.10}");
         }
     }
-    let _ = writeln!(o, "method           {}, {}", s.method.name(), s.order.describe());
-    let _ = writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
-    let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
-    let _ = writeln!(o, "max residual     {:.3e}", r.max_residual);
-    let _ = writeln!(o, "bc residual      {:.3e}", r.bc_residual);
+    match &s.report {
+        SolverRun::Collocation(r) => {
+            let _ = writeln!(o, "method           {}, {}", s.method.name(), s.order.describe());
+            let _ =
+                writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
+            let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
+            let _ = writeln!(o, "max residual     {:.3e}", r.max_residual);
+            let _ = writeln!(o, "bc residual      {:.3e}", r.bc_residual);
+        }
+        SolverRun::Nlp(r) => {
+            let _ = writeln!(
+                o,
+                "method           direct, Hermite–Simpson collocation on {} intervals",
+                r.intervals
+            );
+            let _ = writeln!(
+                o,
+                "nlp              {} after {} iterations: {} variables, {} constraints",
+                r.status, r.iterations, r.variables, r.constraints
+            );
+            let _ = writeln!(
+                o,
+                "                 constraint violation {:.3e}, dual infeasibility {:.3e}, complementarity {:.3e}",
+                r.errors.primal, r.errors.dual, r.errors.complementarity
+            );
+        }
+    }
     let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
     if s.status.solved() {
         let v = &s.verification;
@@ -105,7 +126,7 @@ pub fn summary_text(s: &OcpSolution) -> String {
     }
     if !s.succeeded() {
         let _ = writeln!(o, "hint             {}", hint(&s.status));
-        for line in &r.log {
+        for line in s.report.log() {
             let _ = writeln!(o, "tried            {line}");
         }
     }
@@ -113,11 +134,41 @@ pub fn summary_text(s: &OcpSolution) -> String {
 }
 
 pub fn summary_json(s: &OcpSolution) -> Value {
-    let r = &s.report;
     let v = &s.verification;
     let mp = &s.minimum_principle;
     // The numbers of an unconverged iterate are no answer: null.
     let solved = |x: f64| if s.status.solved() { json!(x) } else { Value::Null };
+    let (collocation, nlp) = match &s.report {
+        SolverRun::Collocation(r) => (
+            json!({
+                "newton_iterations": r.newton_iterations,
+                "jacobians": r.jacobians,
+                "mesh_passes": r.mesh_passes,
+                "mesh_nodes": r.solution.nodes(),
+                "max_residual": r.max_residual,
+                "bc_residual": r.bc_residual,
+            }),
+            Value::Null,
+        ),
+        SolverRun::Nlp(r) => (
+            Value::Null,
+            json!({
+                "status": r.status.name(),
+                "iterations": r.iterations,
+                "restorations": r.restorations,
+                "variables": r.variables,
+                "constraints": r.constraints,
+                "intervals": r.intervals,
+                "objective": r.objective,
+                "constraint_violation": r.errors.primal,
+                "dual_infeasibility": r.errors.dual,
+                "complementarity": r.errors.complementarity,
+                "barrier": r.barrier,
+                "violated_constraints": match &r.status { crate::solver::nlp::Status::Infeasible { violated } => json!(violated), _ => Value::Null },
+            }),
+        ),
+    };
+    let field = |k: &str| collocation.get(k).cloned().unwrap_or(Value::Null);
     json!({
         "status": s.status.name(),
         "success": s.succeeded(),
@@ -126,12 +177,13 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "final_time": solved(s.final_time),
         "cost": solved(s.cost),
         "parameters": s.parameters.iter().map(|(n, v)| (n.clone(), solved(*v))).collect::<serde_json::Map<_, _>>(),
-        "newton_iterations": r.newton_iterations,
-        "jacobians": r.jacobians,
-        "mesh_passes": r.mesh_passes,
-        "mesh_nodes": r.solution.nodes(),
-        "max_residual": r.max_residual,
-        "bc_residual": r.bc_residual,
+        "newton_iterations": field("newton_iterations"),
+        "jacobians": field("jacobians"),
+        "mesh_passes": field("mesh_passes"),
+        "mesh_nodes": field("mesh_nodes"),
+        "max_residual": field("max_residual"),
+        "bc_residual": field("bc_residual"),
+        "nlp": nlp,
         "solve_seconds": s.solve_seconds,
         "method": s.method.name(),
         "order": s.order.value(),
@@ -158,7 +210,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
                 "scan": mp.scan,
             },
         },
-        "log": r.log,
+        "log": s.report.log(),
     })
 }
 

@@ -16,9 +16,9 @@ use std::time::Instant;
 
 #[derive(Clone, Debug)]
 pub struct OcpSolution {
-    /// What the solve certifies; `report.status` is the collocation solver's part of it.
+    /// What the solve certifies; the solver's own status is in `report`.
     pub status: SolveStatus,
-    pub report: Report,
+    pub report: SolverRun,
     pub final_time: f64,
     pub cost: f64,
     /// Parameter names and values (tf, nu…).
@@ -35,6 +35,55 @@ pub struct OcpSolution {
     /// For a nonsmooth law that the exact solve could not finish: the smoothing scale of
     /// the reported solution.
     pub smoothing: Option<f64>,
+}
+
+/// What the numerical solver did: the collocation solver (indirect), or the NLP solver on a
+/// transcription (direct).
+#[derive(Clone, Debug)]
+pub enum SolverRun {
+    Collocation(Report),
+    Nlp(NlpRun),
+}
+
+/// The NLP solve of a transcription.
+#[derive(Clone, Debug)]
+pub struct NlpRun {
+    pub status: crate::solver::nlp::Status,
+    pub iterations: usize,
+    pub restorations: usize,
+    pub variables: usize,
+    pub constraints: usize,
+    /// Collocation intervals of the mesh.
+    pub intervals: usize,
+    pub objective: f64,
+    pub errors: crate::solver::nlp::Errors,
+    /// μ at the end.
+    pub barrier: f64,
+    pub log: Vec<String>,
+}
+
+impl SolverRun {
+    /// What was tried, in words.
+    pub fn log(&self) -> &[String] {
+        match self {
+            SolverRun::Collocation(r) => &r.log,
+            SolverRun::Nlp(r) => &r.log,
+        }
+    }
+
+    pub fn collocation(&self) -> Option<&Report> {
+        match self {
+            SolverRun::Collocation(r) => Some(r),
+            SolverRun::Nlp(_) => None,
+        }
+    }
+
+    pub fn nlp(&self) -> Option<&NlpRun> {
+        match self {
+            SolverRun::Nlp(r) => Some(r),
+            SolverRun::Collocation(_) => None,
+        }
+    }
 }
 
 impl OcpSolution {
@@ -81,7 +130,7 @@ pub(crate) fn solve(
         controls: &nodes.controls,
         tf: p.tf.is_free().then_some(final_time),
     };
-    let minimum_principle = minimum::check(p, d, &mut hamiltonian, &at_nodes, smoothing);
+    let minimum_principle = minimum::check(p, d, &mut hamiltonian, &at_nodes, smoothing, None);
     let status = if report.status != Status::Converged {
         SolveStatus::Failed(report.status.clone())
     } else if final_time.partial_cmp(&p.t0_value) != Some(std::cmp::Ordering::Greater) {
@@ -110,7 +159,7 @@ pub(crate) fn solve(
         order: solver_opts.order,
         nonsmooth: d.controls.iter().any(|c| matches!(c.kind, LawKind::Clamped | LawKind::BangBang)),
         smoothing,
-        report,
+        report: SolverRun::Collocation(report),
     })
 }
 
@@ -359,7 +408,11 @@ fn continuation(
 /// A hint for a solve that did not succeed: what to try next.
 pub fn hint(status: &SolveStatus) -> &'static str {
     match status {
-        SolveStatus::Converged | SolveStatus::ConvergedSmoothed(_) => "",
+        SolveStatus::Converged | SolveStatus::ConvergedSmoothed(_) | SolveStatus::Optimal => "",
+        SolveStatus::Acceptable => {
+            "the NLP met only its acceptable tolerances (1e-6): a near-optimal solution; more --nodes or a guess near it may reach optimal"
+        }
+        SolveStatus::NlpFailed(s) => nlp_hint(s),
         SolveStatus::NotMinimum => {
             "the BVP converged to an extremal whose control does not minimise H (dH/du = 0 holds, but at a maximum or saddle of H): give `guess` lines for the control or the costates near the minimising branch"
         }
@@ -370,6 +423,26 @@ pub fn hint(status: &SolveStatus) -> &'static str {
             "the BVP converged to a final time at or before the initial time, which is no solution: give `guess tf = …` (a positive horizon) and guesses for the costates, or check that the target can be reached"
         }
         SolveStatus::Failed(s) => solver_hint(s),
+    }
+}
+
+fn nlp_hint(status: &crate::solver::nlp::Status) -> &'static str {
+    use crate::solver::nlp::Status as N;
+    match status {
+        N::Optimal | N::Acceptable => "",
+        N::Infeasible { .. } => {
+            "the constraints cannot all be met near this point (the named ones stay violated): check that the boundary conditions and constraints can be met together within the bounds and the horizon"
+        }
+        N::Unbounded => "the cost decreases without bound: add bounds on the controls or the final time",
+        N::Diverging => "the variables grow without bound: add bounds, or check the signs of the cost",
+        N::IterationLimit => "the NLP solver ran out of iterations: give `guess` lines nearer the solution",
+        N::NonFinite => {
+            "a NaN or infinity appeared: the guess may leave the domain of a function (log, sqrt, division); give `guess` lines"
+        }
+        N::RestorationFailed => {
+            "the NLP solver could not reduce the constraint violation from this guess: give `guess` lines (tf, states, controls) nearer a feasible trajectory"
+        }
+        N::NotMinimum => "the NLP stopped at a saddle point: give `guess` lines nearer the solution",
     }
 }
 

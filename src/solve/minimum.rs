@@ -132,6 +132,10 @@ impl Hamiltonian {
     }
 }
 
+/// How much a lower H found at node `i` with control `u` may exceed H(u*) and still be
+/// the estimation error of the costates (direct solutions), beyond the fixed tolerance.
+pub(crate) type Allowance<'a> = &'a mut dyn FnMut(usize, &[f64]) -> f64;
+
 /// The nodes of the solution, in physical time, with the reported controls there.
 pub(crate) struct Nodes<'a> {
     pub t: &'a [f64],
@@ -150,6 +154,7 @@ pub(crate) fn check(
     h: &mut Hamiltonian,
     nodes: &Nodes<'_>,
     smoothing: Option<f64>,
+    mut estimated: Option<Allowance<'_>>,
 ) -> MinimumPrinciple {
     let m = p.controls.len();
     let n = nodes.t.len();
@@ -188,6 +193,7 @@ pub(crate) fn check(
         let mut lower = false;
         if i % stride == 0 || i == n - 1 {
             let (best, h_best) = scan(h, u, &ranges);
+            let tol = tol + estimated.as_mut().map_or(0.0, |a| a(i, &best));
             let margin = h_star - h_best;
             if out.worst_time.is_none() || margin > out.worst_margin {
                 out.worst_margin = margin;

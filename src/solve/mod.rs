@@ -3,6 +3,7 @@
 //! `solve` picks one from [`Method`] and the derivations available.
 
 mod cold;
+mod direct;
 mod guess;
 mod indirect;
 mod minimum;
@@ -11,7 +12,7 @@ mod static_problem;
 mod trajectory;
 mod verify;
 
-pub use indirect::{OcpSolution, hint};
+pub use indirect::{NlpRun, OcpSolution, SolverRun, hint};
 pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
 pub use static_problem::{Candidate, PointKind, StaticSolution};
@@ -63,6 +64,14 @@ pub enum SolveStatus {
     Unverified,
     /// The collocation solver did not converge.
     Failed(solver::Status),
+    /// Direct method: the NLP is optimal (KKT conditions to tolerance, second-order test
+    /// passed), tf > t0, and the dynamics re-integrated with the solved control reproduce
+    /// the states.
+    Optimal,
+    /// Direct method: as `Optimal` but the NLP met only its acceptable tolerances.
+    Acceptable,
+    /// Direct method: the NLP solver ended without a solution (infeasible, iteration limit…).
+    NlpFailed(solver::nlp::Status),
 }
 
 impl SolveStatus {
@@ -74,17 +83,26 @@ impl SolveStatus {
             SolveStatus::FinalTimeNotAfterStart => "final_time_not_after_start",
             SolveStatus::Unverified => "unverified",
             SolveStatus::Failed(s) => s.name(),
+            SolveStatus::Optimal => "optimal",
+            SolveStatus::Acceptable => "acceptable",
+            SolveStatus::NlpFailed(s) => s.name(),
         }
     }
 
     pub fn succeeded(&self) -> bool {
-        matches!(self, SolveStatus::Converged | SolveStatus::ConvergedSmoothed(_))
+        matches!(
+            self,
+            SolveStatus::Converged
+                | SolveStatus::ConvergedSmoothed(_)
+                | SolveStatus::Optimal
+                | SolveStatus::Acceptable
+        )
     }
 
-    /// Whether the numbers are those of a converged BVP (a success, or a converged extremal
-    /// that the checks rejected).
+    /// Whether the numbers are those of a converged solve (a success, or a converged
+    /// extremal that the checks rejected).
     pub fn solved(&self) -> bool {
-        !matches!(self, SolveStatus::Failed(_))
+        !matches!(self, SolveStatus::Failed(_) | SolveStatus::NlpFailed(_))
     }
 }
 
@@ -128,16 +146,35 @@ pub fn solve(c: &Compiled, opts: &SolveOptions, observer: &mut dyn Observer) -> 
     }
 }
 
-/// An optimal control problem. `auto` is the indirect method until the direct one lands.
+/// An optimal control problem. `auto`: the indirect method when its derivation exists and
+/// its solve succeeds; otherwise the direct method (what the indirect attempt ended with is
+/// kept in the direct solution's log).
 pub fn solve_ocp(
     c: &CompiledOcp,
     opts: &SolveOptions,
     observer: &mut dyn Observer,
 ) -> Result<OcpSolution, SolveError> {
     match (opts.method(), &c.indirect) {
-        (Method::Direct, _) => Err(SolveError::DirectUnavailable),
-        (Method::Auto | Method::Indirect, Err(diags)) => Err(SolveError::IndirectUnavailable(diags.clone())),
-        (Method::Auto | Method::Indirect, Ok(d)) => indirect::solve(&c.arena, &c.problem, d, opts, observer),
+        (Method::Direct, _) | (Method::Auto, Err(_)) => {
+            direct::solve(&c.arena, &c.problem, c.indirect.as_ref().ok(), opts, observer)
+        }
+        (Method::Indirect, Err(diags)) => Err(SolveError::IndirectUnavailable(diags.clone())),
+        (Method::Indirect, Ok(d)) => indirect::solve(&c.arena, &c.problem, d, opts, observer),
+        (Method::Auto, Ok(d)) => {
+            let first = indirect::solve(&c.arena, &c.problem, d, opts, observer)?;
+            if first.succeeded() {
+                return Ok(first);
+            }
+            observer.event(&solver::Event::Stage("the indirect method failed: the direct method"));
+            let mut second = direct::solve(&c.arena, &c.problem, Some(d), opts, observer)?;
+            if !second.succeeded() {
+                return Ok(first);
+            }
+            if let SolverRun::Nlp(run) = &mut second.report {
+                run.log.insert(0, format!("indirect first: {}", first.status.name()));
+            }
+            Ok(second)
+        }
     }
 }
 

@@ -81,7 +81,7 @@ pub(crate) struct Dynamics {
 }
 
 impl Dynamics {
-    fn new(arena: &Arena, p: &Ocp, values: &FxHashMap<Sym, f64>) -> Result<Self, TapeError> {
+    pub(crate) fn new(arena: &Arena, p: &Ocp, values: &FxHashMap<Sym, f64>) -> Result<Self, TapeError> {
         let mut inputs = vec![p.time];
         inputs.extend(p.states.iter().map(|s| s.sym));
         inputs.extend(p.controls.iter().map(|c| c.sym));
@@ -100,7 +100,7 @@ impl Dynamics {
         })
     }
 
-    fn eval(&mut self, t: f64, x: &[f64], u: &[f64], tf: f64) -> &[f64] {
+    pub(crate) fn eval(&mut self, t: f64, x: &[f64], u: &[f64], tf: f64) -> &[f64] {
         let (nx, m) = (self.nx, self.m);
         self.input[0] = t;
         self.input[1..1 + nx].copy_from_slice(x);
@@ -184,8 +184,6 @@ fn segment(
     a: usize,
     b: usize,
 ) -> (f64, Option<Integrator>) {
-    use diffsol::{NalgebraLU, NalgebraMat, OdeBuilder, OdeSolverMethod, OdeSolverStopReason, Vector};
-    use std::cell::RefCell;
     let (s0, s1) = (sol.s[a], sol.s[b]);
     let (t0, t1) = (clock.time(s0), clock.time(s1));
     if t1.partial_cmp(&t0) != Some(std::cmp::Ordering::Greater) || nx == 0 {
@@ -193,18 +191,42 @@ fn segment(
     }
     let scale = (s1 - s0) / (t1 - t0);
     let spline = sol.spline();
-    let x0: Vec<f64> = sol.at(a)[..nx].to_vec();
-    let cell = RefCell::new((point, dynamics, vec![0.0; sol.n]));
+    let mut z = vec![0.0; sol.n];
     // The control is the solution's, as a function of time (open loop): on a singular arc a
     // law re-evaluated at the re-integrated state would amplify any difference.
-    let f = |x: &[f64], t: f64, y: &mut [f64]| {
-        let (point, dynamics, z) = &mut *cell.borrow_mut();
+    let mut control = |t: f64, u: &mut [f64]| {
         let si = (s0 + (t - t0) * scale).clamp(s0, s1);
-        spline.eval(si, z, None);
-        let u = point.eval(clock, si, z, &sol.q).controls;
-        y.copy_from_slice(dynamics.eval(t, x, u, clock.tf));
+        spline.eval(si, &mut z, None);
+        u.copy_from_slice(point.eval(clock, si, &z, &sol.q).controls);
+    };
+    integrate(dynamics, &sol.at(a)[..nx], (t0, t1), &sol.at(b)[..nx], clock.tf, &mut control)
+}
+
+/// The dynamics under an open-loop control from `x0` over `(t0, t1)`: the largest miss of
+/// `end` there, and the integrator that finished (Tsit45, else TR-BDF2), or NaN.
+pub(crate) fn integrate(
+    dynamics: &mut Dynamics,
+    x0: &[f64],
+    (t0, t1): (f64, f64),
+    end: &[f64],
+    tf: f64,
+    control: &mut dyn FnMut(f64, &mut [f64]),
+) -> (f64, Option<Integrator>) {
+    use diffsol::{NalgebraLU, NalgebraMat, OdeBuilder, OdeSolverMethod, OdeSolverStopReason, Vector};
+    use std::cell::RefCell;
+    let nx = x0.len();
+    if t1.partial_cmp(&t0) != Some(std::cmp::Ordering::Greater) || nx == 0 {
+        return (f64::NAN, None);
+    }
+    let cell = RefCell::new((dynamics, control, vec![0.0; 0]));
+    let f = |x: &[f64], t: f64, y: &mut [f64]| {
+        let (dynamics, control, u) = &mut *cell.borrow_mut();
+        u.resize(dynamics.m, 0.0);
+        control(t, u);
+        y.copy_from_slice(dynamics.eval(t, x, u, tf));
     };
     let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| forward_difference(&f, x, t, v, y);
+    let x0 = x0.to_vec();
     let Ok(problem) = OdeBuilder::<NalgebraMat<f64>>::new()
         .t0(t0)
         .h0((t1 - t0) / 100.0)
@@ -216,7 +238,6 @@ fn segment(
     else {
         return (f64::NAN, None);
     };
-    let end = &sol.at(b)[..nx];
     let miss = |y: &[f64]| (0..nx).map(|i| (y[i] - end[i]).abs()).fold(0.0, f64::max);
     macro_rules! run {
         ($solver:expr, $limit:expr) => {{

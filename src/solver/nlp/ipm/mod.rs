@@ -185,6 +185,7 @@ pub(super) fn solve<P: Problem + ?Sized>(
     let mut references: Vec<f64> = Vec::new();
     let mut acceptable_count = 0;
     let mut escapes = 0;
+    let mut probed = false;
     let mut restorations = 0;
     let mut last = (0.0, 0.0, 0.0, 0.0, 0usize); // step, δw, α_du, α_pr, trials
     let mut iter = 0;
@@ -215,8 +216,24 @@ pub(super) fn solve<P: Problem + ?Sized>(
             let status = if optimal { Status::Optimal } else { Status::Acceptable };
             // A stationary point is a minimum only with nonnegative curvature along the
             // constraints; from a saddle or a maximum, perturb and go on (twice at most).
-            if in_restoration || ipm.second_order(kkt) {
+            // Where the curvature is only zero (an inflection such as u³ at 0, or a flat
+            // valley), second order cannot decide: one perturbed restart probes it, and its
+            // end is the answer (back in the valley, or away to a lower point).
+            let necessary = in_restoration || ipm.second_order(kkt, 1.0);
+            let sufficient = necessary && (in_restoration || probed || ipm.second_order(kkt, -1.0));
+            if sufficient {
                 return Ok(ipm.finish(status, iter, restorations, false));
+            }
+            if necessary {
+                probed = true;
+                ipm.perturb(3);
+                if !ipm.evaluate_current() {
+                    return Ok(ipm.finish(Status::NonFinite, iter, restorations, false));
+                }
+                ipm.filter.clear();
+                acceptable_count = 0;
+                iter += 1;
+                continue;
             }
             if escapes == 2 {
                 return Ok(ipm.finish(Status::NotMinimum, iter, restorations, false));

@@ -130,12 +130,14 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
     /// Second-order test at a stationary point: the KKT matrix with a tiny shift has the
     /// inertia of a minimum (the reduced Hessian is not negative along any feasible
     /// direction; active bounds enter through their large Σ).
-    pub(super) fn second_order(&mut self, kkt: &mut dyn KktSolver) -> bool {
+    /// With `shift` +1 this is the necessary condition (no negative curvature beyond 1e-8
+    /// relative); with −1 the sufficient one (positive curvature of at least that).
+    pub(super) fn second_order(&mut self, kkt: &mut dyn KktSolver, shift: f64) -> bool {
         let n = self.model.n;
         self.model.hessian(&self.w[..n], 1.0, &self.y, &mut self.hess);
         let expected = Inertia { positive: self.model.nw, negative: self.model.m, zero: 0 };
         let scale = self.hess.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-        self.assemble(1e-8 * scale, 1e-8 * self.mu.powf(0.25));
+        self.assemble(shift * 1e-8 * scale, 1e-8 * self.mu.powf(0.25));
         kkt.factor(&self.pattern, &self.values) == Ok(expected)
     }
 

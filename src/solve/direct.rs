@@ -1,0 +1,467 @@
+//! The direct driver: the problem transcribed by Hermite–Simpson collocation
+//! (`numeric::Transcription`), solved by the interior-point NLP solver, then checked like an
+//! indirect solution: the dynamics re-integrated under the solved control.
+//!
+//! Costates are estimated from the defect multipliers (ℒ = J + νᵀS + ηᵀM): at a midpoint
+//! λ ≈ −ν_k, at the ends of interval k λ ≈ −ν_k ∓ ¾η_k (averaged at shared nodes).
+
+use super::indirect::{NlpRun, OcpSolution, SolverRun};
+use super::minimum::{self, Hamiltonian, MinimumPrinciple};
+use super::trajectory::Trajectory;
+use super::verify::{self, Dynamics, Integrator, Verification};
+use super::{SolveError, SolveOptions, SolveStatus};
+use crate::derive::Derivation;
+use crate::direct::{DirectDerivation, derive_direct};
+use crate::model::{Condition, FinalTime, GuessTarget, Ocp};
+use crate::numeric::Transcription;
+use crate::solver::nlp::{self, Problem, Start};
+use crate::solver::{Observer, Order};
+use crate::symbolic::{Arena, ExprId, Sym, eval};
+use rustc_hash::FxHashMap;
+use std::time::Instant;
+
+const SEGMENTS: usize = 16;
+
+/// `indirect`: the indirect derivation when it exists, for the minimum-principle check with
+/// the estimated costates.
+pub(crate) fn solve(
+    arena: &Arena,
+    p: &Ocp,
+    indirect: Option<&Derivation>,
+    opts: &SolveOptions,
+    observer: &mut dyn Observer,
+) -> Result<OcpSolution, SolveError> {
+    let mut arena = arena.clone();
+    let d =
+        derive_direct(p, &mut arena).map_err(|_| SolveError::Evaluation("the direct derivation".into()))?;
+    let intervals = opts.nodes().saturating_sub(1).max(1);
+    let tau: Vec<f64> = (0..=intervals).map(|k| k as f64 / intervals as f64).collect();
+    let mut t = Transcription::new(&arena, &d, tau.clone())?;
+    let values = d.constants.clone();
+    let mut dynamics = Dynamics::new(&arena, p, &values)?;
+    let x0 = start(&arena, p, &d, &t, &values, &mut dynamics);
+    let timer = Instant::now();
+    let options = nlp::Options::default();
+    let report = nlp::solve(&mut t, &Start { x: x0, multipliers: None }, &options, observer)
+        .map_err(|e| SolveError::Evaluation(e.0))?;
+    let solve_seconds = timer.elapsed().as_secs_f64();
+    let (nv, nc) = t.dimensions();
+    let width = d.n + d.m;
+    let points = t.points();
+    let duration = if d.free_tf { report.x[t.duration_index()] } else { d.fixed_duration.unwrap_or(1.0) };
+    let final_time = p.t0_value + duration;
+    let times: Vec<f64> = (0..points).map(|k| p.t0_value + t.point_tau(k) * duration).collect();
+    let states: Vec<Vec<f64>> = (0..points).map(|k| report.x[k * width..k * width + d.n].to_vec()).collect();
+    let mut controls: Vec<Vec<f64>> =
+        (0..points).map(|k| report.x[k * width + d.n..(k + 1) * width].to_vec()).collect();
+    let periodic = periodic_controls(&arena, p, &values);
+    unwrap(&mut controls, &periodic);
+    let (costates, costate_error) = costates(&report.multipliers.y, d.n, intervals);
+    let sign = if p.maximize { -1.0 } else { 1.0 };
+    let cost = sign * report.objective;
+
+    let scale = states.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+    let (miss, integrator) = reintegrate(&mut dynamics, &times, &states, &controls, final_time);
+    let verification = Verification {
+        reintegration_miss: miss,
+        integrator,
+        allowed_miss: verify::allowed_miss(opts.tol(), scale),
+        hamiltonian_drift: None,
+        free_time_condition: None,
+    };
+    let minimum_principle = match indirect {
+        Some(derivation) if report.status.success() => {
+            let mut hamiltonian = Hamiltonian::new(&arena, p, derivation, &values)?;
+            let z: Vec<Vec<f64>> =
+                states.iter().zip(&costates).map(|(x, l)| x.iter().chain(l).copied().collect()).collect();
+            let z_at = |i: usize| z[i].as_slice();
+            // An interior-point solution stays a little inside its bounds: a control within
+            // 1e-5 of its range from a bound is at it, for the scan of H.
+            let snapped: Vec<Vec<f64>> = controls
+                .iter()
+                .map(|u| {
+                    u.iter()
+                        .zip(&d.control_bounds)
+                        .map(|(&v, &(lo, hi))| {
+                            if !(lo.is_finite() && hi.is_finite()) {
+                                return v;
+                            }
+                            let near = 1e-5 * (hi - lo);
+                            if v - lo <= near {
+                                lo
+                            } else if hi - v <= near {
+                                hi
+                            } else {
+                                v
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            let nodes = minimum::Nodes {
+                t: &times,
+                z: &z_at,
+                controls: &snapped,
+                tf: d.free_tf.then_some(final_time),
+            };
+            // H(u) − H(u*) carries the costates' estimation error e times f(u) − f(u*); and
+            // a control held off its bound by the interior point (z·d = complementarity)
+            // leaves H above its bound value by about z·d over the point's weight.
+            let complementarity = report.errors.complementarity;
+            let weights: Vec<f64> = (0..points).map(|k| t.weight(k) * duration).collect();
+            let mut allowance = |i: usize, u: &[f64]| {
+                let tf = final_time;
+                let f_best = dynamics.eval(times[i], &states[i], u, tf).to_vec();
+                let f_star = dynamics.eval(times[i], &states[i], &snapped[i], tf);
+                let df = f_best.iter().zip(f_star).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                2.0 * costate_error[i] * df + 10.0 * complementarity / weights[i].max(1e-300)
+            };
+            minimum::check(p, derivation, &mut hamiltonian, &nodes, None, Some(&mut allowance))
+        }
+        _ => MinimumPrinciple {
+            scan: "not checked: no indirect derivation (path constraints or state bounds)".into(),
+            ..MinimumPrinciple::default()
+        },
+    };
+    let status = match &report.status {
+        nlp::Status::Optimal | nlp::Status::Acceptable if d.free_tf && duration <= 2e-6 => {
+            SolveStatus::FinalTimeNotAfterStart
+        }
+        nlp::Status::Optimal | nlp::Status::Acceptable if !minimum_principle.holds() => {
+            SolveStatus::NotMinimum
+        }
+        nlp::Status::Optimal | nlp::Status::Acceptable if !verification.agrees() => SolveStatus::Unverified,
+        nlp::Status::Optimal => SolveStatus::Optimal,
+        nlp::Status::Acceptable => SolveStatus::Acceptable,
+        other => SolveStatus::NlpFailed(other.clone()),
+    };
+    let mut log = vec![format!(
+        "direct: Hermite–Simpson on {intervals} intervals, interior point: {} after {} iterations",
+        report.status, report.iterations
+    )];
+    if let nlp::Status::Infeasible { violated } = &report.status {
+        for &row in violated.iter().take(10) {
+            log.push(format!("violated: {}", describe_row(p, &d, &t, row)));
+        }
+    }
+    let trajectory = trajectory(p, &arena, &times, &states, &controls, &costates, opts.samples());
+    let parameters = if d.free_tf { vec![(p.tf.label().to_string(), final_time)] } else { Vec::new() };
+    Ok(OcpSolution {
+        status,
+        final_time,
+        cost,
+        parameters,
+        trajectory,
+        verification,
+        minimum_principle,
+        solve_seconds,
+        method: super::Method::Direct,
+        order: Order::Four,
+        nonsmooth: false,
+        smoothing: None,
+        report: SolverRun::Nlp(NlpRun {
+            status: report.status.clone(),
+            iterations: report.iterations,
+            restorations: report.restorations,
+            variables: nv,
+            constraints: nc,
+            intervals,
+            objective: report.objective,
+            errors: report.errors,
+            barrier: report.mu,
+            log,
+        }),
+    })
+}
+
+/// Controls that enter the problem only 2π-periodically (an unbounded angle inside sin and
+/// cos): the collocation points see θ and θ + 2πk alike, so the solved sequence can jump by
+/// multiples of 2π between points. Found numerically: the dynamics, running cost and path
+/// constraints unchanged under u → u + 2π at three points.
+fn periodic_controls(arena: &Arena, p: &Ocp, values: &FxHashMap<Sym, f64>) -> Vec<usize> {
+    let exprs: Vec<ExprId> =
+        p.dynamics.iter().copied().chain([p.running]).chain(p.path.iter().map(|c| c.expr)).collect();
+    (0..p.controls.len())
+        .filter(|&j| p.controls[j].bounds.is_none())
+        .filter(|&j| {
+            (0..3).all(|trial| {
+                let value = |s: Sym, shift: bool| -> Option<f64> {
+                    if let Some(v) = values.get(&s) {
+                        return Some(*v);
+                    }
+                    let phase = 0.37 + 0.61 * (trial as f64) + 0.13 * s.index() as f64;
+                    let v = phase.sin() * 1.7;
+                    Some(if shift && s == p.controls[j].sym { v + std::f64::consts::TAU } else { v })
+                };
+                exprs.iter().all(|&e| {
+                    let a = eval(arena, e, &|s| value(s, false));
+                    let b = eval(arena, e, &|s| value(s, true));
+                    match (a, b) {
+                        (Some(a), Some(b)) => (a - b).abs() <= 1e-9 * (1.0 + a.abs()),
+                        _ => false,
+                    }
+                })
+            })
+        })
+        .collect()
+}
+
+/// Each periodic control made continuous along the points (θ_k + 2πj nearest θ_{k−1}).
+fn unwrap(controls: &mut [Vec<f64>], periodic: &[usize]) {
+    let tau = std::f64::consts::TAU;
+    for &j in periodic {
+        for k in 1..controls.len() {
+            let prev = controls[k - 1][j];
+            let v = &mut controls[k][j];
+            *v += tau * ((prev - *v) / tau).round();
+        }
+    }
+}
+
+/// Which condition a constraint row of the transcription is, in words.
+fn describe_row(p: &Ocp, d: &DirectDerivation, t: &Transcription, row: usize) -> String {
+    let n = d.n;
+    let defects = 2 * n * t.intervals();
+    if row < defects {
+        let k = row / (2 * n);
+        let i = row % n;
+        return format!("the dynamics of `{}` on interval {} of {}", p.states[i].name, k + 1, t.intervals());
+    }
+    let path = d.n_path * t.points();
+    if row < defects + path {
+        let j = (row - defects) % d.n_path.max(1);
+        return format!("path constraint {} (line {})", j + 1, p.path.get(j).map_or(0, |c| c.span.start));
+    }
+    format!("terminal condition {}", row - defects - path + 1)
+}
+
+/// λ at every point from the defect multipliers, and an estimate of its error there: at a
+/// node shared by two intervals, the two one-sided estimates differ by about their error;
+/// a midpoint and an end node take the larger of their neighbours'.
+fn costates(y: &[f64], n: usize, intervals: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
+    let points = 2 * intervals + 1;
+    let mut out = vec![vec![0.0; n]; points];
+    let mut error = vec![0.0f64; points];
+    let left = |k: usize, i: usize| -y[2 * n * k + n + i] - 0.75 * y[2 * n * k + i];
+    let right = |k: usize, i: usize| -y[2 * n * k + n + i] + 0.75 * y[2 * n * k + i];
+    for k in 0..intervals {
+        for (i, v) in out[2 * k + 1].iter_mut().enumerate() {
+            *v = -y[2 * n * k + n + i];
+        }
+    }
+    for j in 0..=intervals {
+        for (i, v) in out[2 * j].iter_mut().enumerate() {
+            *v = match (j > 0, j < intervals) {
+                (true, true) => {
+                    let (a, b) = (right(j - 1, i), left(j, i));
+                    error[2 * j] = error[2 * j].max((a - b).abs());
+                    0.5 * (a + b)
+                }
+                (false, _) => left(0, i),
+                (true, false) => right(j - 1, i),
+            };
+        }
+    }
+    if intervals > 1 {
+        error[0] = error[2];
+        error[points - 1] = error[points - 3];
+    }
+    for p in (1..points).step_by(2) {
+        error[p] = error[p - 1].max(error[p + 1]);
+    }
+    (out, error)
+}
+
+/// The quadratic through an interval's node, midpoint and node, at fraction `s` ∈ [0, 1].
+fn quadratic(a: f64, m: f64, b: f64, s: f64) -> f64 {
+    a * (1.0 - s) * (1.0 - 2.0 * s) + 4.0 * m * s * (1.0 - s) + b * s * (2.0 * s - 1.0)
+}
+
+/// Values at time `t` from point values `v` (quadratic on each interval).
+fn interpolate(times: &[f64], v: &[Vec<f64>], t: f64, out: &mut [f64]) {
+    let intervals = (times.len() - 1) / 2;
+    let k = match times.iter().step_by(2).position(|&tk| tk > t) {
+        Some(0) => 0,
+        Some(j) => (j - 1).min(intervals - 1),
+        None => intervals - 1,
+    };
+    let (ta, tb) = (times[2 * k], times[2 * k + 2]);
+    let s = if tb > ta { ((t - ta) / (tb - ta)).clamp(0.0, 1.0) } else { 0.0 };
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = quadratic(v[2 * k][i], v[2 * k + 1][i], v[2 * k + 2][i], s);
+    }
+}
+
+/// The states re-integrated on segments of the mesh, each from the solved state at its
+/// start, under the solved control (quadratic on each interval, as the scheme has it).
+fn reintegrate(
+    dynamics: &mut Dynamics,
+    times: &[f64],
+    states: &[Vec<f64>],
+    controls: &[Vec<f64>],
+    tf: f64,
+) -> (f64, Option<Integrator>) {
+    let nodes = times.len().div_ceil(2);
+    let k = SEGMENTS.min(nodes - 1).max(1);
+    let mut worst = 0.0f64;
+    let mut used = Integrator::Tsit45;
+    for j in 0..k {
+        let (a, b) = (j * (nodes - 1) / k, (j + 1) * (nodes - 1) / k);
+        if a == b {
+            continue;
+        }
+        let mut control = |t: f64, u: &mut [f64]| interpolate(times, controls, t, u);
+        match verify::integrate(
+            dynamics,
+            &states[2 * a],
+            (times[2 * a], times[2 * b]),
+            &states[2 * b],
+            tf,
+            &mut control,
+        ) {
+            (miss, Some(i)) if miss.is_finite() => {
+                worst = worst.max(miss);
+                if i == Integrator::TrBdf2 {
+                    used = i;
+                }
+            }
+            _ => return (f64::NAN, None),
+        }
+    }
+    (worst, Some(used))
+}
+
+fn trajectory(
+    p: &Ocp,
+    arena: &Arena,
+    times: &[f64],
+    states: &[Vec<f64>],
+    controls: &[Vec<f64>],
+    costates: &[Vec<f64>],
+    samples: Option<usize>,
+) -> Trajectory {
+    let mut names: Vec<String> = p.states.iter().map(|s| s.name.clone()).collect();
+    names.extend(p.controls.iter().map(|c| c.name.clone()));
+    names.extend(p.states.iter().map(|s| arena.sym_name(s.costate).to_string()));
+    let row = |k: usize| -> Vec<f64> {
+        states[k].iter().chain(&controls[k]).chain(&costates[k]).copied().collect()
+    };
+    let (t, rows) = match samples.filter(|&k| k >= 2) {
+        None => (times.to_vec(), (0..times.len()).map(row).collect()),
+        Some(count) => {
+            let all: Vec<Vec<f64>> = (0..times.len()).map(row).collect();
+            let (a, b) = (times[0], times[times.len() - 1]);
+            let mut ts = Vec::with_capacity(count);
+            let mut rs = Vec::with_capacity(count);
+            for j in 0..count {
+                let tj = a + (b - a) * j as f64 / (count - 1) as f64;
+                let mut r = vec![0.0; names.len()];
+                interpolate(times, &all, tj, &mut r);
+                ts.push(tj);
+                rs.push(r);
+            }
+            (ts, rs)
+        }
+    };
+    Trajectory { t, names, n_states: p.states.len(), n_controls: p.controls.len(), rows }
+}
+
+/// The starting point: `guess` lines where given; else controls at the middle of their
+/// bounds (or 0), states between their boundary values, and a state fixed only at t0
+/// integrated forward under the guessed controls (a constant guess such as a speed 0 can
+/// make the Jacobian vanish where the speed multiplies the control); tf = 1 unless guessed.
+fn start(
+    arena: &Arena,
+    p: &Ocp,
+    d: &DirectDerivation,
+    t: &Transcription,
+    values: &FxHashMap<Sym, f64>,
+    dynamics: &mut Dynamics,
+) -> Vec<f64> {
+    let guesses: FxHashMap<&GuessTarget, ExprId> = p.guesses.iter().map(|g| (&g.target, g.expr)).collect();
+    let tf_sym = match &p.tf {
+        FinalTime::Free { sym, .. } => Some(*sym),
+        FinalTime::Fixed { .. } => None,
+    };
+    let at = |e: ExprId, time: f64, tf: f64| -> Option<f64> {
+        let env = |s: Sym| {
+            if s == p.time {
+                Some(time)
+            } else if Some(s) == tf_sym {
+                Some(tf)
+            } else {
+                values.get(&s).copied()
+            }
+        };
+        eval(arena, e, &env).filter(|v| v.is_finite())
+    };
+    let duration = match &p.tf {
+        FinalTime::Free { .. } => guesses
+            .get(&GuessTarget::FinalTime)
+            .and_then(|&e| at(e, p.t0_value, p.t0_value + 1.0))
+            .map_or(1.0, |tf| tf - p.t0_value)
+            .max(1e-3),
+        FinalTime::Fixed { value, .. } => value - p.t0_value,
+    };
+    let tf = p.t0_value + duration;
+    let (n, m) = (d.n, d.m);
+    let width = n + m;
+    let points = t.points();
+    let (nv, _) = t.dimensions();
+    let mut x = vec![0.0; nv];
+    let fixed =
+        |c: &Option<Condition>| c.as_ref().and_then(|c| eval(arena, c.value, &|s| values.get(&s).copied()));
+    for k in 0..points {
+        let s = t.point_tau(k);
+        let time = p.t0_value + s * duration;
+        for j in 0..m {
+            let (lo, hi) = d.control_bounds[j];
+            let default = if lo.is_finite() && hi.is_finite() { 0.5 * (lo + hi) } else { 0.0 };
+            x[k * width + n + j] =
+                guesses.get(&GuessTarget::Control(j)).and_then(|&e| at(e, time, tf)).unwrap_or(default);
+        }
+        for i in 0..n {
+            let v =
+                match (guesses.get(&GuessTarget::State(i)), fixed(&p.initial[i]), fixed(&p.final_fixed[i])) {
+                    (Some(&e), _, _) => at(e, time, tf).unwrap_or(0.0),
+                    (None, Some(a), Some(b)) => a + s * (b - a),
+                    (None, Some(a), None) => a,
+                    (None, None, Some(b)) => b,
+                    (None, None, None) => 0.0,
+                };
+            x[k * width + i] = v;
+        }
+    }
+    // States fixed only at t0, without a guess: forward Euler under the guessed controls.
+    let drifting: Vec<usize> = (0..n)
+        .filter(|&i| {
+            p.initial[i].is_some()
+                && p.final_fixed[i].is_none()
+                && !guesses.contains_key(&GuessTarget::State(i))
+        })
+        .collect();
+    if !drifting.is_empty() {
+        for k in 0..points - 1 {
+            let time = p.t0_value + t.point_tau(k) * duration;
+            let dt = (t.point_tau(k + 1) - t.point_tau(k)) * duration;
+            let xs = x[k * width..k * width + n].to_vec();
+            let us = x[k * width + n..(k + 1) * width].to_vec();
+            let f = dynamics.eval(time, &xs, &us, tf).to_vec();
+            for &i in &drifting {
+                let next = xs[i] + dt * f[i];
+                x[(k + 1) * width + i] = if next.is_finite() { next } else { xs[i] };
+            }
+        }
+    }
+    for k in 0..points {
+        for i in 0..n {
+            let (lo, hi) = d.state_bounds[i];
+            let v = &mut x[k * width + i];
+            *v = v.clamp(lo, hi);
+        }
+    }
+    if d.free_tf {
+        x[t.duration_index()] = duration;
+    }
+    x
+}

@@ -1,0 +1,242 @@
+//! The direct method's transcription through the real front end: derivatives against finite
+//! differences, and published answers.
+
+use ocp::numeric::Transcription;
+use ocp::solve::{OcpSolution, SolveStatus, solve_ocp};
+use ocp::solver::nlp::{self, Options, Problem, Start, Status};
+use ocp::{Compiled, compile};
+use ocp::{Method, SolveOptions};
+
+fn transcription(src: &str, intervals: usize) -> Transcription {
+    let Some(Compiled::Ocp(mut c)) = compile(src).0 else { panic!("not an optimal control problem") };
+    let d = ocp::direct::derive_direct(&c.problem, &mut c.arena).expect("direct derivation");
+    let tau = (0..=intervals).map(|k| k as f64 / intervals as f64).collect();
+    Transcription::new(&c.arena, &d, tau).expect("tapes")
+}
+
+const BRYSON_DENHAM: &str = "
+constant l = 1/9
+time t in [0, 1]
+state x, v
+control u
+x' = v
+v' = u
+minimize integral(0.5*u^2)
+x(0) = 0, v(0) = 1, x(1) = 0, v(1) = -1
+subject to x <= l
+";
+
+const BRACHISTOCHRONE: &str = "
+constant g = 9.80665
+time t in [0, tf]
+state x, y, v
+control theta
+x' = v*sin(theta)
+y' = -v*cos(theta)
+v' = g*cos(theta)
+minimize tf
+x(0) = 0, y(0) = 10, v(0) = 0
+x(tf) = 10, y(tf) = 5
+";
+
+/// Central differences of the constraints and of the Lagrangian's gradient.
+fn check_derivatives(t: &mut Transcription, x: &[f64]) {
+    let (n, m) = t.dimensions();
+    let eps = 1e-6;
+    let pattern = t.jacobian_pattern();
+    let mut jac = vec![0.0; pattern.len()];
+    t.jacobian(x, &mut jac);
+    let mut dense = vec![vec![0.0; n]; m];
+    for (&(r, c), v) in pattern.iter().zip(&jac) {
+        dense[r][c] += v;
+    }
+    let (mut gp, mut gm) = (vec![0.0; m], vec![0.0; m]);
+    for c in 0..n {
+        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+        xp[c] += eps;
+        xm[c] -= eps;
+        t.constraints(&xp, &mut gp);
+        t.constraints(&xm, &mut gm);
+        for r in 0..m {
+            let fd = (gp[r] - gm[r]) / (2.0 * eps);
+            assert!(
+                (fd - dense[r][c]).abs() < 1e-5 * (1.0 + fd.abs()),
+                "Jacobian ({r}, {c}): {fd} vs {}",
+                dense[r][c]
+            );
+        }
+    }
+    // Hessian of σf + yᵀg against differences of σ∇f + Jᵀy.
+    let y: Vec<f64> = (0..m).map(|j| (0.3 * j as f64).cos()).collect();
+    let sigma = 0.7;
+    let hp = t.hessian_pattern();
+    let mut hv = vec![0.0; hp.len()];
+    t.hessian(x, sigma, &y, &mut hv);
+    let mut h = vec![vec![0.0; n]; n];
+    for (&(r, c), v) in hp.iter().zip(&hv) {
+        h[r][c] += v;
+        if r != c {
+            h[c][r] += v;
+        }
+    }
+    let lag_grad = |t: &mut Transcription, x: &[f64]| {
+        let mut g = vec![0.0; n];
+        t.gradient(x, &mut g);
+        for v in &mut g {
+            *v *= sigma;
+        }
+        let mut j = vec![0.0; pattern.len()];
+        t.jacobian(x, &mut j);
+        for (&(r, c), v) in pattern.iter().zip(&j) {
+            g[c] += v * y[r];
+        }
+        g
+    };
+    for c in 0..n {
+        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+        xp[c] += eps;
+        xm[c] -= eps;
+        let (a, b) = (lag_grad(t, &xp), lag_grad(t, &xm));
+        for r in 0..n {
+            let fd = (a[r] - b[r]) / (2.0 * eps);
+            assert!(
+                (fd - h[r][c]).abs() < 1e-4 * (1.0 + fd.abs()),
+                "Hessian ({r}, {c}): {fd} vs {}",
+                h[r][c]
+            );
+        }
+    }
+}
+
+#[test]
+fn derivatives_match_finite_differences() {
+    for src in [BRYSON_DENHAM, BRACHISTOCHRONE] {
+        let mut t = transcription(src, 4);
+        let (n, _) = t.dimensions();
+        let x: Vec<f64> = (0..n).map(|i| 0.5 + 0.3 * (1.3 * i as f64).sin()).collect();
+        check_derivatives(&mut t, &x);
+    }
+}
+
+/// Bryson & Ho's state-constrained problem: J* = 4/(9l) = 4 for l = 1/9.
+#[test]
+fn bryson_denham() {
+    let mut t = transcription(BRYSON_DENHAM, 60);
+    let (n, _) = t.dimensions();
+    let r = nlp::solve(&mut t, &Start { x: vec![0.0; n], multipliers: None }, &Options::default(), &mut ())
+        .unwrap();
+    assert_eq!(r.status, Status::Optimal);
+    assert!((r.objective - 4.0).abs() < 2e-3, "J = {}", r.objective);
+}
+
+fn solve(src: &str, method: Method) -> OcpSolution {
+    let Some(Compiled::Ocp(c)) = compile(src).0 else { panic!("not an optimal control problem") };
+    let mut opts = SolveOptions::default();
+    opts.set_method(method);
+    solve_ocp(&c, &opts, &mut ()).expect("solves")
+}
+
+/// Dymos' brachistochrone from no guess at all: tf* = 1.80160312245 (the cycloid).
+#[test]
+fn brachistochrone_from_no_guess() {
+    let s = solve(BRACHISTOCHRONE, Method::Direct);
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    assert!((s.final_time - 1.80160312245).abs() < 1e-7, "tf = {}", s.final_time);
+    assert!(s.verification.agrees());
+}
+
+/// Bryson–Denham by `auto`: the indirect method cannot treat the path constraint, so the
+/// direct one does; J* = 4.
+#[test]
+fn bryson_denham_by_auto() {
+    let s = solve(BRYSON_DENHAM, Method::Auto);
+    assert_eq!(s.method, Method::Direct);
+    assert_eq!(s.status, SolveStatus::Optimal);
+    assert!((s.cost - 4.0).abs() < 1e-4, "J = {}", s.cost);
+    // The constraint holds at every node and midpoint.
+    assert!(s.trajectory.rows.iter().all(|r| r[0] <= 1.0 / 9.0 + 1e-7));
+}
+
+/// Minimum time, |u| <= 1, rest to rest over distance 1: tf* = 2, u = +1 then −1.
+#[test]
+fn minimum_time_double_integrator() {
+    let s = solve(
+        "time t in [0, tf]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = u\nminimize tf\n\
+         x(0) = 0, v(0) = 0\nx(tf) = 1, v(tf) = 0\n",
+        Method::Direct,
+    );
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    assert!((s.final_time - 2.0).abs() < 1e-3, "tf = {}", s.final_time);
+    let u = |t: f64| {
+        let k = s.trajectory.t.iter().position(|&ti| ti >= t).unwrap();
+        s.trajectory.rows[k][2]
+    };
+    assert!((u(0.5) - 1.0).abs() < 1e-3 && (u(1.5) + 1.0).abs() < 1e-3);
+}
+
+/// The lecture's pendulum without guess lines: tf = 3.64737303386, J = 2630.87712197
+/// (the indirect solution to 1e-10); Hermite–Simpson on 49 intervals is within its
+/// discretisation error.
+#[test]
+fn pendulum_from_no_guess() {
+    let src = "constant m = 2.41, g = 9.81, l = 5.22, I = 0.116, c = 0.005\ntime t in [0, tf]\n\
+        state x, xdot, theta, thetadot\ncontrol u\nx' = xdot\nxdot' = u\ntheta' = thetadot\n\
+        thetadot' = (m*g*l*sin(theta) - c*thetadot - m*l*cos(theta)*u) / (I + m*l^2)\n\
+        minimize integral(600 + u^2)\nx(0) = 0, xdot(0) = 0, theta(0) = 0, thetadot(0) = 0\n\
+        x(tf) = 10, xdot(tf) = 0, theta(tf) = 0, thetadot(tf) = 0\n";
+    let s = solve(src, Method::Direct);
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    assert!((s.final_time - 3.64737303386).abs() < 1e-5, "tf = {}", s.final_time);
+    assert!((s.cost - 2630.87712197).abs() / 2630.87712197 < 1e-6, "J = {}", s.cost);
+}
+
+/// A target out of reach: |u| <= 1 for one time unit cannot move the cart by 10.
+#[test]
+fn unreachable_target_is_infeasible() {
+    let s = solve(
+        "time t in [0, 1]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = u\nminimize integral(u^2)\n\
+         x(0) = 0, v(0) = 0\nx(1) = 10\n",
+        Method::Direct,
+    );
+    assert!(matches!(s.status, SolveStatus::NlpFailed(nlp::Status::Infeasible { .. })), "{:?}", s.status);
+    assert!(!s.succeeded());
+    assert!(s.report.log().iter().any(|l| l.contains("violated")), "{:?}", s.report.log());
+}
+
+/// A local minimum of H that is not global (H = u⁴ − 2u² + 0.3u, started at u = 1): the
+/// indirect method says `not_minimum`; so does the direct method, whose costates estimated
+/// from the multipliers show the lower H at u ≈ −1.04. Never a success.
+#[test]
+fn a_local_minimum_of_h_is_caught_by_both_methods() {
+    let src = "time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(u^4 - 2*u^2 + 0.3*u)\nx(0) = 1\nguess u = 1\n";
+    let s = solve(src, Method::Direct);
+    assert_eq!(s.status, SolveStatus::NotMinimum);
+    assert!(s.minimum_principle.worst_margin > 0.5, "{:?}", s.minimum_principle);
+    let s = solve(src, Method::Auto);
+    assert!(!s.succeeded(), "{}", s.status.name());
+}
+
+/// `auto`: the orbit transfer without guess lines stops the indirect method (non-finite:
+/// ∂H/∂φ vanishes at zero costates); the direct method then solves it: r(tf) = 1.5253
+/// (Bryson & Ho).
+#[test]
+fn auto_falls_back_to_the_direct_method() {
+    let src =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/orbit_raising.ocp")).unwrap();
+    let src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
+    let s = solve(&src, Method::Auto);
+    assert_eq!(s.method, Method::Direct);
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    assert!((s.cost - 1.5253).abs() < 1e-3, "r(tf) = {}", s.cost);
+    assert!(s.report.log().iter().any(|l| l.starts_with("indirect first")), "{:?}", s.report.log());
+}
+
+/// An inflection of the running cost (u³ at u = 0) is no optimum: never a success.
+#[test]
+fn an_inflection_is_not_optimal() {
+    let s = solve(
+        "time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(u^3)\nx(0) = 0\n",
+        Method::Direct,
+    );
+    assert!(!s.succeeded(), "{}", s.status.name());
+}
