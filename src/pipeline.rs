@@ -95,7 +95,16 @@ pub fn compile(src: &str) -> (Option<Compiled>, Vec<Diagnostic>) {
     let Some((mut arena, problem)) = checked else { return (None, diags) };
     let compiled = match problem {
         Problem::Ocp(problem) => {
-            let indirect = derive::derive_ocp(&problem, &mut arena);
+            // What the indirect method cannot treat is no error of the file: the direct
+            // method takes every optimal control problem.
+            let indirect = derive::derive_ocp(&problem, &mut arena).map_err(|ds| {
+                ds.into_iter()
+                    .map(|mut d| {
+                        d.severity = crate::diagnostic::Severity::Warning;
+                        d
+                    })
+                    .collect()
+            });
             Compiled::Ocp(CompiledOcp { arena, problem, indirect })
         }
         Problem::Static(problem) => {

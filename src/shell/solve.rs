@@ -110,7 +110,7 @@ pub fn run(path: &Path, opts: &SolveOptions, files: &Files, show: Show) -> ExitC
         Err(SolveError::IndirectUnavailable(why)) => {
             report(&why, path, &src);
             eprintln!(
-                "error: the indirect method cannot treat this problem, and no other method is available yet"
+                "error: the indirect method cannot treat this problem: solve it with --method direct (or auto)"
             );
             ExitCode::from(FAILED)
         }

@@ -111,8 +111,6 @@ impl SolveStatus {
 pub enum SolveError {
     /// The method asked for cannot treat this problem; the diagnostics say why.
     IndirectUnavailable(Vec<Diagnostic>),
-    /// The direct method is not part of ocp yet.
-    DirectUnavailable,
     /// A derived expression cannot be evaluated numerically (a symbol without a value).
     Evaluation(String),
 }
@@ -123,9 +121,6 @@ impl fmt::Display for SolveError {
             SolveError::IndirectUnavailable(d) => {
                 let first = d.first().map_or(String::new(), |d| format!(": {}", d.message));
                 write!(f, "the indirect method cannot treat this problem{first}")
-            }
-            SolveError::DirectUnavailable => {
-                f.write_str("the direct method is not available yet: solve with --method indirect (or auto)")
             }
             SolveError::Evaluation(s) => write!(f, "cannot evaluate `{s}`"),
         }
