@@ -332,9 +332,10 @@ impl Session {
                 self.last = Some(s);
                 Reply { text, failed, ..Reply::default() }
             }
-            Err(solve::SolveError::IndirectUnavailable(why)) => {
-                Reply::err(render(&why, "<problem>", &self.source()))
-            }
+            Err(solve::SolveError::IndirectUnavailable(why)) => Reply::err(format!(
+                "{}error: the indirect method cannot treat this problem: use --method direct (or auto)",
+                render(&why, "<problem>", &self.source())
+            )),
             Err(e) => Reply::err(format!("error: {e}")),
         }
     }

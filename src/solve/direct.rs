@@ -17,7 +17,7 @@ use crate::numeric::Transcription;
 use crate::solver::nlp::{self, Problem, Start};
 use crate::solver::{Observer, Order};
 use crate::symbolic::{Arena, ExprId, Sym, eval};
-use rustc_hash::FxHashMap;
+use rustc_hash::{FxHashMap, FxHashSet};
 use std::time::Instant;
 
 const SEGMENTS: usize = 16;
@@ -140,9 +140,7 @@ pub(crate) fn solve(
         report.status, report.iterations
     )];
     if let nlp::Status::Infeasible { violated } = &report.status {
-        for &row in violated.iter().take(10) {
-            log.push(format!("violated: {}", describe_row(p, &d, &t, row)));
-        }
+        log.extend(violations(&arena, p, &d, &t, violated).into_iter().map(|v| format!("violated: {v}")));
     }
     let trajectory = trajectory(p, &arena, &times, &states, &controls, &costates, opts.samples());
     let parameters = if d.free_tf { vec![(p.tf.label().to_string(), final_time)] } else { Vec::new() };
@@ -218,21 +216,64 @@ fn unwrap(controls: &mut [Vec<f64>], periodic: &[usize]) {
     }
 }
 
-/// Which condition a constraint row of the transcription is, in words.
-fn describe_row(p: &Ocp, d: &DirectDerivation, t: &Transcription, row: usize) -> String {
+/// The violated rows in words, grouped: the dynamics of a state (with its fixed end
+/// values, which the dynamics cannot connect), a path constraint (at how many points), a
+/// terminal condition.
+fn violations(
+    arena: &Arena,
+    p: &Ocp,
+    d: &DirectDerivation,
+    t: &Transcription,
+    rows: &[usize],
+) -> Vec<String> {
     let n = d.n;
     let defects = 2 * n * t.intervals();
-    if row < defects {
-        let k = row / (2 * n);
-        let i = row % n;
-        return format!("the dynamics of `{}` on interval {} of {}", p.states[i].name, k + 1, t.intervals());
-    }
     let path = d.n_path * t.points();
-    if row < defects + path {
-        let j = (row - defects) % d.n_path.max(1);
-        return format!("path constraint {} (line {})", j + 1, p.path.get(j).map_or(0, |c| c.span.start));
+    let mut dynamics = vec![FxHashSet::default(); n];
+    let mut constraints = vec![0usize; d.n_path];
+    let mut out = Vec::new();
+    for &row in rows {
+        if row < defects {
+            dynamics[row % n].insert(row / (2 * n));
+        } else if row < defects + path {
+            constraints[(row - defects) % d.n_path.max(1)] += 1;
+        } else if let Some(c) = p.manifolds.get(row - defects - path) {
+            out.push(format!("the terminal condition `{} = 0`", arena.text(c.value)));
+        }
     }
-    format!("terminal condition {}", row - defects - path + 1)
+    for (i, intervals) in dynamics.iter().enumerate().filter(|(_, s)| !s.is_empty()) {
+        let st = &p.states[i];
+        let mut ends = Vec::new();
+        if let Some(c) = &p.initial[i] {
+            ends.push(format!("`{}({}) = {}`", st.name, p.t0_label, arena.text(c.value)));
+        }
+        if let Some(c) = &p.final_fixed[i] {
+            ends.push(format!("`{}({}) = {}`", st.name, p.tf.label(), arena.text(c.value)));
+        }
+        let ends = if ends.is_empty() {
+            String::new()
+        } else {
+            format!(" (its boundary conditions {})", ends.join(", "))
+        };
+        out.push(format!(
+            "the dynamics of `{}` on {} of {} intervals{ends}",
+            st.name,
+            intervals.len(),
+            t.intervals()
+        ));
+    }
+    for (j, &count) in constraints.iter().enumerate().filter(|(_, c)| **c > 0) {
+        let c = &p.path[j];
+        let g = arena.text(c.expr);
+        let written = match (c.lo.is_finite(), c.hi.is_finite()) {
+            _ if c.lo == c.hi => format!("{g} = {}", c.lo),
+            (true, true) => format!("{} <= {g} <= {}", c.lo, c.hi),
+            (false, _) => format!("{g} <= {}", c.hi),
+            (true, false) => format!("{g} >= {}", c.lo),
+        };
+        out.push(format!("the path constraint `{written}` at {count} of {} points", t.points()));
+    }
+    out
 }
 
 /// λ at every point from the defect multipliers, and an estimate of its error there: at a

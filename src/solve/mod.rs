@@ -162,7 +162,19 @@ pub fn solve_ocp(
             }
             observer.event(&solver::Event::Stage("the indirect method failed: the direct method"));
             let mut second = direct::solve(&c.arena, &c.problem, Some(d), opts, observer)?;
-            if !second.succeeded() {
+            // Both failed: the direct method's diagnosis when it is a definite one (the
+            // constraints cannot be met, the cost is unbounded), else the indirect one's.
+            let definite = matches!(
+                &second.status,
+                SolveStatus::NlpFailed(
+                    solver::nlp::Status::Infeasible { .. } | solver::nlp::Status::Unbounded
+                )
+            );
+            if !second.succeeded() && !definite {
+                let mut first = first;
+                if let SolverRun::Collocation(r) = &mut first.report {
+                    r.log.push(format!("the direct method then: {}", second.status.name()));
+                }
                 return Ok(first);
             }
             if let SolverRun::Nlp(run) = &mut second.report {
