@@ -180,10 +180,18 @@ fn an_unreachable_target_gets_an_honest_status() {
     // v' = a - v with |a| <= 1 never reaches v = 2: no solution, and the solve says so.
     let src = "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a - v\nminimize tf\nx(0) = 0, v(0) = 0\nv(tf) = 2\n";
     let Some(Compiled::Ocp(c)) = ocp::compile(src).0 else { panic!("does not compile") };
-    let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
+    let s = solve_ocp(&c, SolveOptions::default().set_method(ocp::Method::Indirect)).unwrap();
     assert!(!s.succeeded(), "{}: tf = {}", s.status.name(), s.final_time);
     assert!(!ocp::solve::hint(&s.status).is_empty());
     assert!(s.report.log().iter().any(|l| l.contains("homotopy")), "{:?}", s.report.log());
+    // `auto` then tries the direct method, whose diagnosis is definite: infeasible, and why.
+    let s = solve_ocp(&c, &SolveOptions::default()).unwrap();
+    assert_eq!(s.status.name(), "infeasible");
+    assert!(
+        s.report.log().iter().any(|l| l.contains("the dynamics of `v`") && l.contains("v(tf) = 2")),
+        "{:?}",
+        s.report.log()
+    );
 }
 
 /// Minimum time from no guess at all: the cold start (a control penalty, tf pinned at
