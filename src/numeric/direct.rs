@@ -342,6 +342,26 @@ impl Transcription {
         2 * self.n + usize::from(self.free_tf)
     }
 
+    /// `F = T·f` at any `z = (x, u)`, `T` and τ (for error estimates between the points).
+    pub fn rhs_at(&mut self, z: &[f64], duration: f64, tau: f64) -> &[f64] {
+        let w = self.width();
+        self.input[..w].copy_from_slice(z);
+        let mut k = w;
+        if self.free_tf {
+            self.input[k] = duration;
+            k += 1;
+        }
+        self.input[k] = tau;
+        let nout = self.point_values.n_outputs();
+        self.point_values.eval(&self.input, &mut self.regs, &mut self.values[..nout]);
+        &self.values[..self.n]
+    }
+
+    /// The mesh nodes in τ.
+    pub fn mesh(&self) -> &[f64] {
+        &self.tau
+    }
+
     /// Simpson weight of point `p` in the cost (in τ).
     pub fn weight(&self, p: usize) -> f64 {
         let k = p / 2;

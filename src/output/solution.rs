@@ -80,9 +80,11 @@ pub fn summary_text(s: &OcpSolution) -> String {
                 "method           direct, Hermite–Simpson collocation on {} intervals",
                 r.intervals
             );
+            let error = r.mesh_error.map_or(String::new(), |e| format!(", largest error estimate {e:.2e}"));
+            let _ = writeln!(o, "mesh             {} passes{error}", r.mesh_passes);
             let _ = writeln!(
                 o,
-                "nlp              {} after {} iterations: {} variables, {} constraints",
+                "nlp              {} after {} iterations (all passes): {} variables, {} constraints",
                 r.status, r.iterations, r.variables, r.constraints
             );
             let _ = writeln!(
@@ -159,6 +161,8 @@ pub fn summary_json(s: &OcpSolution) -> Value {
                 "variables": r.variables,
                 "constraints": r.constraints,
                 "intervals": r.intervals,
+                "mesh_passes": r.mesh_passes,
+                "mesh_error": r.mesh_error,
                 "objective": r.objective,
                 "constraint_violation": r.errors.primal,
                 "dual_infeasibility": r.errors.dual,

@@ -21,6 +21,118 @@ use rustc_hash::{FxHashMap, FxHashSet};
 use std::time::Instant;
 
 const SEGMENTS: usize = 16;
+const MAX_PASSES: usize = 12;
+
+/// How the mesh passes ended.
+#[derive(Clone, Copy, Debug)]
+enum Mesh {
+    /// The largest error estimate is within --tol.
+    Converged(f64),
+    Passes(f64),
+    Nodes(f64),
+    /// The NLP of the last pass did not succeed.
+    NotSolved,
+}
+
+/// The error of the continuous solution on each interval (Betts' estimate): the residual
+/// `x̃' − F(x̃, ũ)` of the cubic Hermite state (through the nodes, with their slopes) and
+/// the quadratic control, which vanishes at the nodes and the midpoint, integrated by the
+/// residual at s = 1/4 and 3/4, relative to 1 + the state's largest magnitude.
+fn interval_errors(t: &mut Transcription, d: &DirectDerivation, x: &[f64]) -> Vec<f64> {
+    let (n, m) = (d.n, d.m);
+    let width = n + m;
+    let duration = if d.free_tf { x[t.duration_index()] } else { d.fixed_duration.unwrap_or(1.0) };
+    let points = t.points();
+    let mut scale = vec![0.0f64; n];
+    for p in 0..points {
+        for i in 0..n {
+            scale[i] = scale[i].max(x[p * width + i].abs());
+        }
+    }
+    let tau = t.mesh().to_vec();
+    let mut z = vec![0.0; width];
+    let mut errors = Vec::with_capacity(tau.len() - 1);
+    for k in 0..tau.len() - 1 {
+        let h = tau[k + 1] - tau[k];
+        let (a, mid, b) = (2 * k * width, (2 * k + 1) * width, (2 * k + 2) * width);
+        let fa = t.rhs_at(&x[a..a + width], duration, tau[k]).to_vec();
+        let fb = t.rhs_at(&x[b..b + width], duration, tau[k + 1]).to_vec();
+        let mut worst = vec![0.0f64; n];
+        for s in [0.25, 0.75] {
+            for i in 0..n {
+                let (xa, xb) = (x[a + i], x[b + i]);
+                // Cubic Hermite and its derivative (in τ) at s.
+                let (h00, h10, h01, h11) = (
+                    2.0 * s * s * s - 3.0 * s * s + 1.0,
+                    s * s * s - 2.0 * s * s + s,
+                    -2.0 * s * s * s + 3.0 * s * s,
+                    s * s * s - s * s,
+                );
+                let (d00, d10, d01, d11) = (
+                    6.0 * s * s - 6.0 * s,
+                    3.0 * s * s - 4.0 * s + 1.0,
+                    -6.0 * s * s + 6.0 * s,
+                    3.0 * s * s - 2.0 * s,
+                );
+                z[i] = h00 * xa + h10 * h * fa[i] + h01 * xb + h11 * h * fb[i];
+                worst[i] = (d00 * xa + d10 * h * fa[i] + d01 * xb + d11 * h * fb[i]) / h;
+            }
+            for j in 0..m {
+                z[n + j] = quadratic(x[a + n + j], x[mid + n + j], x[b + n + j], s);
+            }
+            let f = t.rhs_at(&z, duration, tau[k] + s * h);
+            for i in 0..n {
+                worst[i] = (worst[i] - f[i]).abs();
+            }
+            // Stored per s: the two residuals are summed below.
+            errors.push(worst.clone());
+        }
+    }
+    errors
+        .chunks(2)
+        .zip(tau.windows(2))
+        .map(|(r, w)| {
+            let h = w[1] - w[0];
+            (0..n).map(|i| h / 3.0 * (r[0][i] + r[1][i]) / (1.0 + scale[i])).fold(0.0, f64::max)
+        })
+        .collect()
+}
+
+/// The mesh with each interval whose error exceeds `tol` split in 2 to 5 equal parts (the
+/// error falls like h⁴).
+fn refine(tau: &[f64], errors: &[f64], tol: f64) -> Vec<f64> {
+    let mut out = vec![tau[0]];
+    for (k, &e) in errors.iter().enumerate() {
+        let parts = if e > tol { ((e / tol).powf(0.25).ceil() as usize).clamp(2, 5) } else { 1 };
+        for j in 1..=parts {
+            out.push(tau[k] + (tau[k + 1] - tau[k]) * j as f64 / parts as f64);
+        }
+    }
+    out
+}
+
+/// The solution on one mesh as a start on another: states and controls by the quadratic
+/// through each interval's node, midpoint and node; T as it was.
+fn resample(t: &Transcription, d: &DirectDerivation, x: &[f64], tau: &[f64]) -> Vec<f64> {
+    let width = d.n + d.m;
+    let old = t.mesh();
+    let intervals = tau.len() - 1;
+    let points = 2 * intervals + 1;
+    let mut out = vec![0.0; points * width + usize::from(d.free_tf)];
+    for p in 0..points {
+        let s = if p % 2 == 0 { tau[p / 2] } else { 0.5 * (tau[p / 2] + tau[p / 2 + 1]) };
+        let k = old.partition_point(|&v| v <= s).saturating_sub(1).min(old.len() - 2);
+        let f = ((s - old[k]) / (old[k + 1] - old[k])).clamp(0.0, 1.0);
+        for c in 0..width {
+            let (a, m, b) = (x[2 * k * width + c], x[(2 * k + 1) * width + c], x[(2 * k + 2) * width + c]);
+            out[p * width + c] = quadratic(a, m, b, f);
+        }
+    }
+    if d.free_tf {
+        out[points * width] = x[t.duration_index()];
+    }
+    out
+}
 
 /// `indirect`: the indirect derivation when it exists, for the minimum-principle check with
 /// the estimated costates.
@@ -35,15 +147,69 @@ pub(crate) fn solve(
     let d =
         derive_direct(p, &mut arena).map_err(|_| SolveError::Evaluation("the direct derivation".into()))?;
     let intervals = opts.nodes().saturating_sub(1).max(1);
-    let tau: Vec<f64> = (0..=intervals).map(|k| k as f64 / intervals as f64).collect();
-    let mut t = Transcription::new(&arena, &d, tau.clone())?;
+    let mut tau: Vec<f64> = (0..=intervals).map(|k| k as f64 / intervals as f64).collect();
     let values = d.constants.clone();
     let mut dynamics = Dynamics::new(&arena, p, &values)?;
-    let x0 = start(&arena, p, &d, &t, &values, &mut dynamics);
     let timer = Instant::now();
     let options = nlp::Options::default();
-    let report = nlp::solve(&mut t, &Start { x: x0, multipliers: None }, &options, observer)
-        .map_err(|e| SolveError::Evaluation(e.0))?;
+    let mut log = Vec::new();
+    let mut warm: Option<Vec<f64>> = None;
+    let mut iterations = 0;
+    let mut passes = 0;
+    let periodic = periodic_controls(&arena, p, &values);
+    // Solve, estimate the error of the continuous solution on each interval, refine where it
+    // exceeds --tol, and solve again from the last solution.
+    let (t, report, mesh) = loop {
+        let mut t = Transcription::new(&arena, &d, tau.clone())?;
+        let x0 = match warm.take() {
+            Some(x) => x,
+            None => start(&arena, p, &d, &t, &values, &mut dynamics),
+        };
+        let mut report = nlp::solve(&mut t, &Start { x: x0, multipliers: None }, &options, observer)
+            .map_err(|e| SolveError::Evaluation(e.0))?;
+        iterations += report.iterations;
+        passes += 1;
+        let pass = passes;
+        // Angles made continuous before anything interpolates them.
+        let width = d.n + d.m;
+        let mut controls: Vec<Vec<f64>> =
+            (0..t.points()).map(|k| report.x[k * width + d.n..(k + 1) * width].to_vec()).collect();
+        unwrap(&mut controls, &periodic);
+        for (k, u) in controls.iter().enumerate() {
+            report.x[k * width + d.n..(k + 1) * width].copy_from_slice(u);
+        }
+        if !report.status.success() {
+            log.push(format!(
+                "mesh pass {pass}: {} intervals, interior point: {} after {} iterations",
+                t.intervals(),
+                report.status,
+                report.iterations
+            ));
+            break (t, report, Mesh::NotSolved);
+        }
+        let errors = interval_errors(&mut t, &d, &report.x);
+        let worst = errors.iter().fold(0.0f64, |a, &e| a.max(e));
+        log.push(format!(
+            "mesh pass {pass}: {} intervals, interior point: {} after {} iterations, largest error estimate {worst:.2e}",
+            t.intervals(),
+            report.status,
+            report.iterations
+        ));
+        observer.event(&crate::solver::Event::Stage(log.last().map_or("", String::as_str)));
+        if worst <= opts.tol() {
+            break (t, report, Mesh::Converged(worst));
+        }
+        if pass == MAX_PASSES {
+            break (t, report, Mesh::Passes(worst));
+        }
+        let refined = refine(&tau, &errors, opts.tol());
+        if refined.len() - 1 > opts.max_nodes() {
+            break (t, report, Mesh::Nodes(worst));
+        }
+        warm = Some(resample(&t, &d, &report.x, &refined));
+        tau = refined;
+    };
+    let intervals = t.intervals();
     let solve_seconds = timer.elapsed().as_secs_f64();
     let (nv, nc) = t.dimensions();
     let width = d.n + d.m;
@@ -52,10 +218,8 @@ pub(crate) fn solve(
     let final_time = p.t0_value + duration;
     let times: Vec<f64> = (0..points).map(|k| p.t0_value + t.point_tau(k) * duration).collect();
     let states: Vec<Vec<f64>> = (0..points).map(|k| report.x[k * width..k * width + d.n].to_vec()).collect();
-    let mut controls: Vec<Vec<f64>> =
+    let controls: Vec<Vec<f64>> =
         (0..points).map(|k| report.x[k * width + d.n..(k + 1) * width].to_vec()).collect();
-    let periodic = periodic_controls(&arena, p, &values);
-    unwrap(&mut controls, &periodic);
     let (costates, costate_error) = costates(&report.multipliers.y, d.n, intervals);
     let sign = if p.maximize { -1.0 } else { 1.0 };
     let cost = sign * report.objective;
@@ -127,6 +291,8 @@ pub(crate) fn solve(
         nlp::Status::Optimal | nlp::Status::Acceptable if d.free_tf && duration <= 2e-6 => {
             SolveStatus::FinalTimeNotAfterStart
         }
+        _ if matches!(mesh, Mesh::Nodes(_)) => SolveStatus::Failed(crate::solver::Status::MaxNodes),
+        _ if matches!(mesh, Mesh::Passes(_)) => SolveStatus::Failed(crate::solver::Status::MaxPasses),
         nlp::Status::Optimal | nlp::Status::Acceptable if !minimum_principle.holds() => {
             SolveStatus::NotMinimum
         }
@@ -135,10 +301,6 @@ pub(crate) fn solve(
         nlp::Status::Acceptable => SolveStatus::Acceptable,
         other => SolveStatus::NlpFailed(other.clone()),
     };
-    let mut log = vec![format!(
-        "direct: Hermite–Simpson on {intervals} intervals, interior point: {} after {} iterations",
-        report.status, report.iterations
-    )];
     if let nlp::Status::Infeasible { violated } = &report.status {
         log.extend(violations(&arena, p, &d, &t, violated).into_iter().map(|v| format!("violated: {v}")));
     }
@@ -159,7 +321,12 @@ pub(crate) fn solve(
         smoothing: None,
         report: SolverRun::Nlp(NlpRun {
             status: report.status.clone(),
-            iterations: report.iterations,
+            iterations,
+            mesh_passes: passes,
+            mesh_error: match mesh {
+                Mesh::Converged(e) | Mesh::Passes(e) | Mesh::Nodes(e) => Some(e),
+                Mesh::NotSolved => None,
+            },
             restorations: report.restorations,
             variables: nv,
             constraints: nc,

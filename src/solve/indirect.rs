@@ -49,7 +49,11 @@ pub enum SolverRun {
 #[derive(Clone, Debug)]
 pub struct NlpRun {
     pub status: crate::solver::nlp::Status,
+    /// Over all mesh passes.
     pub iterations: usize,
+    pub mesh_passes: usize,
+    /// The largest error estimate of the continuous solution on the final mesh.
+    pub mesh_error: Option<f64>,
     pub restorations: usize,
     pub variables: usize,
     pub constraints: usize,
