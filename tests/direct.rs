@@ -217,18 +217,22 @@ fn a_local_minimum_of_h_is_caught_by_both_methods() {
 }
 
 /// `auto`: the orbit transfer without guess lines stops the indirect method (non-finite:
-/// ∂H/∂φ vanishes at zero costates); the direct method then solves it: r(tf) = 1.5253
-/// (Bryson & Ho).
+/// ∂H/∂φ vanishes at zero costates); the direct method solves it, and the indirect method
+/// started from that solution (the polish) certifies r(tf) = 1.52528 (Bryson & Ho) to the
+/// collocation tolerance.
 #[test]
-fn auto_falls_back_to_the_direct_method() {
+fn auto_falls_back_to_the_direct_method_and_polishes() {
     let src =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/orbit_raising.ocp")).unwrap();
     let src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
     let s = solve(&src, Method::Auto);
-    assert_eq!(s.method, Method::Direct);
-    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
-    assert!((s.cost - 1.5253).abs() < 1e-3, "r(tf) = {}", s.cost);
+    assert!(s.polished, "{:?}", s.report.log());
+    assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
+    assert!((s.cost - 1.5252777023).abs() < 1e-7, "r(tf) = {}", s.cost);
     assert!(s.report.log().iter().any(|l| l.starts_with("indirect first")), "{:?}", s.report.log());
+    // With a path constraint there is nothing to polish with, and the direct result says so.
+    let s = solve(BRYSON_DENHAM, Method::Auto);
+    assert!(!s.polished && s.polish.as_ref().is_some_and(|p| p.status == "not_possible"));
 }
 
 /// An inflection of the running cost (u³ at u = 0) is no optimum: never a success.
@@ -239,4 +243,32 @@ fn an_inflection_is_not_optimal() {
         Method::Direct,
     );
     assert!(!s.succeeded(), "{}", s.status.name());
+}
+
+/// The costates estimated from the defect multipliers agree with the indirect solution's
+/// (the lecture pendulum, no guess lines) to the discretisation error.
+#[test]
+fn estimated_costates_match_the_indirect_solution() {
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/pendulum.ocp")).unwrap();
+    let src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
+    let direct = solve(&src, Method::Direct);
+    let indirect = solve(&src, Method::Indirect);
+    assert!(direct.succeeded() && indirect.succeeded());
+    let (n, m) = (direct.trajectory.n_states, direct.trajectory.n_controls);
+    let at = |s: &OcpSolution, t: f64, col: usize| {
+        let tr = &s.trajectory;
+        let k = tr.t.partition_point(|&ti| ti < t).clamp(1, tr.t.len() - 1);
+        let (t0, t1) = (tr.t[k - 1], tr.t[k]);
+        let f = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+        tr.rows[k - 1][col] * (1.0 - f) + tr.rows[k][col] * f
+    };
+    for i in 0..n {
+        let col = n + m + i;
+        let scale = indirect.trajectory.rows.iter().map(|r| r[col].abs()).fold(1.0, f64::max);
+        let worst = (1..40)
+            .map(|j| direct.final_time * j as f64 / 40.0)
+            .map(|t| (at(&direct, t, col) - at(&indirect, t, col)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 2e-3 * scale, "{}: {worst} (scale {scale})", direct.trajectory.names[col]);
+    }
 }

@@ -67,7 +67,8 @@ pub fn summary_text(s: &OcpSolution) -> String {
     }
     match &s.report {
         SolverRun::Collocation(r) => {
-            let _ = writeln!(o, "method           {}, {}", s.method.name(), s.order.describe());
+            let from = if s.polished { " (polished from the direct solution)" } else { "" };
+            let _ = writeln!(o, "method           {}{from}, {}", s.method.name(), s.order.describe());
             let _ =
                 writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
             let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
@@ -93,6 +94,9 @@ pub fn summary_text(s: &OcpSolution) -> String {
                 r.errors.primal, r.errors.dual, r.errors.complementarity
             );
         }
+    }
+    if let Some(p) = &s.polish {
+        let _ = writeln!(o, "polish           {}: {}", p.status, p.reason);
     }
     let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
     if s.status.solved() {
@@ -189,7 +193,8 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "bc_residual": field("bc_residual"),
         "nlp": nlp,
         "solve_seconds": s.solve_seconds,
-        "method": s.method.name(),
+        "method": if s.polished { "direct+indirect" } else { s.method.name() },
+        "polish": s.polish.as_ref().map(|p| json!({ "status": p.status, "reason": p.reason })),
         "order": s.order.value(),
         "nonsmooth": s.nonsmooth,
         "smoothing": s.smoothing,

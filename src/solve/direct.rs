@@ -319,6 +319,8 @@ pub(crate) fn solve(
         order: Order::Four,
         nonsmooth: false,
         smoothing: None,
+        polished: false,
+        polish: None,
         report: SolverRun::Nlp(NlpRun {
             status: report.status.clone(),
             iterations,

@@ -35,6 +35,18 @@ pub struct OcpSolution {
     /// For a nonsmooth law that the exact solve could not finish: the smoothing scale of
     /// the reported solution.
     pub smoothing: Option<f64>,
+    /// `auto`: the indirect method was started from the direct solution (the polish), and
+    /// this is its result.
+    pub polished: bool,
+    /// `auto`: a direct solution whose polish was not possible or not certified, and why.
+    pub polish: Option<PolishNote>,
+}
+
+/// Why a direct solution was not polished by the indirect method.
+#[derive(Clone, Debug)]
+pub struct PolishNote {
+    pub status: String,
+    pub reason: String,
 }
 
 /// What the numerical solver did: the collocation solver (indirect), or the NLP solver on a
@@ -104,22 +116,63 @@ pub(crate) fn solve(
     opts: &SolveOptions,
     observer: &mut dyn Observer,
 ) -> Result<OcpSolution, SolveError> {
+    let values: FxHashMap<Sym, f64> = d.bvp.constants.iter().copied().collect();
+    let start = guess::start(arena, p, d, &values, opts.nodes());
+    let begin = Begin { s: start.s, y: start.y, q: start.q };
+    solve_from(arena, p, d, opts, observer, begin, &start.algebraic, start.tf, true)
+}
+
+/// The indirect method started from another solution (the direct method's): its points as
+/// the mesh, its states and estimated costates, its tf; no homotopy (the start is the point).
+pub(crate) fn polish(
+    arena: &Arena,
+    p: &Ocp,
+    d: &Derivation,
+    opts: &SolveOptions,
+    observer: &mut dyn Observer,
+    from: &OcpSolution,
+) -> Result<OcpSolution, SolveError> {
+    let tr = &from.trajectory;
+    let (n, m) = (tr.n_states, tr.n_controls);
+    let (t0, tf) = (p.t0_value, from.final_time);
+    let s: Vec<f64> = tr.t.iter().map(|&t| if d.bvp.rescaled { (t - t0) / (tf - t0) } else { t }).collect();
+    let y: Vec<f64> =
+        tr.rows.iter().flat_map(|r| r[..n].iter().chain(&r[n + m..n + m + n]).copied()).collect();
+    let mut q = Vec::new();
+    if p.tf.is_free() {
+        q.push(tf);
+    }
+    q.resize(d.bvp.params.len(), 0.0);
+    let algebraic: Vec<f64> = tr.rows.first().map(|r| r[n..n + m].to_vec()).unwrap_or_default();
+    solve_from(arena, p, d, opts, observer, Begin { s, y, q }, &algebraic, tf, false)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve_from(
+    arena: &Arena,
+    p: &Ocp,
+    d: &Derivation,
+    opts: &SolveOptions,
+    observer: &mut dyn Observer,
+    begin: Begin,
+    algebraic: &[f64],
+    tf_start: f64,
+    homotopy: bool,
+) -> Result<OcpSolution, SolveError> {
     let bvp = &d.bvp;
     let values: FxHashMap<Sym, f64> = bvp.constants.iter().copied().collect();
     let mut fns = CompiledBvp::new(arena, bvp)?;
-    let start = guess::start(arena, p, d, &values, opts.nodes());
-    fns.seed_algebraic(&start.algebraic);
+    fns.seed_algebraic(algebraic);
     let solver_opts = opts.solver_options();
     let timer = Instant::now();
-    let begin = Begin { s: start.s, y: start.y, q: start.q };
     let (mut report, mut smoothing) = solve_bvp(arena, d, &mut fns, begin.clone(), &solver_opts, observer)?;
-    if report.status != Status::Converged && !p.controls.is_empty() {
+    if homotopy && report.status != Status::Converged && !p.controls.is_empty() {
         (report, smoothing) =
             with_homotopy(arena, p, d, &mut fns, begin, report, smoothing, &solver_opts, observer)?;
     }
     let solve_seconds = timer.elapsed().as_secs_f64();
     let sol = &report.solution;
-    let final_time = if p.tf.is_free() { sol.q.first().copied().unwrap_or(f64::NAN) } else { start.tf };
+    let final_time = if p.tf.is_free() { sol.q.first().copied().unwrap_or(f64::NAN) } else { tf_start };
     let clock = Clock { rescaled: bvp.rescaled, t0: p.t0_value, tf: final_time };
     let mut point = Pointwise::new(arena, p, d, &values, fns, smoothing)?;
     let solved = Solved { arena, p, d, sol, clock, values: &values };
@@ -163,6 +216,8 @@ pub(crate) fn solve(
         order: solver_opts.order,
         nonsmooth: d.controls.iter().any(|c| matches!(c.kind, LawKind::Clamped | LawKind::BangBang)),
         smoothing,
+        polished: false,
+        polish: None,
         report: SolverRun::Collocation(report),
     })
 }

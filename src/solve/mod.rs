@@ -12,7 +12,7 @@ mod static_problem;
 mod trajectory;
 mod verify;
 
-pub use indirect::{NlpRun, OcpSolution, SolverRun, hint};
+pub use indirect::{NlpRun, OcpSolution, PolishNote, SolverRun, hint};
 pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
 pub use static_problem::{Candidate, PointKind, StaticSolution};
@@ -150,8 +150,17 @@ pub fn solve_ocp(
     observer: &mut dyn Observer,
 ) -> Result<OcpSolution, SolveError> {
     match (opts.method(), &c.indirect) {
-        (Method::Direct, _) | (Method::Auto, Err(_)) => {
-            direct::solve(&c.arena, &c.problem, c.indirect.as_ref().ok(), opts, observer)
+        (Method::Direct, _) => direct::solve(&c.arena, &c.problem, c.indirect.as_ref().ok(), opts, observer),
+        (Method::Auto, Err(diags)) => {
+            let mut s = direct::solve(&c.arena, &c.problem, None, opts, observer)?;
+            if s.succeeded() {
+                let why = diags.first().map_or_else(String::new, |d| d.message.clone());
+                s.polish = Some(PolishNote {
+                    status: "not_possible".into(),
+                    reason: format!("no indirect derivation: {why}"),
+                });
+            }
+            Ok(s)
         }
         (Method::Indirect, Err(diags)) => Err(SolveError::IndirectUnavailable(diags.clone())),
         (Method::Indirect, Ok(d)) => indirect::solve(&c.arena, &c.problem, d, opts, observer),
@@ -180,6 +189,25 @@ pub fn solve_ocp(
             if let SolverRun::Nlp(run) = &mut second.report {
                 run.log.insert(0, format!("indirect first: {}", first.status.name()));
             }
+            if !second.succeeded() {
+                return Ok(second);
+            }
+            // The polish: the indirect method from the direct solution.
+            observer.event(&solver::Event::Stage("the indirect method from the direct solution"));
+            let mut third = indirect::polish(&c.arena, &c.problem, d, opts, observer, &second)?;
+            if third.succeeded() {
+                third.polished = true;
+                if let SolverRun::Collocation(r) = &mut third.report {
+                    r.log.insert(0, format!("indirect first: {}", first.status.name()));
+                    r.log.insert(
+                        1,
+                        format!("then the direct method: {}; polished from it", second.status.name()),
+                    );
+                }
+                return Ok(third);
+            }
+            second.polish =
+                Some(PolishNote { status: third.status.name().into(), reason: hint(&third.status).into() });
             Ok(second)
         }
     }
