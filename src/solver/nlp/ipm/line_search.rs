@@ -145,7 +145,7 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
         let tiny = (0..nw).all(|i| self.sol[i].abs() <= 1e-15 * (1.0 + self.w[i].abs()));
         let mut alpha = alpha_max;
         let mut trials = 0;
-        let mut soc_direction: Option<Vec<f64>> = None;
+        let mut soc_taken = false;
         let accepted = loop {
             trials += 1;
             let (theta_t, phi_t) = self.evaluate_trial(alpha, None);
@@ -171,19 +171,22 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
                     for j in 0..m {
                         self.rhs[nw + j] = -c_soc[j];
                     }
-                    let saved = self.sol.clone();
+                    // The corrected step goes to `soc`; `sol` keeps the Newton step.
+                    std::mem::swap(&mut self.sol, &mut self.soc);
                     self.solve_refined(kkt);
-                    let dw_soc: Vec<f64> = self.sol[..nw].to_vec();
-                    self.sol = saved;
-                    if !dw_soc.iter().all(|v| v.is_finite()) {
+                    std::mem::swap(&mut self.sol, &mut self.soc);
+                    let soc = std::mem::take(&mut self.soc);
+                    if !soc[..nw].iter().all(|v| v.is_finite()) {
+                        self.soc = soc;
                         break;
                     }
-                    let alpha_soc = self.primal_max_step(&dw_soc);
-                    let (theta_s, phi_s) = self.evaluate_trial(alpha_soc, Some(&dw_soc));
+                    let alpha_soc = self.primal_max_step(&soc[..nw]);
+                    let (theta_s, phi_s) = self.evaluate_trial(alpha_soc, Some(&soc[..nw]));
+                    self.soc = soc;
                     trials += 1;
                     let (ok, f_type) = self.accept(theta_s, phi_s, theta, phi, alpha, gphi);
                     if ok {
-                        found = Some((alpha_soc, f_type, dw_soc));
+                        found = Some((alpha_soc, f_type));
                         break;
                     }
                     if theta_s > KAPPA_SOC * theta_old {
@@ -195,8 +198,8 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
                     }
                 }
                 self.c_soc = c_soc;
-                if let Some((alpha_soc, f_type, dw)) = found {
-                    soc_direction = Some(dw);
+                if let Some((alpha_soc, f_type)) = found {
+                    soc_taken = true;
                     break Some((alpha_soc, f_type));
                 }
             }
@@ -210,8 +213,8 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
             self.filter.add((1.0 - GAMMA_THETA) * theta, phi - GAMMA_PHI * theta);
         }
         // Take the step: the trial point is the new iterate.
-        if let Some(dw) = soc_direction {
-            self.sol[..nw].copy_from_slice(&dw);
+        if soc_taken {
+            self.sol[..nw].copy_from_slice(&self.soc[..nw]);
         }
         self.w.copy_from_slice(&self.trial);
         for j in 0..m {

@@ -80,6 +80,8 @@ struct Ipm<'a, 'p, P: Problem + ?Sized> {
     rhs: Vec<f64>,
     rhs_primal: Vec<f64>,
     sol: Vec<f64>,
+    /// A second-order corrected step.
+    soc: Vec<f64>,
     dzl: Vec<f64>,
     dzu: Vec<f64>,
     trial: Vec<f64>,
@@ -153,6 +155,7 @@ pub(super) fn solve<P: Problem + ?Sized>(
         rhs: vec![0.0; dim],
         rhs_primal: vec![0.0; nw],
         sol: vec![0.0; dim],
+        soc: vec![0.0; dim],
         dzl: vec![0.0; nw],
         dzu: vec![0.0; nw],
         trial: vec![0.0; nw],
