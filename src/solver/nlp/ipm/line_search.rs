@@ -212,10 +212,30 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
         if !f_type {
             self.filter.add((1.0 - GAMMA_THETA) * theta, phi - GAMMA_PHI * theta);
         }
-        // Take the step: the trial point is the new iterate.
         if soc_taken {
             self.sol[..nw].copy_from_slice(&self.soc[..nw]);
         }
+        self.take_step(alpha, alpha_du);
+        Some((alpha, alpha_du, trials))
+    }
+
+    /// The watchdog's trial: the full step to the boundary fraction, no acceptance test.
+    /// None when the trial point is not finite.
+    pub(super) fn full_step(&mut self) -> Option<(f64, f64)> {
+        let nw = self.model.nw;
+        let alpha = self.primal_max_step(&self.sol[..nw]);
+        let alpha_du = self.dual_max_step();
+        let (theta, phi) = self.evaluate_trial(alpha, None);
+        if !theta.is_finite() || !phi.is_finite() {
+            return None;
+        }
+        self.take_step(alpha, alpha_du);
+        Some((alpha, alpha_du))
+    }
+
+    /// The trial point becomes the iterate; the multipliers move with their step lengths.
+    fn take_step(&mut self, alpha: f64, alpha_du: f64) {
+        let (nw, m) = (self.model.nw, self.model.m);
         self.w.copy_from_slice(&self.trial);
         for j in 0..m {
             self.y[j] += alpha * self.sol[nw + j];
@@ -236,6 +256,11 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
                 }
             }
         }
-        Some((alpha, alpha_du, trials))
+    }
+
+    /// Whether the current point improves enough on (θ, φ) for the watchdog to end well.
+    pub(super) fn improves_on(&self, theta: f64, phi: f64) -> bool {
+        let (t, p) = (self.theta(&self.c), self.barrier(self.f, &self.w));
+        self.filter.acceptable(t, p) && (t <= (1.0 - GAMMA_THETA) * theta || p <= phi - GAMMA_PHI * theta)
     }
 }

@@ -57,6 +57,21 @@ impl Measures {
     }
 }
 
+const WATCHDOG_TRIGGER: usize = 10;
+const WATCHDOG_TRIALS: usize = 3;
+
+/// An iterate kept by the watchdog, with its θ, φ and μ.
+struct Saved {
+    w: Vec<f64>,
+    y: Vec<f64>,
+    zl: Vec<f64>,
+    zu: Vec<f64>,
+    theta: f64,
+    phi: f64,
+    mu: f64,
+    trials: usize,
+}
+
 /// The state of one solve.
 struct Ipm<'a, 'p, P: Problem + ?Sized> {
     model: Model<'p, P>,
@@ -189,6 +204,8 @@ pub(super) fn solve<P: Problem + ?Sized>(
     let mut acceptable_count = 0;
     let mut escapes = 0;
     let mut probed = false;
+    let mut shortened = 0usize;
+    let mut watchdog: Option<Saved> = None;
     let mut restorations = 0;
     let mut last = (0.0, 0.0, 0.0, 0.0, 0usize); // step, δw, α_du, α_pr, trials
     let mut iter = 0;
@@ -306,18 +323,57 @@ pub(super) fn solve<P: Problem + ?Sized>(
             }
         }
 
+        let mut alpha_max = 1.0;
         let outcome = match ipm.direction(kkt) {
             Some(delta_w) => {
                 last.1 = delta_w;
-                ipm.line_search(kkt)
+                alpha_max = ipm.primal_max_step(&ipm.sol[..nw]);
+                match &watchdog {
+                    Some(_) => ipm.full_step().map(|(a, d)| (a, d, 1)),
+                    None => ipm.line_search(kkt),
+                }
             }
             None => None,
         };
+        if outcome.is_none()
+            && let Some(wd) = watchdog.take()
+        {
+            // The watchdog's trial went nowhere: back to where it started.
+            ipm.restore_point(&wd);
+            if !ipm.evaluate_current() {
+                return Ok(ipm.finish(Status::NonFinite, iter, restorations, false));
+            }
+            iter += 1;
+            continue;
+        }
         match outcome {
             Some((alpha_pr, alpha_du, trials)) => {
                 last = (ipm.step_norm(alpha_pr), last.1, alpha_du, alpha_pr, trials);
                 if !ipm.evaluate_current() {
                     return Ok(ipm.finish(Status::NonFinite, iter + 1, restorations, false));
+                }
+                // The watchdog (IPOPT's): after 10 shortened steps in a row, take up to 3
+                // full steps; keep them if they improve on where it started, else go back.
+                if let Some(wd) = &mut watchdog {
+                    if wd.mu != ipm.mu || ipm.improves_on(wd.theta, wd.phi) {
+                        watchdog = None;
+                    } else {
+                        wd.trials += 1;
+                        if wd.trials >= WATCHDOG_TRIALS {
+                            let wd = watchdog.take().expect("watchdog active");
+                            ipm.restore_point(&wd);
+                            if !ipm.evaluate_current() {
+                                return Ok(ipm.finish(Status::NonFinite, iter + 1, restorations, false));
+                            }
+                            shortened = 0;
+                        }
+                    }
+                } else {
+                    shortened = if alpha_pr < alpha_max * (1.0 - 1e-12) { shortened + 1 } else { 0 };
+                    if shortened >= WATCHDOG_TRIGGER {
+                        shortened = 0;
+                        watchdog = Some(ipm.save_point());
+                    }
                 }
             }
             None => {
@@ -347,6 +403,26 @@ pub(super) fn solve<P: Problem + ?Sized>(
 }
 
 impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
+    fn save_point(&self) -> Saved {
+        Saved {
+            w: self.w.clone(),
+            y: self.y.clone(),
+            zl: self.zl.clone(),
+            zu: self.zu.clone(),
+            theta: self.theta(&self.c),
+            phi: self.barrier(self.f, &self.w),
+            mu: self.mu,
+            trials: 0,
+        }
+    }
+
+    fn restore_point(&mut self, s: &Saved) {
+        self.w.copy_from_slice(&s.w);
+        self.y.copy_from_slice(&s.y);
+        self.zl.copy_from_slice(&s.zl);
+        self.zu.copy_from_slice(&s.zu);
+    }
+
     fn initialise(&mut self, x0: &[f64], warm: Option<&Multipliers>, push: f64) {
         let n = self.model.n;
         for i in 0..n {
