@@ -64,6 +64,9 @@ struct SolveArgs {
     /// Write the trajectory (t, states, controls, costates) as CSV, or JSON for a .json file.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Start the direct method from a previous solution's trajectory (the JSON of --out).
+    #[arg(long)]
+    init: Option<PathBuf>,
     /// Resample the written trajectory at N uniform times (default: the final mesh).
     #[arg(long)]
     samples: Option<usize>,
@@ -114,13 +117,31 @@ fn run(cli: Cli) -> ExitCode {
             shell::compile(&file, format)
         }
         Command::Solve(args) => {
-            let opts = match args.options() {
+            let mut opts = match args.options() {
                 Ok(o) => o,
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::from(2);
                 }
             };
+            if let Some(path) = &args.init {
+                let text = match std::fs::read_to_string(path) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        eprintln!("error: cannot read {}: {e}", path.display());
+                        return ExitCode::from(2);
+                    }
+                };
+                match ocp::solve::Initial::from_json(&text) {
+                    Ok(i) => {
+                        opts.set_init(Some(i));
+                    }
+                    Err(e) => {
+                        eprintln!("error: {}: {e}", path.display());
+                        return ExitCode::from(2);
+                    }
+                }
+            }
             let files = shell::solve::Files { out: args.out, plot: args.plot };
             let show = shell::solve::Show { json: args.json, quiet: args.quiet, verbose: args.verbose };
             shell::solve::run(&args.file, &opts, &files, show)

@@ -268,3 +268,40 @@ fn boundary_times_are_compared_relative_to_the_interval() {
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The direct method from the command line: a state-constrained problem solves (auto
+/// chooses the direct method), its trajectory written as JSON starts a second solve
+/// (`--init`), and a broken `--init` file is a usage error.
+#[test]
+fn direct_method_and_init() {
+    let dir = std::env::temp_dir().join(format!("ocp-cli-init-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("bd.json");
+    let o = ocp(&["solve", "examples/bryson_denham.ocp", "--out", json.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("status           optimal") && stdout(&o).contains("method           direct")
+    );
+    let o = ocp(&[
+        "solve",
+        "--method",
+        "direct",
+        "--init",
+        json.to_str().unwrap(),
+        "--json",
+        "examples/bryson_denham.ocp",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["method"], "direct");
+    assert!(v["nlp"]["iterations"].as_u64().unwrap() <= 13, "{}", v["nlp"]);
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, r#"{"t": [1, 0]}"#).unwrap();
+    let o = ocp(&["solve", "--init", bad.to_str().unwrap(), "examples/bryson_denham.ocp"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("increasing"), "{}", stderr(&o));
+    let o = ocp(&["solve", "--method", "indirect", "examples/bryson_denham.ocp"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--method direct"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&dir).ok();
+}

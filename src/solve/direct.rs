@@ -9,7 +9,7 @@ use super::indirect::{NlpRun, OcpSolution, SolverRun};
 use super::minimum::{self, Hamiltonian, MinimumPrinciple};
 use super::trajectory::Trajectory;
 use super::verify::{self, Dynamics, Integrator, Verification};
-use super::{SolveError, SolveOptions, SolveStatus};
+use super::{Initial, SolveError, SolveOptions, SolveStatus};
 use crate::derive::Derivation;
 use crate::direct::{DirectDerivation, derive_direct};
 use crate::model::{Condition, FinalTime, GuessTarget, Ocp};
@@ -163,7 +163,7 @@ pub(crate) fn solve(
         let mut t = Transcription::new(&arena, &d, tau.clone())?;
         let x0 = match warm.take() {
             Some(x) => x,
-            None => start(&arena, p, &d, &t, &values, &mut dynamics),
+            None => start(&arena, p, &d, &t, &values, &mut dynamics, opts.init()),
         };
         let mut report = nlp::solve(&mut t, &Start { x: x0, multipliers: None }, &options, observer)
             .map_err(|e| SolveError::Evaluation(e.0))?;
@@ -587,6 +587,7 @@ fn start(
     t: &Transcription,
     values: &FxHashMap<Sym, f64>,
     dynamics: &mut Dynamics,
+    init: Option<&Initial>,
 ) -> Vec<f64> {
     let guesses: FxHashMap<&GuessTarget, ExprId> = p.guesses.iter().map(|g| (&g.target, g.expr)).collect();
     let tf_sym = match &p.tf {
@@ -606,6 +607,9 @@ fn start(
         eval(arena, e, &env).filter(|v| v.is_finite())
     };
     let duration = match &p.tf {
+        FinalTime::Free { .. } if init.is_some() => {
+            init.map_or(1.0, |i| i.final_time() - p.t0_value).max(1e-3)
+        }
         FinalTime::Free { .. } => guesses
             .get(&GuessTarget::FinalTime)
             .and_then(|&e| at(e, p.t0_value, p.t0_value + 1.0))
@@ -668,6 +672,22 @@ fn start(
             let (lo, hi) = d.state_bounds[i];
             let v = &mut x[k * width + i];
             *v = v.clamp(lo, hi);
+        }
+    }
+    // A previous solution (`--init`) where it has a column.
+    if let Some(init) = init {
+        for k in 0..points {
+            let time = p.t0_value + t.point_tau(k) * duration;
+            for (i, st) in p.states.iter().enumerate() {
+                if let Some(v) = init.at(&st.name, time) {
+                    x[k * width + i] = v;
+                }
+            }
+            for (j, c) in p.controls.iter().enumerate() {
+                if let Some(v) = init.at(&c.name, time) {
+                    x[k * width + n + j] = v;
+                }
+            }
         }
     }
     if d.free_tf {

@@ -6,6 +6,7 @@ mod cold;
 mod direct;
 mod guess;
 mod indirect;
+mod init;
 mod minimum;
 mod options;
 mod static_problem;
@@ -13,6 +14,7 @@ mod trajectory;
 mod verify;
 
 pub use indirect::{NlpRun, OcpSolution, PolishNote, SolverRun, hint};
+pub use init::Initial;
 pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
 pub use static_problem::{Candidate, PointKind, StaticSolution};

@@ -51,6 +51,8 @@ pub struct SolveOptions {
     samples: Option<usize>,
     order: Option<Order>,
     max_newton: usize,
+    /// A previous solution to start from (`--init`).
+    init: Option<super::init::Initial>,
 }
 
 impl SolveOptions {
@@ -74,6 +76,16 @@ impl SolveOptions {
     pub fn max_nodes(&self) -> usize {
         self.max_nodes
     }
+    /// The start given by `--init`, if any.
+    pub fn init(&self) -> Option<&super::init::Initial> {
+        self.init.as_ref()
+    }
+
+    pub fn set_init(&mut self, init: Option<super::init::Initial>) -> &mut Self {
+        self.init = init;
+        self
+    }
+
     pub fn samples(&self) -> Option<usize> {
         self.samples
     }
@@ -215,6 +227,7 @@ impl Default for SolveOptions {
             samples: None,
             order: None,
             max_newton: Self::DEFAULT_MAX_NEWTON,
+            init: None,
         }
     }
 }
