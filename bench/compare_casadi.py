@@ -1,0 +1,161 @@
+#!/usr/bin/env python3
+"""ocp's direct method against CasADi + IPOPT on the same transcription, in one run.
+
+Both solve Hermite–Simpson collocation in separated form (states and controls at the nodes
+and midpoints, T = tf − t0 a variable for a free tf) on the same uniform mesh, from the same
+start (states between their boundary values, those fixed only at t0 integrated forward,
+controls 0, the same tf guess), exact Hessians, tol 1e-8.
+ocp's time is the `solve_seconds` of `ocp solve --method direct --json` with a --tol loose
+enough that no mesh refinement runs (the NLP solve only); IPOPT's the wall time of the
+solver call (best of 3; the NLP built once before). Usage: bench/compare_casadi.sh.
+"""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import casadi as ca
+
+ROOT = Path(__file__).resolve().parent.parent
+INF = float("inf")
+
+
+def pendulum():
+    m, g, l, I, c = 2.41, 9.81, 5.22, 0.116, 0.005
+
+    def f(x, u):
+        return ca.vertcat(
+            x[1], u[0], x[3],
+            (m * g * l * ca.sin(x[2]) - c * x[3] - m * l * ca.cos(x[2]) * u[0]) / (I + m * l ** 2),
+        )
+
+    def running(x, u):
+        return 600 + u[0] ** 2
+
+    return dict(
+        file="examples/pendulum_noguess.ocp", n=4, m=1, f=f, L=running, free_tf=True,
+        x0=[0, 0, 0, 0], xf=[10, 0, 0, 0], ubounds=[(-INF, INF)], tf=None, tf_guess=4.0,
+    )
+
+
+def brachistochrone():
+    g = 9.80665
+
+    def f(x, u):
+        return ca.vertcat(x[2] * ca.sin(u[0]), -x[2] * ca.cos(u[0]), g * ca.cos(u[0]))
+
+    return dict(
+        file="examples/brachistochrone.ocp", n=3, m=1, f=f, L=lambda x, u: 0, free_tf=True,
+        x0=[0, 10, 0], xf=[10, 5, None], ubounds=[(-INF, INF)], tf=None, mayer_tf=True, tf_guess=1.0,
+    )
+
+
+def hermite_simpson(p, intervals):
+    n, m = p["n"], p["m"]
+    points = 2 * intervals + 1
+    Z = ca.SX.sym("Z", n + m, points)
+    T = ca.SX.sym("T") if p["free_tf"] else p["tf"]
+    F = lambda k: T * p["f"](Z[:n, k], Z[n:, k])
+    Lr = lambda k: T * p["L"](Z[:n, k], Z[n:, k])
+    h = 1.0 / intervals
+    g, cost = [], 0
+    for k in range(intervals):
+        a, mid, b = 2 * k, 2 * k + 1, 2 * k + 2
+        Fa, Fm, Fb = F(a), F(mid), F(b)
+        g.append(Z[:n, mid] - 0.5 * (Z[:n, a] + Z[:n, b]) - h / 8 * (Fa - Fb))
+        g.append(Z[:n, b] - Z[:n, a] - h / 6 * (Fa + 4 * Fm + Fb))
+        cost += h / 6 * (Lr(a) + 4 * Lr(mid) + Lr(b))
+    if p.get("mayer_tf"):
+        cost += T
+    x = ca.vec(Z)
+    if p["free_tf"]:
+        x = ca.vertcat(x, T)
+    nlp = {"x": x, "f": cost, "g": ca.vertcat(*g)}
+    lbx, ubx, x0 = [], [], []
+    for k in range(points):
+        s = (k / 2) / intervals
+        for i in range(n):
+            lo, hi = -INF, INF
+            if k == 0 and p["x0"][i] is not None:
+                lo = hi = p["x0"][i]
+            if k == points - 1 and p["xf"][i] is not None:
+                lo = hi = p["xf"][i]
+            lbx.append(lo)
+            ubx.append(hi)
+            a, b = p["x0"][i], p["xf"][i]
+            x0.append(a + s * (b - a) if a is not None and b is not None else (a if a is not None else (b or 0)))
+        for j in range(m):
+            lbx.append(p["ubounds"][j][0])
+            ubx.append(p["ubounds"][j][1])
+            x0.append(0.0)
+    if p["free_tf"]:
+        lbx.append(1e-6)
+        ubx.append(INF)
+        x0.append(p["tf_guess"])
+    # As ocp's default start: a state fixed only at t0 integrated forward (Euler) under the
+    # guessed controls.
+    xs = ca.SX.sym("xs", n)
+    us = ca.SX.sym("us", m)
+    fun = ca.Function("f", [xs, us], [p["f"](xs, us)])
+    duration = p["tf_guess"] if p["free_tf"] else p["tf"]
+    width = n + m
+    for i in range(n):
+        if p["x0"][i] is not None and p["xf"][i] is None:
+            for k in range(points - 1):
+                xk = x0[k * width:k * width + n]
+                uk = x0[k * width + n:(k + 1) * width]
+                fk = fun(xk, uk).full().ravel()
+                x0[(k + 1) * width + i] = xk[i] + duration * (0.5 / intervals) * fk[i]
+    return nlp, dict(x0=x0, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+
+
+def ipopt(p, intervals):
+    nlp, args = hermite_simpson(p, intervals)
+    opts = {"ipopt.tol": 1e-8, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+    solver = ca.nlpsol("s", "ipopt", nlp, opts)
+    best = INF
+    for _ in range(3):
+        start = time.perf_counter()
+        r = solver(**args)
+        best = min(best, time.perf_counter() - start)
+    st = solver.stats()
+    return best, st["iter_count"], st["return_status"], float(r["f"])
+
+
+def ocp(p, intervals):
+    # The file without its guess lines: the same default start as the CasADi side.
+    src = (ROOT / p["file"]).read_text()
+    noguess = ROOT / "target" / ("noguess-" + Path(p["file"]).name)
+    lines = [l for l in src.splitlines() if not l.startswith("guess")] + [f"guess tf = {p['tf_guess']}"]
+    noguess.write_text("".join(l + "\n" for l in lines))
+    best, it, status, cost = INF, None, None, None
+    for _ in range(3):
+        out = subprocess.run(
+            [str(ROOT / "target/release/ocp"), "solve", "--method", "direct", "--json", "--tol", "1e-3",
+             "--nodes", str(intervals + 1), str(noguess)],
+            capture_output=True, text=True,
+        )
+        j = json.loads(out.stdout)
+        best = min(best, j["solve_seconds"])
+        it, status, cost = j["nlp"]["iterations"], j["status"], j["cost"]
+    return best, it, status, cost
+
+
+def main():
+    print("| problem | intervals | IPOPT iterations / time | ocp iterations / time | ratio | J (IPOPT, ocp) |")
+    print("|---|---|---|---|---|---|")
+    for name, p in [("pendulum (lecture)", pendulum()), ("brachistochrone", brachistochrone())]:
+        for intervals in (49,):
+            t_i, it_i, st_i, f_i = ipopt(p, intervals)
+            t_o, it_o, st_o, f_o = ocp(p, intervals)
+            print(
+                f"| {name} | {intervals} | {it_i} ({st_i}) / {t_i * 1e3:.1f} ms | {it_o} ({st_o}) / "
+                f"{t_o * 1e3:.1f} ms | {t_i / t_o:.1f}× | {f_i:.8g}, {f_o:.8g} |"
+            )
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
