@@ -111,6 +111,17 @@ fn refine(tau: &[f64], errors: &[f64], tol: f64) -> Vec<f64> {
     out
 }
 
+/// Every interval split in two.
+fn halve(tau: &[f64]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(2 * tau.len() - 1);
+    for w in tau.windows(2) {
+        out.push(w[0]);
+        out.push(0.5 * (w[0] + w[1]));
+    }
+    out.extend(tau.last());
+    out
+}
+
 /// The solution on one mesh as a start on another: states and controls by the quadratic
 /// through each interval's node, midpoint and node; T as it was.
 fn resample(t: &Transcription, d: &DirectDerivation, x: &[f64], tau: &[f64]) -> Vec<f64> {
@@ -156,6 +167,7 @@ pub(crate) fn solve(
     let mut warm: Option<Vec<f64>> = None;
     let mut iterations = 0;
     let mut passes = 0;
+    let mut finer = 0;
     let periodic = periodic_controls(&arena, p, &values);
     // Solve, estimate the error of the continuous solution on each interval, refine where it
     // exceeds --tol, and solve again from the last solution.
@@ -185,6 +197,14 @@ pub(crate) fn solve(
                 report.status,
                 report.iterations
             ));
+            // A coarse mesh can be infeasible where the problem is not (a control that must
+            // switch exactly between two nodes): twice finer, from the start, twice at most.
+            let infeasible = matches!(report.status, nlp::Status::Infeasible { .. });
+            if infeasible && finer < 2 && 2 * t.intervals() <= opts.max_nodes() {
+                finer += 1;
+                tau = halve(t.mesh());
+                continue;
+            }
             break (t, report, Mesh::NotSolved);
         }
         let errors = interval_errors(&mut t, &d, &report.x);
@@ -225,7 +245,8 @@ pub(crate) fn solve(
     let cost = sign * report.objective;
 
     let scale = states.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-    let (miss, integrator) = reintegrate(&mut dynamics, &times, &states, &controls, final_time);
+    let (miss, integrator) =
+        reintegrate(&mut dynamics, &times, &states, &controls, &d.control_bounds, final_time);
     let verification = Verification {
         reintegration_miss: miss,
         integrator,
@@ -504,11 +525,14 @@ fn interpolate(times: &[f64], v: &[Vec<f64>], t: f64, out: &mut [f64]) {
 
 /// The states re-integrated on segments of the mesh, each from the solved state at its
 /// start, under the solved control (quadratic on each interval, as the scheme has it).
+/// The control is clamped to its bounds: the quadratic through values at a bound can leave
+/// it between the points, and a control that leaves its bounds is no admissible control.
 fn reintegrate(
     dynamics: &mut Dynamics,
     times: &[f64],
     states: &[Vec<f64>],
     controls: &[Vec<f64>],
+    bounds: &[(f64, f64)],
     tf: f64,
 ) -> (f64, Option<Integrator>) {
     let nodes = times.len().div_ceil(2);
@@ -520,7 +544,12 @@ fn reintegrate(
         if a == b {
             continue;
         }
-        let mut control = |t: f64, u: &mut [f64]| interpolate(times, controls, t, u);
+        let mut control = |t: f64, u: &mut [f64]| {
+            interpolate(times, controls, t, u);
+            for (v, &(lo, hi)) in u.iter_mut().zip(bounds) {
+                *v = v.clamp(lo, hi);
+            }
+        };
         match verify::integrate(
             dynamics,
             &states[2 * a],
