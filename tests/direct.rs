@@ -272,3 +272,25 @@ fn estimated_costates_match_the_indirect_solution() {
         assert!(worst < 2e-3 * scale, "{}: {worst} (scale {scale})", direct.trajectory.names[col]);
     }
 }
+
+/// Every bundled optimal control example solves with `--method direct` and with `auto`.
+#[test]
+fn every_example_solves_directly_and_by_auto() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples");
+    let mut failures = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "ocp") {
+            continue;
+        }
+        let src = std::fs::read_to_string(&path).unwrap();
+        let Some(Compiled::Ocp(_)) = compile(&src).0 else { continue };
+        for method in [Method::Direct, Method::Auto] {
+            let s = solve(&src, method);
+            if !s.succeeded() {
+                failures.push(format!("{} by {}: {}", path.display(), method.name(), s.status.name()));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

@@ -168,6 +168,7 @@ pub(crate) fn solve(
     let mut iterations = 0;
     let mut passes = 0;
     let mut finer = 0;
+    let mut use_guesses = true;
     let periodic = periodic_controls(&arena, p, &values);
     // Solve, estimate the error of the continuous solution on each interval, refine where it
     // exceeds --tol, and solve again from the last solution.
@@ -175,7 +176,7 @@ pub(crate) fn solve(
         let mut t = Transcription::new(&arena, &d, tau.clone())?;
         let x0 = match warm.take() {
             Some(x) => x,
-            None => start(&arena, p, &d, &t, &values, &mut dynamics, opts.init()),
+            None => start(&arena, p, &d, &t, &values, &mut dynamics, opts.init(), use_guesses),
         };
         let mut report = nlp::solve(&mut t, &Start { x: x0, multipliers: None }, &options, observer)
             .map_err(|e| SolveError::Evaluation(e.0))?;
@@ -197,6 +198,13 @@ pub(crate) fn solve(
                 report.status,
                 report.iterations
             ));
+            // The file's guess lines are written for the indirect method (costates, constant
+            // states): when the first solve from them fails, once more from the default start.
+            if pass == 1 && use_guesses && !p.guesses.is_empty() && opts.init().is_none() {
+                use_guesses = false;
+                log.push("again from the default start (without the guess lines)".into());
+                continue;
+            }
             // A coarse mesh can be infeasible where the problem is not (a control that must
             // switch exactly between two nodes): twice finer, from the start, twice at most.
             let infeasible = matches!(report.status, nlp::Status::Infeasible { .. });
@@ -617,8 +625,10 @@ fn start(
     values: &FxHashMap<Sym, f64>,
     dynamics: &mut Dynamics,
     init: Option<&Initial>,
+    use_guesses: bool,
 ) -> Vec<f64> {
-    let guesses: FxHashMap<&GuessTarget, ExprId> = p.guesses.iter().map(|g| (&g.target, g.expr)).collect();
+    let guesses: FxHashMap<&GuessTarget, ExprId> =
+        p.guesses.iter().filter(|_| use_guesses).map(|g| (&g.target, g.expr)).collect();
     let tf_sym = match &p.tf {
         FinalTime::Free { sym, .. } => Some(*sym),
         FinalTime::Fixed { .. } => None,
