@@ -617,6 +617,7 @@ fn trajectory(
 /// bounds (or 0), states between their boundary values, and a state fixed only at t0
 /// integrated forward under the guessed controls (a constant guess such as a speed 0 can
 /// make the Jacobian vanish where the speed multiplies the control); tf = 1 unless guessed.
+#[allow(clippy::too_many_arguments)]
 fn start(
     arena: &Arena,
     p: &Ocp,
