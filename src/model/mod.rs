@@ -54,6 +54,20 @@ pub struct PathConstraint {
     pub span: Span,
 }
 
+impl PathConstraint {
+    /// `lo <= g <= hi`, `g <= hi`, `g >= lo` or `g = c`, as written in a file.
+    pub fn text(&self, arena: &crate::symbolic::Arena) -> String {
+        let g = arena.text(self.expr);
+        match (self.lo.is_finite(), self.hi.is_finite()) {
+            _ if self.lo == self.hi => format!("{g} = {}", self.lo),
+            (true, true) => format!("{} <= {g} <= {}", self.lo, self.hi),
+            (false, true) => format!("{g} <= {}", self.hi),
+            (true, false) => format!("{g} >= {}", self.lo),
+            (false, false) => g,
+        }
+    }
+}
+
 /// `let name = expr`: substituted wherever it is used.
 #[derive(Clone, Debug)]
 pub struct Let {

@@ -115,25 +115,13 @@ fn problem(a: &Arena, p: &Ocp) -> String {
     }
     for (k, c) in p.path.iter().enumerate() {
         let head = if k == 0 { "subject to" } else { "" };
-        let _ = writeln!(o, "  {head:<11}{}", path_text(a, c));
+        let _ = writeln!(o, "  {head:<11}{}", c.text(a));
     }
     for (k, l) in p.lets.iter().enumerate() {
         let head = if k == 0 { "let" } else { "" };
         let _ = writeln!(o, "  {head:<11}{} = {}", l.name, a.text(l.expr));
     }
     o
-}
-
-/// `lo <= g <= hi`, `g <= hi`, `g >= lo` or `g = c`, as written in a file.
-pub(crate) fn path_text(a: &Arena, c: &crate::model::PathConstraint) -> String {
-    let g = a.text(c.expr);
-    match (c.lo.is_finite(), c.hi.is_finite()) {
-        _ if c.lo == c.hi => format!("{g} = {}", c.lo),
-        (true, true) => format!("{} <= {g} <= {}", c.lo, c.hi),
-        (false, true) => format!("{g} <= {}", c.hi),
-        (true, false) => format!("{g} >= {}", c.lo),
-        (false, false) => g,
-    }
 }
 
 fn costates(a: &Arena, p: &Ocp, d: &Derivation) -> String {

@@ -462,13 +462,7 @@ fn violations(
     }
     for (j, &count) in constraints.iter().enumerate().filter(|(_, c)| **c > 0) {
         let c = &p.path[j];
-        let g = arena.text(c.expr);
-        let written = match (c.lo.is_finite(), c.hi.is_finite()) {
-            _ if c.lo == c.hi => format!("{g} = {}", c.lo),
-            (true, true) => format!("{} <= {g} <= {}", c.lo, c.hi),
-            (false, _) => format!("{g} <= {}", c.hi),
-            (true, false) => format!("{g} >= {}", c.lo),
-        };
+        let written = c.text(arena);
         out.push(format!("the path constraint `{written}` at {count} of {} points", t.points()));
     }
     out
