@@ -173,6 +173,8 @@ pub fn solve_ocp(
             }
             observer.event(&solver::Event::Stage("the indirect method failed: the direct method"));
             let mut second = direct::solve(&c.arena, &c.problem, Some(d), opts, observer)?;
+            // The time of everything `auto` ran.
+            second.solve_seconds += first.solve_seconds;
             // Both failed: the direct method's diagnosis when it is a definite one (the
             // constraints cannot be met, the cost is unbounded), else the indirect one's.
             let definite = matches!(
@@ -197,6 +199,7 @@ pub fn solve_ocp(
             // The polish: the indirect method from the direct solution.
             observer.event(&solver::Event::Stage("the indirect method from the direct solution"));
             let mut third = indirect::polish(&c.arena, &c.problem, d, opts, observer, &second)?;
+            third.solve_seconds += second.solve_seconds;
             if third.succeeded() {
                 third.polished = true;
                 if let SolverRun::Collocation(r) = &mut third.report {
