@@ -20,7 +20,6 @@ use crate::symbolic::{Arena, ExprId, Sym, eval};
 use rustc_hash::{FxHashMap, FxHashSet};
 use std::time::Instant;
 
-const SEGMENTS: usize = 16;
 const MAX_PASSES: usize = 12;
 
 /// How the mesh passes ended.
@@ -537,39 +536,22 @@ fn reintegrate(
     bounds: &[(f64, f64)],
     tf: f64,
 ) -> (f64, Option<Integrator>) {
-    let nodes = times.len().div_ceil(2);
-    let k = SEGMENTS.min(nodes - 1).max(1);
-    let mut worst = 0.0f64;
-    let mut used = Integrator::Tsit45;
-    for j in 0..k {
-        let (a, b) = (j * (nodes - 1) / k, (j + 1) * (nodes - 1) / k);
-        if a == b {
-            continue;
-        }
+    verify::over_segments(times.len().div_ceil(2), |a, b| {
         let mut control = |t: f64, u: &mut [f64]| {
             interpolate(times, controls, t, u);
             for (v, &(lo, hi)) in u.iter_mut().zip(bounds) {
                 *v = v.clamp(lo, hi);
             }
         };
-        match verify::integrate(
+        verify::integrate(
             dynamics,
             &states[2 * a],
             (times[2 * a], times[2 * b]),
             &states[2 * b],
             tf,
             &mut control,
-        ) {
-            (miss, Some(i)) if miss.is_finite() => {
-                worst = worst.max(miss);
-                if i == Integrator::TrBdf2 {
-                    used = i;
-                }
-            }
-            _ => return (f64::NAN, None),
-        }
-    }
-    (worst, Some(used))
+        )
+    })
 }
 
 fn trajectory(

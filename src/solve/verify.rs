@@ -151,16 +151,24 @@ fn reintegrate(
     clock: &Clock,
     nx: usize,
 ) -> (f64, Option<Integrator>) {
-    let m = sol.nodes();
-    let k = SEGMENTS.min(m - 1).max(1);
+    over_segments(sol.nodes(), |a, b| segment(sol, point, dynamics, clock, nx, a, b))
+}
+
+/// [`SEGMENTS`] pieces of `nodes` mesh nodes, each integrated by `segment(a, b)`: the
+/// largest miss and the integrator (the implicit one if any piece needed it), or NaN.
+pub(crate) fn over_segments(
+    nodes: usize,
+    mut segment: impl FnMut(usize, usize) -> (f64, Option<Integrator>),
+) -> (f64, Option<Integrator>) {
+    let k = SEGMENTS.min(nodes - 1).max(1);
     let mut worst = 0.0f64;
     let mut used = Integrator::Tsit45;
     for j in 0..k {
-        let (a, b) = (j * (m - 1) / k, (j + 1) * (m - 1) / k);
+        let (a, b) = (j * (nodes - 1) / k, (j + 1) * (nodes - 1) / k);
         if a == b {
             continue;
         }
-        match segment(sol, point, dynamics, clock, nx, a, b) {
+        match segment(a, b) {
             (miss, Some(i)) if miss.is_finite() => {
                 worst = worst.max(miss);
                 if i == Integrator::TrBdf2 {

@@ -244,22 +244,16 @@ pub(super) fn solve<P: Problem + ?Sized>(
             if sufficient {
                 return Ok(ipm.finish(status, iter, restorations, false));
             }
-            if necessary {
+            let round = if necessary {
                 probed = true;
-                ipm.perturb(3);
-                if !ipm.evaluate_current() {
-                    return Ok(ipm.finish(Status::NonFinite, iter, restorations, false));
-                }
-                ipm.filter.clear();
-                acceptable_count = 0;
-                iter += 1;
-                continue;
-            }
-            if escapes == 2 {
+                3
+            } else if escapes == 2 {
                 return Ok(ipm.finish(Status::NotMinimum, iter, restorations, false));
-            }
-            escapes += 1;
-            ipm.perturb(escapes);
+            } else {
+                escapes += 1;
+                escapes
+            };
+            ipm.perturb(round);
             if !ipm.evaluate_current() {
                 return Ok(ipm.finish(Status::NonFinite, iter, restorations, false));
             }
