@@ -58,6 +58,25 @@ pub struct Transcription {
     jac_values: Vec<f64>,
     end_vals: Vec<f64>,
     end_jac: Vec<f64>,
+    /// The `x` that `values` / `jac_values` were evaluated at: the interior point asks for
+    /// the objective and the constraints (the gradient and the Jacobian) at the same point.
+    values_at: Option<Vec<f64>>,
+    jacobians_at: Option<Vec<f64>>,
+}
+
+/// Whether `cache` holds `x`; if not, it will (the caller evaluates).
+fn cached(cache: &mut Option<Vec<f64>>, x: &[f64]) -> bool {
+    match cache {
+        Some(c) if c.as_slice() == x => true,
+        Some(c) => {
+            c.copy_from_slice(x);
+            false
+        }
+        None => {
+            *cache = Some(x.to_vec());
+            false
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -132,6 +151,8 @@ impl Transcription {
             jac_values: vec![0.0; points * d.point.jacobian.len()],
             end_vals: vec![0.0; d.endpoint.outputs.len()],
             end_jac: vec![0.0; d.endpoint.jacobian.len()],
+            values_at: None,
+            jacobians_at: None,
         };
         t.build_patterns();
         t.build_bounds(d);
@@ -309,6 +330,9 @@ impl Transcription {
     }
 
     fn evaluate_points(&mut self, x: &[f64]) {
+        if cached(&mut self.values_at, x) {
+            return;
+        }
         let nout = self.point_values.n_outputs();
         for p in 0..self.points() {
             self.set_point(x, p);
@@ -319,6 +343,9 @@ impl Transcription {
     }
 
     fn evaluate_jacobians(&mut self, x: &[f64]) {
+        if cached(&mut self.jacobians_at, x) {
+            return;
+        }
         let nj = self.point_jac_entries.len();
         for p in 0..self.points() {
             self.set_point(x, p);
@@ -352,6 +379,7 @@ impl Transcription {
             k += 1;
         }
         self.input[k] = tau;
+        self.values_at = None;
         let nout = self.point_values.n_outputs();
         self.point_values.eval(&self.input, &mut self.regs, &mut self.values[..nout]);
         &self.values[..self.n]
