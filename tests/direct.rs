@@ -155,6 +155,26 @@ fn bryson_denham_by_auto() {
     assert!((s.cost - 4.0).abs() < 1e-4, "J = {}", s.cost);
     // The constraint holds at every node and midpoint.
     assert!(s.trajectory.rows.iter().all(|r| r[0] <= 1.0 / 9.0 + 1e-7));
+    // Bryson & Ho: the boundary arc is [3l, 1 − 3l] = [1/3, 2/3]; found to within a mesh
+    // interval (49 intervals of 1/49).
+    let [c] = s.constraints.as_slice() else { panic!("{:?}", s.constraints) };
+    assert_eq!(c.column, "mu[1]");
+    let [arc] = c.arcs.as_slice() else { panic!("{:?}", c.arcs) };
+    assert_eq!(arc.side, ocp::solve::Side::Upper);
+    let h = 1.0 / 49.0;
+    assert!((arc.from - 1.0 / 3.0).abs() <= h && (arc.to - 2.0 / 3.0).abs() <= h, "{arc:?}");
+    // The multiplier is a point mass at each junction (a second-order state constraint):
+    // at the entry λ_x jumps from 2/(9l²) = 18 to 0, so ∫μ dt over the first half is 18.
+    let tr = &s.trajectory;
+    let mu = tr.names.iter().position(|n| n == "mu[1]").unwrap();
+    assert!(tr.rows.iter().all(|r| r[mu] >= -1e-6), "μ ≥ 0 at an upper bound");
+    let mut integral = 0.0;
+    for k in 1..tr.t.len() {
+        if tr.t[k] <= 0.5 {
+            integral += 0.5 * (tr.rows[k][mu] + tr.rows[k - 1][mu]) * (tr.t[k] - tr.t[k - 1]);
+        }
+    }
+    assert!((integral - 18.0).abs() < 0.05 * 18.0, "∫μ = {integral}");
 }
 
 /// Minimum time, |u| <= 1, rest to rest over distance 1: tf* = 2, u = +1 then −1.

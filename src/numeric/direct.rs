@@ -209,7 +209,8 @@ impl Transcription {
     }
 
     /// Row of the first path constraint at point `p`.
-    fn path_row(&self, p: usize) -> usize {
+    /// The first constraint row of point `p`'s path constraints.
+    pub fn path_row(&self, p: usize) -> usize {
         2 * self.n * self.intervals() + self.n_path * p
     }
 

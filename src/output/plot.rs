@@ -1,4 +1,5 @@
-//! `--plot`: panels of states, controls and costates against physical time (SVG or PNG).
+//! `--plot`: panels of states, controls, costates and (direct solutions) path-constraint
+//! multipliers with their active arcs shaded, against physical time (SVG or PNG).
 
 use crate::solve::OcpSolution;
 use plotters::coord::Shift;
@@ -21,6 +22,7 @@ fn panel<DB: DrawingBackend>(
     s: &OcpSolution,
     title: &str,
     cols: std::ops::Range<usize>,
+    shade: &[(f64, f64, usize)],
 ) -> Result<(), String> {
     let tr = &s.trajectory;
     let (t0, t1) = (tr.t[0], tr.t[tr.t.len() - 1]);
@@ -46,6 +48,15 @@ fn panel<DB: DrawingBackend>(
         .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
         .map_err(|e| e.to_string())?;
     chart.configure_mesh().x_desc("t").draw().map_err(|e| e.to_string())?;
+    // A touch point gets a thin band so that it shows.
+    let thin = 2e-3 * (t1 - t0);
+    for &(a, b, k) in shade {
+        let (a, b) = if b - a < thin { (a - thin / 2.0, b + thin / 2.0) } else { (a, b) };
+        let color = COLORS[k % COLORS.len()].mix(0.15).filled();
+        chart
+            .draw_series([Rectangle::new([(a, lo - pad), (b, hi + pad)], color)])
+            .map_err(|e| e.to_string())?;
+    }
     for (k, c) in cols.enumerate() {
         let color = COLORS[k % COLORS.len()];
         let points = tr.t.iter().zip(&tr.rows).map(|(&t, r)| (t, r[c]));
@@ -66,15 +77,26 @@ fn panel<DB: DrawingBackend>(
 fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &OcpSolution) -> Result<(), String> {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let tr = &s.trajectory;
-    let (nx, nu) = (tr.n_states, tr.n_controls);
-    let panels: Vec<(&str, std::ops::Range<usize>)> =
-        [("states", 0..nx), ("controls", nx..nx + nu), ("costates", nx + nu..2 * nx + nu)]
-            .into_iter()
-            .filter(|(_, r)| !r.is_empty())
-            .collect();
+    let (nx, nu, nm) = (tr.n_states, tr.n_controls, tr.n_multipliers);
+    let panels: Vec<(&str, std::ops::Range<usize>)> = [
+        ("states", 0..nx),
+        ("controls", nx..nx + nu),
+        ("costates", nx + nu..2 * nx + nu),
+        ("path-constraint multipliers (active arcs shaded)", 2 * nx + nu..2 * nx + nu + nm),
+    ]
+    .into_iter()
+    .filter(|(_, r)| !r.is_empty())
+    .collect();
     let areas = root.split_evenly((panels.len(), 1));
+    let arcs: Vec<(f64, f64, usize)> = s
+        .constraints
+        .iter()
+        .enumerate()
+        .flat_map(|(k, c)| c.arcs.iter().map(move |a| (a.from, a.to, k)))
+        .collect();
     for (area, (title, cols)) in areas.iter().zip(panels) {
-        panel(area, s, title, cols)?;
+        let shade = if cols.start >= 2 * nx + nu { arcs.as_slice() } else { &[] };
+        panel(area, s, title, cols, shade)?;
     }
     root.present().map_err(|e| e.to_string())
 }

@@ -55,6 +55,31 @@ fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple) {
     }
 }
 
+/// Each path constraint and state bound: where it is active and its multiplier's column.
+fn constraints_text(o: &mut String, s: &OcpSolution) {
+    for (k, c) in s.constraints.iter().enumerate() {
+        let head = if k == 0 { "constraints" } else { "" };
+        let arcs: Vec<String> = c
+            .arcs
+            .iter()
+            .map(|a| {
+                if a.from == a.to {
+                    format!("{} at t = {:.6}", a.side.name(), a.from)
+                } else {
+                    format!("{} on [{:.6}, {:.6}]", a.side.name(), a.from, a.to)
+                }
+            })
+            .collect();
+        let active =
+            if arcs.is_empty() { "never active".to_string() } else { format!("active: {}", arcs.join(", ")) };
+        let _ = writeln!(
+            o,
+            "{head:<17}{}: {active}; multiplier {} (largest |mu| {:.3e})",
+            c.constraint, c.column, c.largest_multiplier
+        );
+    }
+}
+
 pub fn summary_text(s: &OcpSolution) -> String {
     let mut o = String::new();
     let _ = writeln!(o, "status           {}", status_text(s));
@@ -117,6 +142,7 @@ pub fn summary_text(s: &OcpSolution) -> String {
             let _ = writeln!(o, "                 free-time condition H(tf) + dh/dtf = {c:.3e}");
         }
         minimum_principle_text(&mut o, &s.minimum_principle);
+        constraints_text(&mut o, s);
     }
     if let Some(eps) = s.smoothing {
         let _ = writeln!(
@@ -219,6 +245,12 @@ pub fn summary_json(s: &OcpSolution) -> Value {
                 "scan": mp.scan,
             },
         },
+        "path_constraints": s.constraints.iter().map(|c| json!({
+            "constraint": c.constraint,
+            "multiplier": c.column,
+            "largest_multiplier": c.largest_multiplier,
+            "active_arcs": c.arcs.iter().map(|a| json!({ "from": a.from, "to": a.to, "bound": a.side.name() })).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
         "log": s.report.log(),
     })
 }

@@ -5,6 +5,7 @@
 //! Costates are estimated from the defect multipliers (ℒ = J + νᵀS + ηᵀM): at a midpoint
 //! λ ≈ −ν_k, at the ends of interval k λ ≈ −ν_k ∓ ¾η_k (averaged at shared nodes).
 
+use super::activity::{ConstraintActivity, PointData, activity};
 use super::indirect::{NlpRun, OcpSolution, SolverRun};
 use super::minimum::{self, Hamiltonian, MinimumPrinciple};
 use super::trajectory::Trajectory;
@@ -332,7 +333,14 @@ pub(crate) fn solve(
     if let nlp::Status::Infeasible { violated } = &report.status {
         log.extend(violations(&arena, p, &d, &t, violated).into_iter().map(|v| format!("violated: {v}")));
     }
-    let trajectory = trajectory(p, &arena, &times, &states, &controls, &costates, opts.samples());
+    let weights: Vec<f64> = (0..points).map(|k| t.weight(k) * duration).collect();
+    let (constraints, multipliers) = if report.status.success() {
+        activities(&arena, p, &d, &t, &report, &times, &weights, opts.tol())
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    let trajectory =
+        trajectory(p, &arena, &times, &states, &controls, &costates, &multipliers, opts.samples());
     let parameters = if d.free_tf { vec![(p.tf.label().to_string(), final_time)] } else { Vec::new() };
     Ok(OcpSolution {
         status,
@@ -349,6 +357,7 @@ pub(crate) fn solve(
         smoothing: None,
         polished: false,
         polish: None,
+        constraints,
         report: SolverRun::Nlp(NlpRun {
             status: report.status.clone(),
             iterations,
@@ -554,6 +563,7 @@ fn reintegrate(
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn trajectory(
     p: &Ocp,
     arena: &Arena,
@@ -561,13 +571,16 @@ fn trajectory(
     states: &[Vec<f64>],
     controls: &[Vec<f64>],
     costates: &[Vec<f64>],
+    multipliers: &[(String, Vec<f64>)],
     samples: Option<usize>,
 ) -> Trajectory {
     let mut names: Vec<String> = p.states.iter().map(|s| s.name.clone()).collect();
     names.extend(p.controls.iter().map(|c| c.name.clone()));
     names.extend(p.states.iter().map(|s| arena.sym_name(s.costate).to_string()));
+    names.extend(multipliers.iter().map(|(name, _)| name.clone()));
     let row = |k: usize| -> Vec<f64> {
-        states[k].iter().chain(&controls[k]).chain(&costates[k]).copied().collect()
+        let mu = multipliers.iter().map(|(_, v)| v[k]);
+        states[k].iter().chain(&controls[k]).chain(&costates[k]).copied().chain(mu).collect()
     };
     let (t, rows) = match samples.filter(|&k| k >= 2) {
         None => (times.to_vec(), (0..times.len()).map(row).collect()),
@@ -586,7 +599,73 @@ fn trajectory(
             (ts, rs)
         }
     };
-    Trajectory { t, names, n_states: p.states.len(), n_controls: p.controls.len(), rows }
+    Trajectory {
+        t,
+        names,
+        n_states: p.states.len(),
+        n_controls: p.controls.len(),
+        n_multipliers: multipliers.len(),
+        rows,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+/// The path constraints' and state bounds' multipliers (as trajectory columns `mu[k]`,
+/// `mu[state]`) and active arcs.
+fn activities(
+    arena: &Arena,
+    p: &Ocp,
+    d: &DirectDerivation,
+    t: &Transcription,
+    report: &nlp::Report,
+    times: &[f64],
+    weights: &[f64],
+    accuracy: f64,
+) -> (Vec<ConstraintActivity>, Vec<(String, Vec<f64>)>) {
+    let points = times.len();
+    let width = d.n + d.m;
+    let y = &report.multipliers.y;
+    let mut out = Vec::new();
+    let mut columns = Vec::new();
+    for (j, c) in p.path.iter().enumerate() {
+        let rows: Vec<usize> = (0..points).map(|k| t.path_row(k) + j).collect();
+        let value: Vec<f64> = rows.iter().map(|&r| report.constraints[r]).collect();
+        let multiplier: Vec<f64> = rows.iter().map(|&r| y[r]).collect();
+        let data = PointData { value: &value, multiplier: &multiplier, skip: &|_| false };
+        let column = format!("mu[{}]", j + 1);
+        let (a, mu) = activity(c.text(arena), column.clone(), (c.lo, c.hi), accuracy, times, weights, &data);
+        out.push(a);
+        columns.push((column, mu));
+    }
+    for (i, s) in p.states.iter().enumerate() {
+        let (lo, hi) = d.state_bounds[i];
+        if !(lo.is_finite() || hi.is_finite()) {
+            continue;
+        }
+        let vars: Vec<usize> = (0..points).map(|k| k * width + i).collect();
+        let value: Vec<f64> = vars.iter().map(|&v| report.x[v]).collect();
+        let z = &report.multipliers;
+        let multiplier: Vec<f64> = vars.iter().map(|&v| z.z_u[v] - z.z_l[v]).collect();
+        let fixed =
+            |k: usize| (k == 0 && d.initial[i].is_some()) || (k + 1 == points && d.final_fixed[i].is_some());
+        let data = PointData { value: &value, multiplier: &multiplier, skip: &fixed };
+        let column = format!("mu[{}]", s.name);
+        let text = format!("{} in [{}, {}]", s.name, number(lo), number(hi));
+        let (a, mu) = activity(text, column.clone(), (lo, hi), accuracy, times, weights, &data);
+        out.push(a);
+        columns.push((column, mu));
+    }
+    (out, columns)
+}
+
+fn number(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v}")
+    } else if v > 0.0 {
+        "inf".into()
+    } else {
+        "-inf".into()
+    }
 }
 
 /// The starting point: `guess` lines where given; else controls at the middle of their

@@ -40,6 +40,9 @@ pub struct OcpSolution {
     pub polished: bool,
     /// `auto`: a direct solution whose polish was not possible or not certified, and why.
     pub polish: Option<PolishNote>,
+    /// Direct solutions: each path constraint's and state bound's multiplier column and
+    /// active arcs.
+    pub constraints: Vec<super::ConstraintActivity>,
 }
 
 /// Why a direct solution was not polished by the indirect method.
@@ -218,6 +221,7 @@ fn solve_from(
         smoothing,
         polished: false,
         polish: None,
+        constraints: Vec::new(),
         report: SolverRun::Collocation(report),
     })
 }

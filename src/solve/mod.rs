@@ -2,6 +2,7 @@
 //! file ([`indirect`](self) today; the direct method's and the simulator's come beside it);
 //! `solve` picks one from [`Method`] and the derivations available.
 
+mod activity;
 mod cold;
 mod direct;
 mod guess;
@@ -13,6 +14,7 @@ mod static_problem;
 mod trajectory;
 mod verify;
 
+pub use activity::{ActiveArc, ConstraintActivity, Side};
 pub use indirect::{NlpRun, OcpSolution, PolishNote, SolverRun, hint};
 pub use init::Initial;
 pub use minimum::MinimumPrinciple;

@@ -13,10 +13,12 @@ use rustc_hash::FxHashMap;
 #[derive(Clone, Debug, Default)]
 pub struct Trajectory {
     pub t: Vec<f64>,
-    /// Column names: states, controls, costates.
+    /// Column names: states, controls, costates (then multipliers).
     pub names: Vec<String>,
     pub n_states: usize,
     pub n_controls: usize,
+    /// Columns after the costates: path-constraint and state-bound multipliers (direct).
+    pub n_multipliers: usize,
     /// One row per time, in the order of `names`.
     pub rows: Vec<Vec<f64>>,
 }
@@ -194,7 +196,8 @@ pub(crate) fn trajectory(
             (ts, rs)
         }
     };
-    let trajectory = Trajectory { t, names, n_states: nx, n_controls: d.controls.len(), rows };
+    let trajectory =
+        Trajectory { t, names, n_states: nx, n_controls: d.controls.len(), n_multipliers: 0, rows };
     (trajectory, nodes)
 }
 
