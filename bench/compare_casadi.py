@@ -124,6 +124,93 @@ def ipopt(p, intervals):
     return best, st["iter_count"], st["return_status"], float(r["f"])
 
 
+def multiple_shooting(p, intervals):
+    """RK4 multiple shooting on the same uniform mesh (one RK4 step per interval, controls
+    piecewise constant), stage by stage as FATROP wants it: per stage the states (with T as
+    a state when tf is free) then the controls; each stage's running cost by the same RK4
+    step, as a stage cost."""
+    n, m = p["n"], p["m"]
+    free = p["free_tf"]
+    nx = n + (1 if free else 0)
+    h = 1.0 / intervals
+    X = [ca.SX.sym(f"x{k}", nx) for k in range(intervals + 1)]
+    U = [ca.SX.sym(f"u{k}", m) for k in range(intervals)]
+    xs, us = ca.SX.sym("xs", nx), ca.SX.sym("us", m)
+    T = xs[n] if free else p["tf"]
+    # The augmented right-hand side: the states (T constant) and the running cost.
+    rhs = ca.vertcat(T * p["f"](xs[:n], us), *([0] if free else []), T * p["L"](xs[:n], us))
+    xa = ca.SX.sym("xa", nx + 1)
+    f = ca.Function("f", [xa, us], [ca.substitute(rhs, xs, xa[:nx])])
+    k1 = f(xa, us)
+    k2 = f(xa + h / 2 * k1, us)
+    k3 = f(xa + h / 2 * k2, us)
+    k4 = f(xa + h * k3, us)
+    end = xa + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function("step", [xa, us], [end[:nx], end[nx]])
+    w, g, lbx, ubx, x0 = [], [], [], [], []
+    cost = 0
+    duration = p["tf_guess"] if free else p["tf"]
+    for k in range(intervals + 1):
+        s = k / intervals
+        w.append(X[k])
+        for i in range(n):
+            lo, hi = -INF, INF
+            if k == 0 and p["x0"][i] is not None:
+                lo = hi = p["x0"][i]
+            if k == intervals and p["xf"][i] is not None:
+                lo = hi = p["xf"][i]
+            lbx.append(lo)
+            ubx.append(hi)
+            a, b = p["x0"][i], p["xf"][i]
+            x0.append(a + s * (b - a) if a is not None and b is not None else (a if a is not None else (b or 0)))
+        if free:
+            lbx.append(1e-6)
+            ubx.append(INF)
+            x0.append(duration)
+        if k < intervals:
+            w.append(U[k])
+            for j in range(m):
+                lbx.append(p["ubounds"][j][0])
+                ubx.append(p["ubounds"][j][1])
+                x0.append(0.0)
+            nxt, q = step(ca.vertcat(X[k], 0), U[k])
+            g.append(X[k + 1] - nxt)
+            cost += q
+    if p.get("mayer_tf"):
+        cost += X[-1][n]
+    nlp = {"x": ca.vertcat(*w), "f": cost, "g": ca.vertcat(*g)}
+    return nlp, dict(x0=x0, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+
+
+def run(solver, args):
+    best = INF
+    for _ in range(3):
+        start = time.perf_counter()
+        r = solver(**args)
+        best = min(best, time.perf_counter() - start)
+    return best, r
+
+
+def ipopt_ms(p, intervals):
+    nlp, args = multiple_shooting(p, intervals)
+    opts = {"ipopt.tol": 1e-8, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+    solver = ca.nlpsol("s", "ipopt", nlp, opts)
+    best, r = run(solver, args)
+    st = solver.stats()
+    return best, st["iter_count"], st["return_status"], float(r["f"])
+
+
+def fatrop_ms(p, intervals):
+    nlp, args = multiple_shooting(p, intervals)
+    n_g = nlp["g"].shape[0]
+    opts = {"structure_detection": "auto", "expand": True, "print_time": False,
+            "equality": [True] * n_g, "fatrop": {"tol": 1e-8, "print_level": 0}}
+    solver = ca.nlpsol("s", "fatrop", nlp, opts)
+    best, r = run(solver, args)
+    st = solver.stats()
+    return best, st.get("iter_count"), st.get("return_status"), float(r["f"])
+
+
 def ocp(p, intervals):
     # The file without its guess lines: the same default start as the CasADi side.
     src = (ROOT / p["file"]).read_text()
@@ -144,15 +231,19 @@ def ocp(p, intervals):
 
 
 def main():
-    print("| problem | intervals | IPOPT iterations / time | ocp iterations / time | ratio | J (IPOPT, ocp) |")
-    print("|---|---|---|---|---|---|")
+    print("Same Hermite–Simpson transcription (ocp, IPOPT) and RK4 multiple shooting on the same "
+          "intervals (IPOPT, FATROP); iterations (status) / best of 3 solve times.\n")
+    print("| problem | intervals | ocp HS | IPOPT HS | IPOPT RK4-MS | FATROP RK4-MS | ocp vs fastest peer | J (ocp, IPOPT HS, FATROP) |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, p in [("pendulum (lecture)", pendulum()), ("brachistochrone", brachistochrone())]:
         for intervals in (49,):
-            t_i, it_i, st_i, f_i = ipopt(p, intervals)
-            t_o, it_o, st_o, f_o = ocp(p, intervals)
+            rows = [ocp(p, intervals), ipopt(p, intervals), ipopt_ms(p, intervals), fatrop_ms(p, intervals)]
+            cell = lambda r: f"{r[1]} ({r[2]}) / {r[0] * 1e3:.1f} ms"
+            peers = [r[0] for r in rows[1:] if r[3] == r[3] and abs(r[3] - rows[1][3]) <= 1e-3 * abs(rows[1][3])]
+            fastest = min(peers) if peers else float("nan")
             print(
-                f"| {name} | {intervals} | {it_i} ({st_i}) / {t_i * 1e3:.1f} ms | {it_o} ({st_o}) / "
-                f"{t_o * 1e3:.1f} ms | {t_i / t_o:.1f}× | {f_i:.8g}, {f_o:.8g} |"
+                f"| {name} | {intervals} | " + " | ".join(cell(r) for r in rows)
+                + f" | {fastest / rows[0][0]:.1f}× | {rows[0][3]:.8g}, {rows[1][3]:.8g}, {rows[3][3]:.8g} |"
             )
     sys.stdout.flush()
 
