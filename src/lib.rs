@@ -10,6 +10,7 @@
 //! The library does no IO: it takes text and returns values and diagnostics. The `ocp`
 //! binary (`src/main.rs`, `src/shell/`) reads files, prints and writes.
 
+pub mod closed_loop;
 pub mod derive;
 pub mod diagnostic;
 pub mod direct;
@@ -24,6 +25,8 @@ pub mod symbolic;
 pub mod syntax;
 
 pub use diagnostic::{Diagnostic, Severity, Span};
-pub use pipeline::{Compiled, CompiledOcp, CompiledStatic, check, compile, decode, diagnostics};
+pub use pipeline::{
+    Compiled, CompiledClosedLoop, CompiledOcp, CompiledStatic, check, compile, decode, diagnostics,
+};
 pub use solve::{Method, OcpSolution, Solution, SolveError, SolveOptions, StaticSolution, solve};
 pub use solver::{Event, Observer, Order, Status};

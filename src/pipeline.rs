@@ -4,9 +4,10 @@
 //! derivation is its own result, so a problem the indirect method cannot treat still
 //! compiles and says why.
 
+use crate::closed_loop::{ClosedLoopDerivation, derive_closed_loop};
 use crate::derive::{self, Derivation, StaticDerivation};
 use crate::diagnostic::{Diagnostic, Span, has_errors};
-use crate::model::{self, Ocp, Problem, StaticProblem};
+use crate::model::{self, ClosedLoop, Ocp, Problem, StaticProblem};
 use crate::symbolic::Arena;
 use crate::syntax;
 
@@ -27,6 +28,14 @@ pub struct CompiledStatic {
     pub derivation: StaticDerivation,
 }
 
+/// A closed-loop system with its closed-loop dynamics and Lyapunov derivative.
+#[derive(Clone)]
+pub struct CompiledClosedLoop {
+    pub arena: Arena,
+    pub problem: ClosedLoop,
+    pub derivation: ClosedLoopDerivation,
+}
+
 /// A problem that went through the front end and every derivation that applies to it.
 // One value per compilation: the size difference of the variants does not matter.
 #[allow(clippy::large_enum_variant)]
@@ -34,6 +43,7 @@ pub struct CompiledStatic {
 pub enum Compiled {
     Ocp(CompiledOcp),
     Static(CompiledStatic),
+    ClosedLoop(CompiledClosedLoop),
 }
 
 impl Compiled {
@@ -41,6 +51,7 @@ impl Compiled {
         match self {
             Compiled::Ocp(c) => &c.arena,
             Compiled::Static(c) => &c.arena,
+            Compiled::ClosedLoop(c) => &c.arena,
         }
     }
 
@@ -110,6 +121,10 @@ pub fn compile(src: &str) -> (Option<Compiled>, Vec<Diagnostic>) {
         Problem::Static(problem) => {
             let derivation = derive::derive_static(&problem, &mut arena);
             Compiled::Static(CompiledStatic { arena, problem, derivation })
+        }
+        Problem::ClosedLoop(problem) => {
+            let derivation = derive_closed_loop(&problem, &mut arena);
+            Compiled::ClosedLoop(CompiledClosedLoop { arena, problem, derivation })
         }
     };
     (Some(compiled), diags)

@@ -61,13 +61,14 @@ fn the_library_does_no_io() {
 /// collocation solver import nothing of the crate (they know nothing of the language).
 #[test]
 fn stages_import_only_earlier_stages() {
-    const ORDER: [&str; 12] = [
+    const ORDER: [&str; 13] = [
         "diagnostic",
         "symbolic",
         "syntax",
         "model",
         "derive",
         "direct",
+        "closed_loop",
         "solver",
         "numeric",
         "pipeline",

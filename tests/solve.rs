@@ -14,7 +14,7 @@ fn compiled(name: &str) -> Compiled {
 fn ocp_problem(name: &str) -> CompiledOcp {
     match compiled(name) {
         Compiled::Ocp(c) => c,
-        Compiled::Static(_) => panic!("{name} is a static problem"),
+        _ => panic!("{name} is not an optimal control problem"),
     }
 }
 
@@ -33,7 +33,7 @@ fn solve_ocp(c: &CompiledOcp, opts: &SolveOptions) -> Result<OcpSolution, ocp::S
 fn static_solution(name: &str) -> ocp::StaticSolution {
     match compiled(name) {
         Compiled::Static(c) => solve_static(&c).unwrap(),
-        Compiled::Ocp(_) => panic!("{name} is an optimal control problem"),
+        _ => panic!("{name} is not a static problem"),
     }
 }
 
@@ -159,6 +159,8 @@ fn every_example_solves() {
                 let s = solve_static(&c).unwrap();
                 assert!(s.optimum.is_some(), "{name}");
             }
+            // Simulated, not solved.
+            Compiled::ClosedLoop(_) => {}
         }
     }
 }

@@ -177,6 +177,44 @@ impl Ocp {
     }
 }
 
+/// `feedback u = law`: control `control` (an index into the controls) given by a law of the
+/// states, the time, constants and lets.
+#[derive(Clone, Debug)]
+pub struct Law {
+    pub control: usize,
+    pub expr: ExprId,
+    pub span: Span,
+}
+
+/// `lyapunov V`: a Lyapunov candidate.
+#[derive(Clone, Debug)]
+pub struct Lyapunov {
+    pub expr: ExprId,
+    pub span: Span,
+}
+
+/// A closed-loop system (lecture 3.5): dynamics with every control given by a `feedback`
+/// law, initial conditions, a fixed time interval, no cost.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop {
+    pub name: Option<String>,
+    pub constants: Vec<Constant>,
+    pub time: Sym,
+    pub time_name: String,
+    pub t0: f64,
+    pub tf: f64,
+    pub states: Vec<State>,
+    pub controls: Vec<Control>,
+    /// `f_i` of `x_i' = f_i`, in state order (with the controls as symbols).
+    pub dynamics: Vec<ExprId>,
+    /// One law per control, in control order.
+    pub laws: Vec<Law>,
+    pub lyapunov: Option<Lyapunov>,
+    /// `x_i(t0) = c`, per state (each state has one).
+    pub initial: Vec<Condition>,
+    pub lets: Vec<Let>,
+}
+
 /// A decision variable of a static problem.
 #[derive(Clone, Debug)]
 pub struct Variable {
@@ -205,6 +243,7 @@ pub struct StaticProblem {
 pub enum Problem {
     Ocp(Ocp),
     Static(StaticProblem),
+    ClosedLoop(ClosedLoop),
 }
 
 impl Problem {
@@ -212,6 +251,7 @@ impl Problem {
         match self {
             Problem::Ocp(p) => p.name.as_deref(),
             Problem::Static(p) => p.name.as_deref(),
+            Problem::ClosedLoop(p) => p.name.as_deref(),
         }
     }
 
@@ -219,6 +259,7 @@ impl Problem {
         match self {
             Problem::Ocp(p) => &p.constants,
             Problem::Static(p) => &p.constants,
+            Problem::ClosedLoop(p) => &p.constants,
         }
     }
 }

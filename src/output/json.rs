@@ -16,8 +16,39 @@ pub fn json(c: &Compiled) -> String {
             v
         }
         Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
+        Compiled::ClosedLoop(c) => closed_loop(c),
     };
     serde_json::to_string_pretty(&v).unwrap_or_default()
+}
+
+fn closed_loop(c: &crate::pipeline::CompiledClosedLoop) -> Value {
+    use crate::closed_loop::Proof;
+    let (a, p, d) = (&c.arena, &c.problem, &c.derivation);
+    let lyapunov = d.lyapunov.as_ref().map(|l| {
+        let (proved, terms) = match &l.proof {
+            Proof::Proved { terms } => (true, terms),
+            Proof::NotProved { open } => (false, open),
+        };
+        json!({
+            "candidate": a.text(l.candidate),
+            "derivative": a.text(l.derivative),
+            "proved": proved,
+            if proved { "terms" } else { "unproved_terms" }: exprs(a, terms),
+        })
+    });
+    json!({
+        "kind": "closed_loop",
+        "name": p.name,
+        "constants": constants(a, &p.constants),
+        "time": { "name": p.time_name, "t0": p.t0, "tf": p.tf },
+        "states": p.states.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
+        "controls": p.controls.iter().map(|c| c.name.clone()).collect::<Vec<_>>(),
+        "feedback": map(p.laws.iter().map(|l| (p.controls[l.control].name.clone(), Value::String(a.text(l.expr))))),
+        "closed_loop_dynamics": map(p.states.iter().zip(&d.dynamics).map(|(s, &f)| (s.name.clone(), Value::String(a.text(f))))),
+        "removable_singularities": exprs(a, &d.removable),
+        "initial": map(p.states.iter().zip(&p.initial).map(|(s, c)| (s.name.clone(), Value::String(a.text(c.value))))),
+        "lyapunov": lyapunov,
+    })
 }
 
 fn map(pairs: impl IntoIterator<Item = (String, Value)>) -> Value {

@@ -24,7 +24,44 @@ pub fn latex(c: &Compiled) -> String {
             o
         }
         Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
+        Compiled::ClosedLoop(c) => closed_loop(c),
     }
+}
+
+fn closed_loop(c: &crate::pipeline::CompiledClosedLoop) -> String {
+    use crate::closed_loop::Proof;
+    let (a, p, d) = (&c.arena, &c.problem, &c.derivation);
+    let mut o = String::new();
+    let _ = writeln!(o, "\\paragraph{{Closed loop}}");
+    let _ = writeln!(o, "\\begin{{align*}}");
+    let mut lines: Vec<String> = p
+        .laws
+        .iter()
+        .map(|l| format!("{} &= {}", latex_name(&p.controls[l.control].name), a.latex(l.expr)))
+        .collect();
+    lines.extend(
+        p.states
+            .iter()
+            .zip(&d.dynamics)
+            .map(|(s, &f)| format!("\\dot{{{}}} &= {}", latex_name(&s.name), a.latex(f))),
+    );
+    let _ = writeln!(o, "{}", lines.join(" \\\\\n"));
+    let _ = writeln!(o, "\\end{{align*}}");
+    if let Some(l) = &d.lyapunov {
+        let _ = writeln!(o, "\\paragraph{{Lyapunov candidate}}");
+        let _ = writeln!(o, "\\begin{{align*}}");
+        let _ = writeln!(o, "\\mathcal{{V}} &= {} \\\\", a.latex(l.candidate));
+        let _ = writeln!(o, "\\dot{{\\mathcal{{V}}}} &= {}", a.latex(l.derivative));
+        let _ = writeln!(o, "\\end{{align*}}");
+        let verdict = match &l.proof {
+            Proof::Proved { .. } => "Proved: every term of $\\dot{\\mathcal{V}}$ is non-positive.",
+            Proof::NotProved { .. } => {
+                "Not proved: some terms of $\\dot{\\mathcal{V}}$ are not shown non-positive."
+            }
+        };
+        let _ = writeln!(o, "{verdict}");
+    }
+    o
 }
 
 /// Plain text in LaTeX: the characters that are commands or specials there.

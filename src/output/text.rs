@@ -49,7 +49,55 @@ pub fn text(c: &Compiled) -> String {
             parts.join("\n")
         }
         Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
+        Compiled::ClosedLoop(c) => closed_loop(c),
     }
+}
+
+/// A closed-loop system: the laws, the closed-loop dynamics, the removable singularities
+/// rewritten, the Lyapunov candidate's derivative and whether it is proved.
+pub fn closed_loop(c: &crate::pipeline::CompiledClosedLoop) -> String {
+    use crate::closed_loop::Proof;
+    let (a, p, d) = (&c.arena, &c.problem, &c.derivation);
+    let mut o = String::new();
+    let _ = writeln!(o, "closed loop {}", p.name.as_deref().unwrap_or(""));
+    let _ = writeln!(o, "  time {} in [{}, {}]", p.time_name, p.t0, p.tf);
+    let _ = writeln!(o, "\nfeedback laws");
+    for l in &p.laws {
+        let _ = writeln!(o, "  {} = {}", p.controls[l.control].name, a.text(l.expr));
+    }
+    let _ = writeln!(o, "\nclosed-loop dynamics");
+    for (s, &f) in p.states.iter().zip(&d.dynamics) {
+        let _ = writeln!(o, "  {}' = {}", s.name, a.text(f));
+    }
+    if !d.removable.is_empty() {
+        let _ = writeln!(o, "\nremovable singularities (evaluated by their limit)");
+        for &e in &d.removable {
+            let e = a.text(e);
+            let div =
+                if e.chars().all(|c| c.is_alphanumeric() || c == '_') { e.clone() } else { format!("({e})") };
+            let _ = writeln!(o, "  sin({e})/{div} -> sinc({e}), 1 at {e} = 0");
+        }
+    }
+    if let Some(l) = &d.lyapunov {
+        let _ = writeln!(o, "\nLyapunov candidate");
+        let _ = writeln!(o, "  V  = {}", a.text(l.candidate));
+        let _ = writeln!(o, "  V' = {}", a.text(l.derivative));
+        match &l.proof {
+            Proof::Proved { terms } => {
+                let ts: Vec<String> = terms.iter().map(|&t| a.text(t)).collect();
+                let _ = writeln!(
+                    o,
+                    "  proved: V' <= 0, every term is <= 0 under the constants' values ({})",
+                    ts.join("; ")
+                );
+            }
+            Proof::NotProved { open } => {
+                let ts: Vec<String> = open.iter().map(|&t| a.text(t)).collect();
+                let _ = writeln!(o, "  not proved: these terms are not shown <= 0: {}", ts.join("; "));
+            }
+        }
+    }
+    o
 }
 
 /// One section of an optimal control problem's derivation (empty when it has nothing to

@@ -210,6 +210,9 @@ impl Session {
                 Err(why) => Reply::err(render(why, "<problem>", &src)),
             },
             Ok(Compiled::Static(_)) => Reply::err("a static problem has no such section (try :compile)"),
+            Ok(Compiled::ClosedLoop(_)) => {
+                Reply::err("a closed-loop system has no such section (try :compile)")
+            }
             Err(r) => r,
         }
     }

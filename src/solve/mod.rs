@@ -117,6 +117,8 @@ pub enum SolveError {
     IndirectUnavailable(Vec<Diagnostic>),
     /// A derived expression cannot be evaluated numerically (a symbol without a value).
     Evaluation(String),
+    /// A closed-loop system (every control given by `feedback`): nothing to optimise.
+    ClosedLoop,
 }
 
 impl fmt::Display for SolveError {
@@ -127,6 +129,10 @@ impl fmt::Display for SolveError {
                 write!(f, "the indirect method cannot treat this problem{first}")
             }
             SolveError::Evaluation(s) => write!(f, "cannot evaluate `{s}`"),
+            SolveError::ClosedLoop => write!(
+                f,
+                "this file is a closed-loop system (every control has a feedback law): there is nothing to optimise; `ocp compile` shows its closed loop and Lyapunov derivative (`ocp simulate` is not available yet)"
+            ),
         }
     }
 }
@@ -142,6 +148,7 @@ pub fn solve(c: &Compiled, opts: &SolveOptions, observer: &mut dyn Observer) -> 
     match c {
         Compiled::Ocp(c) => solve_ocp(c, opts, observer).map(Solution::Ocp),
         Compiled::Static(c) => solve_static(c).map(Solution::Static),
+        Compiled::ClosedLoop(_) => Err(SolveError::ClosedLoop),
     }
 }
 

@@ -22,6 +22,15 @@ pub fn apply(f: Func, v: &[f64]) -> f64 {
         Func::Abs => a.abs(),
         Func::Min => a.min(v[1]),
         Func::Max => a.max(v[1]),
+        // Series where the closed forms lose digits (sin x/x is exact for x ≠ 0 except at
+        // 0; (x cos x − sin x)/x² cancels: 1e-8 relative at 1e-4).
+        Func::Sinc if a.abs() < 1e-4 => 1.0 - a * a / 6.0,
+        Func::Sinc => a.sin() / a,
+        Func::DSinc if a.abs() < 1e-2 => {
+            let a2 = a * a;
+            a * (-1.0 / 3.0 + a2 * (1.0 / 30.0 - a2 / 840.0))
+        }
+        Func::DSinc => (a * a.cos() - a.sin()) / (a * a),
         Func::Sign => {
             if a > 0.0 {
                 1.0

@@ -55,11 +55,15 @@ pub enum Func {
     Min,
     Max,
     Sign,
+    /// `sin(x)/x`, 1 at 0: what a removable singularity `sin(e)/e` is rewritten to.
+    Sinc,
+    /// The derivative of `sinc`, `(x cos x − sin x)/x²`, 0 at 0 (a series near 0).
+    DSinc,
 }
 
 impl Func {
     /// Every function with its name and arity; `sqrt` is handled by the caller (a power).
-    pub const ALL: [(Func, &'static str, usize); 16] = [
+    pub const ALL: [(Func, &'static str, usize); 18] = [
         (Func::Sin, "sin", 1),
         (Func::Cos, "cos", 1),
         (Func::Tan, "tan", 1),
@@ -76,6 +80,8 @@ impl Func {
         (Func::Min, "min", 2),
         (Func::Max, "max", 2),
         (Func::Sign, "sign", 1),
+        (Func::Sinc, "sinc", 1),
+        (Func::DSinc, "dsinc", 1),
     ];
 
     pub fn name(self) -> &'static str {

@@ -336,6 +336,8 @@ impl<'a> Latex<'a> {
             Func::Max => "\\max",
             Func::Atan2 => "\\operatorname{atan2}",
             Func::Sign => "\\operatorname{sign}",
+            Func::Sinc => "\\operatorname{sinc}",
+            Func::DSinc => "\\operatorname{sinc}'",
             Func::Abs => {
                 let s = format!("\\left|{joined}\\right|");
                 return match power {

@@ -2,7 +2,7 @@
 //! children of a node are rewritten first (each shared subexpression once), then a rule sees
 //! the node with its new children and builds the result.
 
-use super::{Arena, ExprId, Node};
+use super::{Arena, ExprId, Func, Node};
 use rustc_hash::FxHashMap;
 
 impl Arena {
@@ -52,5 +52,39 @@ impl Arena {
         let r = rule(self, node);
         memo.insert(e, r);
         r
+    }
+}
+
+impl Arena {
+    /// `sin(e)/e` → `sinc(e)` wherever a product holds `sin(e)` and a negative integer power
+    /// of the same `e` (so the value at e = 0 is the limit, and derivatives keep their digits
+    /// there). Returns the rewritten expression and each `e` rewritten, once.
+    pub fn remove_singularities(&mut self, e: ExprId) -> (ExprId, Vec<ExprId>) {
+        let mut found: Vec<ExprId> = Vec::new();
+        let r = self.rewrite(e, &mut |a: &mut Arena, node: Node| {
+            let Node::Mul(fs) = &node else { return a.build(node) };
+            let mut fs = fs.to_vec();
+            let mut changed = false;
+            for i in 0..fs.len() {
+                let Node::Call(Func::Sin, args) = a.node(fs[i]).clone() else { continue };
+                let arg = args[0];
+                let Some(j) = (0..fs.len()).find(|&j| match a.node(fs[j]) {
+                    Node::Pow(b, x) => *b == arg && a.as_num(*x).is_some_and(|k| k <= -1.0 && k == k.round()),
+                    _ => false,
+                }) else {
+                    continue;
+                };
+                let Node::Pow(_, x) = a.node(fs[j]).clone() else { continue };
+                let k = a.as_num(x).unwrap_or(-1.0);
+                fs[i] = a.call1(Func::Sinc, arg);
+                fs[j] = a.powi(arg, (k + 1.0) as i32);
+                if !found.contains(&arg) {
+                    found.push(arg);
+                }
+                changed = true;
+            }
+            if changed { a.mul(&fs) } else { a.build(node) }
+        });
+        (r, found)
     }
 }

@@ -121,15 +121,29 @@ pub struct Equation {
 pub enum StmtKind {
     Problem(Ident),
     Constant(Vec<Def>),
-    Time { var: Ident, interval: Interval },
+    Time {
+        var: Ident,
+        interval: Interval,
+    },
     Let(Vec<Def>),
     State(Vec<Declared>),
     Control(Vec<Declared>),
     Variable(Vec<Ident>),
-    Objective { maximize: bool, keyword: Span, expr: Expr },
+    Objective {
+        maximize: bool,
+        keyword: Span,
+        expr: Expr,
+    },
     SubjectTo(Vec<Constraint>),
     Guess(Vec<Def>),
-    Dynamics { state: Ident, rhs: Expr },
+    /// `feedback u = law`: a control given by a law of the states, the time and lets.
+    Feedback(Vec<Def>),
+    /// `lyapunov V`: a Lyapunov candidate for the closed loop.
+    Lyapunov(Expr),
+    Dynamics {
+        state: Ident,
+        rhs: Expr,
+    },
     Equations(Vec<Equation>),
 }
 

@@ -164,6 +164,8 @@ impl Builder {
             Rule::problem => StmtKind::Problem(self.ident(next(&mut it, span)?)),
             Rule::constant => StmtKind::Constant(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
             Rule::guess => StmtKind::Guess(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
+            Rule::feedback => StmtKind::Feedback(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
+            Rule::lyapunov => StmtKind::Lyapunov(self.expr(next(&mut it, span)?)?),
             Rule::time => {
                 let var = self.ident(next(&mut it, span)?);
                 let interval = self.interval(next(&mut it, span)?)?;
@@ -328,6 +330,8 @@ fn is_keyword_rule(r: Rule) -> bool {
             | Rule::kw_variable
             | Rule::kw_minimize
             | Rule::kw_maximize
+            | Rule::kw_feedback
+            | Rule::kw_lyapunov
             | Rule::kw_subject
             | Rule::kw_to
             | Rule::kw_guess
@@ -363,6 +367,8 @@ fn describe(rule: Rule) -> Option<&'static str> {
         | Rule::let_stmt
         | Rule::constraint
         | Rule::guess
+        | Rule::feedback
+        | Rule::lyapunov
         | Rule::dynamics
         | Rule::equations
         | Rule::equation => "a statement",

@@ -135,7 +135,16 @@ impl Checker<'_> {
             (Kind::Let(i), _) => {
                 let Some(def) = self.lets.get(i).cloned().flatten() else { return false };
                 if !def.varying
-                    || matches!(ctx, Ctx::Dynamics | Ctx::Running | Ctx::Path | Ctx::Let | Ctx::Static)
+                    || matches!(
+                        ctx,
+                        Ctx::Dynamics
+                            | Ctx::Running
+                            | Ctx::Path
+                            | Ctx::Let
+                            | Ctx::Static
+                            | Ctx::Feedback
+                            | Ctx::Lyapunov
+                    )
                 {
                     return true;
                 }
@@ -153,6 +162,7 @@ impl Checker<'_> {
             }
             (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Let | Ctx::Path) => true,
             (Kind::Var(_), Ctx::Let) => true,
+            (Kind::State(_) | Kind::Time, Ctx::Feedback | Ctx::Lyapunov) => true,
             (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Dynamics | Ctx::Running) => true,
             (Kind::FinalTime, Ctx::Terminal | Ctx::Boundary | Ctx::Guess) => true,
             (Kind::Time, Ctx::Guess) => true,
@@ -419,5 +429,7 @@ fn place(ctx: Ctx) -> &'static str {
         Ctx::Static => "in a static problem",
         Ctx::Let => "in a `let` (use states, controls, the time, constants and earlier lets)",
         Ctx::Path => "in a path constraint (use states, controls, the time, constants and lets)",
+        Ctx::Feedback => "in a feedback law (use states, the time, constants and lets)",
+        Ctx::Lyapunov => "in a Lyapunov candidate (use states, the time, constants and lets)",
     }
 }

@@ -67,6 +67,10 @@ enum Ctx {
     Let,
     /// A `subject to` line of an optimal control problem.
     Path,
+    /// A `feedback` law.
+    Feedback,
+    /// A `lyapunov` candidate.
+    Lyapunov,
 }
 
 /// A checked `let`: its body and what it depends on, which decides where it may be used.
@@ -157,6 +161,11 @@ struct Checker<'a> {
     integrals: Vec<(Sym, ExprId)>,
     problem_name: Option<Named>,
     first_ocp_stmt: Option<Span>,
+    /// `feedback` laws per control (`None`: no law).
+    laws: Vec<Option<Law>>,
+    lyapunov: Option<Lyapunov>,
+    /// The first `feedback` line.
+    feedback_span: Option<Span>,
 }
 
 /// Checks a parsed file and lowers it into a [`Problem`]; `None` if there were errors.
@@ -201,6 +210,9 @@ pub fn check(src: &str, stmts: &[Stmt], arena: &mut Arena) -> (Option<Problem>, 
         integrals: Vec::new(),
         problem_name: None,
         first_ocp_stmt: None,
+        laws: Vec::new(),
+        lyapunov: None,
+        feedback_span: None,
     };
     c.declare_all(stmts);
     if !has_errors(&c.diags) {

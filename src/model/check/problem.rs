@@ -7,6 +7,28 @@ impl Checker<'_> {
     pub(super) fn finish(&mut self, stmts: &[Stmt]) -> Option<Problem> {
         let name = self.problem_name.as_ref().map(|n| n.name.clone());
         let first_span = stmts.first().map_or(Span::default(), |s| s.span);
+        if let Some(span) = self.feedback_span {
+            if let Some(o) = self.objective {
+                let d = Diagnostic::error(span, "a file with `feedback` laws is a closed-loop system and has no cost")
+                    .with_label("a feedback law")
+                    .with_secondary(o.span, "a cost")
+                    .with_hint("remove the objective to simulate the closed loop (tracking a nominal with `nominal(...)` is not available yet)");
+                self.err(d);
+                return None;
+            }
+            self.warn_unused_constants();
+            return self.finish_closed_loop(name, first_span);
+        }
+        if let Some(l) = &self.lyapunov {
+            let d = Diagnostic::error(
+                l.span,
+                "a Lyapunov candidate needs a closed loop: `feedback` laws for the controls",
+            )
+            .with_label("no feedback law in this file")
+            .with_hint("add a line such as `feedback u = -k*x` for every control");
+            self.err(d);
+            return None;
+        }
         let Some(objective) = self.objective else {
             let d = Diagnostic::error(first_span, "the problem has no objective")
                 .with_label("in this problem")
@@ -134,6 +156,119 @@ impl Checker<'_> {
             path: self.path.clone(),
             lets: self.checked_lets(),
             guesses: self.guesses.clone(),
+        }))
+    }
+
+    fn finish_closed_loop(&mut self, name: Option<String>, first_span: Span) -> Option<Problem> {
+        let Some(TimeVar { sym: time, name: time_name }) = self.time.clone() else {
+            let d = Diagnostic::error(first_span, "the closed loop has no time interval")
+                .with_label("in this file")
+                .with_hint("add `time t in [0, 20]`: the interval to simulate")
+                .incomplete();
+            self.err(d);
+            return None;
+        };
+        let (Some(t0), Some(tf)) = (self.t0.clone(), self.tf.clone()) else { return None };
+        let tf = match tf {
+            FinalTime::Fixed { value, .. } => value,
+            FinalTime::Free { .. } => {
+                let span = self.time_decl.as_ref().map_or(first_span, |t| t.span);
+                let d = Diagnostic::error(span, "a closed-loop system is simulated over a fixed interval")
+                    .with_label("the final time is free")
+                    .with_hint("write the final time as a number, e.g. `time t in [0, 20]`");
+                self.err(d);
+                return None;
+            }
+        };
+        if self.states.is_empty() {
+            let d = Diagnostic::error(first_span, "the closed loop has no states")
+                .with_hint("declare them with `state x1, x2`")
+                .incomplete();
+            self.err(d);
+            return None;
+        }
+        let mut ok = true;
+        let mut dynamics = Vec::new();
+        let mut initial = Vec::new();
+        for (k, st) in self.states.clone().iter().enumerate() {
+            match self.dynamics[k] {
+                Some(line) => dynamics.push(line.rhs),
+                None => {
+                    let d =
+                        Diagnostic::error(st.span, format!("state `{}` has no dynamics equation", st.name))
+                            .with_label("no dynamics")
+                            .with_hint(format!("add a line `{}' = …`", st.name))
+                            .incomplete();
+                    self.diags.push(d);
+                    ok = false;
+                }
+            }
+            match self.initial[k].clone() {
+                Some(c) => initial.push(c),
+                None => {
+                    let d =
+                        Diagnostic::error(st.span, format!("state `{}` has no initial condition", st.name))
+                            .with_label("where does it start?")
+                            .with_hint(format!(
+                                "add `{}(0) = …`; `ocp simulate --from` can override it",
+                                st.name
+                            ))
+                            .incomplete();
+                    self.diags.push(d);
+                    ok = false;
+                }
+            }
+            if let Some(c) = &self.final_fixed[k] {
+                let d = Diagnostic::error(c.span, "a closed-loop system takes initial conditions only")
+                    .with_label("a final condition")
+                    .with_hint("the feedback law decides where the state goes; remove this condition");
+                self.diags.push(d);
+                ok = false;
+            }
+        }
+        for m in self.manifolds.clone() {
+            let d = Diagnostic::error(m.span, "a closed-loop system takes initial conditions only")
+                .with_label("a terminal condition");
+            self.diags.push(d);
+            ok = false;
+        }
+        if let Some(c) = self.path.first() {
+            let d = Diagnostic::error(c.span, "a closed-loop system has no path constraints")
+                .with_label("only optimal control problems take `subject to`");
+            self.diags.push(d);
+            ok = false;
+        }
+        self.laws.resize(self.controls.len(), None);
+        for (k, c) in self.controls.clone().iter().enumerate() {
+            if self.laws[k].is_none() {
+                let d = Diagnostic::error(c.span, format!("control `{}` has no feedback law", c.name))
+                    .with_label("no law")
+                    .with_hint(format!(
+                        "add `feedback {} = …` (a law of the states, the time and lets)",
+                        c.name
+                    ))
+                    .incomplete();
+                self.diags.push(d);
+                ok = false;
+            }
+        }
+        if !ok {
+            return None;
+        }
+        Some(Problem::ClosedLoop(ClosedLoop {
+            name,
+            constants: self.consts.clone(),
+            time,
+            time_name,
+            t0: t0.value,
+            tf,
+            states: self.states.clone(),
+            controls: self.controls.clone(),
+            dynamics,
+            laws: self.laws.iter().flatten().cloned().collect(),
+            lyapunov: self.lyapunov.clone(),
+            initial,
+            lets: self.checked_lets(),
         }))
     }
 

@@ -67,7 +67,70 @@ impl Checker<'_> {
                     self.guess(d);
                 }
             }
+            StmtKind::Feedback(defs) => {
+                self.feedback_span.get_or_insert(s.span);
+                for d in defs {
+                    self.feedback_law(d);
+                }
+            }
+            StmtKind::Lyapunov(e) => self.lyapunov_candidate(e, s.span),
         }
+    }
+
+    pub(super) fn feedback_law(&mut self, d: &Def) {
+        let name = d.name.name.as_str();
+        let Some(k) = self.controls.iter().position(|c| c.name == name) else {
+            let what = match self.decls.get(name).map(|d| d.kind) {
+                Some(kind) => format!("`{name}` is {}", kind.describe()),
+                None => format!("`{name}` is not declared"),
+            };
+            let mut diag = Diagnostic::error(d.name.span, format!("a feedback law gives a control; {what}"))
+                .with_label("not a control");
+            if let Some(s) = did_you_mean(name, self.controls.iter().map(|c| c.name.as_str())) {
+                diag = diag.with_hint(format!("did you mean `{s}`?"));
+            }
+            self.err(diag);
+            return;
+        };
+        if let Some(prev) = self.laws.get(k).cloned().flatten() {
+            let diag = Diagnostic::error(d.name.span, format!("control `{name}` has two feedback laws"))
+                .with_label("second law")
+                .with_secondary(prev.span, "first law");
+            self.err(diag);
+            return;
+        }
+        let Some(expr) = self.lower(&d.value, Ctx::Feedback) else { return };
+        // A `let` may hide a control.
+        let controls: Vec<Sym> = self.controls.iter().map(|c| c.sym).collect();
+        if let Some(c) = self.arena.free_syms(expr).into_iter().find(|s| controls.contains(s)) {
+            let diag = Diagnostic::error(
+                d.value.span,
+                format!(
+                    "a feedback law cannot depend on a control (`{}`, through a `let`)",
+                    self.arena.sym_name(c)
+                ),
+            )
+            .with_label("depends on a control");
+            self.err(diag);
+            return;
+        }
+        self.used.insert(self.controls[k].sym);
+        if self.laws.len() < self.controls.len() {
+            self.laws.resize(self.controls.len(), None);
+        }
+        self.laws[k] = Some(Law { control: k, expr, span: d.name.span.to(d.value.span) });
+    }
+
+    pub(super) fn lyapunov_candidate(&mut self, e: &Expr, span: Span) {
+        if let Some(prev) = &self.lyapunov {
+            let diag = Diagnostic::error(span, "a second Lyapunov candidate")
+                .with_label("second `lyapunov` line")
+                .with_secondary(prev.span, "first one");
+            self.err(diag);
+            return;
+        }
+        let Some(expr) = self.lower(e, Ctx::Lyapunov) else { return };
+        self.lyapunov = Some(Lyapunov { expr, span: e.span });
     }
 
     pub(super) fn constant(&mut self, d: &Def) {
