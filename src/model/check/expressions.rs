@@ -268,6 +268,16 @@ impl Checker<'_> {
             self.integrals.push((sym, g));
             return Some(self.arena.var(sym));
         }
+        if name == "nominal" {
+            let d = Diagnostic::error(
+                f.span,
+                "tracking a nominal trajectory (`nominal(...)`) is not available yet",
+            )
+            .with_label("reserved for trajectory tracking")
+            .with_hint("write the law in the states alone for a closed loop, e.g. `feedback u = -k*x`");
+            self.err(d);
+            return None;
+        }
         // `x(tf)`: a state at a time.
         if let Some(decl) = self.decls.get(name).cloned() {
             return self.state_at(f, decl, args, span, ctx);
