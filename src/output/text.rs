@@ -59,7 +59,7 @@ pub fn closed_loop(c: &crate::pipeline::CompiledClosedLoop) -> String {
     use crate::closed_loop::Proof;
     let (a, p, d) = (&c.arena, &c.problem, &c.derivation);
     let mut o = String::new();
-    let _ = writeln!(o, "closed loop {}", p.name.as_deref().unwrap_or(""));
+    let _ = writeln!(o, "closed loop{}", p.name.as_deref().map_or(String::new(), |n| format!(" {n}")));
     let _ = writeln!(o, "  time {} in [{}, {}]", p.time_name, p.t0, p.tf);
     let _ = writeln!(o, "\nfeedback laws");
     for l in &p.laws {
