@@ -36,6 +36,47 @@ enum Command {
     Repl { file: Option<PathBuf> },
     /// Solve the problem and report the optimal trajectory.
     Solve(SolveArgs),
+    /// Integrate a closed-loop system (every control given by `feedback`) from its initial
+    /// conditions, and check its Lyapunov candidate.
+    Simulate(SimulateArgs),
+}
+
+#[derive(clap::Args)]
+struct SimulateArgs {
+    file: PathBuf,
+    /// Simulate until this time (default: the file's final time).
+    #[arg(long)]
+    until: Option<f64>,
+    /// An initial condition, e.g. "rho=1, alpha=0.5" (states not named keep the file's
+    /// values); may be repeated.
+    #[arg(long, value_parser = ocp::solve::parse_assignments)]
+    from: Vec<Vec<(String, f64)>>,
+    /// N more initial conditions drawn uniformly from the box (see docs/language.md).
+    #[arg(long, default_value_t = 0)]
+    random: usize,
+    /// Seed of the random initial conditions and Lyapunov samples.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Relative and absolute integration tolerances.
+    #[arg(long, default_value_t = 1e-8)]
+    rtol: f64,
+    #[arg(long, default_value_t = 1e-10)]
+    atol: f64,
+    /// A run stops when every state is within this of the equilibrium.
+    #[arg(long, default_value_t = 1e-6)]
+    goal_tol: f64,
+    /// Samples of the box for the Lyapunov check.
+    #[arg(long, default_value_t = 1000)]
+    lyapunov_samples: usize,
+    /// Points written per run (uniform in time; 0: every integrator step).
+    #[arg(long, default_value_t = 201)]
+    samples: usize,
+    /// Write every run's trajectory as CSV, or JSON for a .json file.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the summary as JSON on standard output.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -116,6 +157,7 @@ fn run(cli: Cli) -> ExitCode {
             };
             shell::compile(&file, format)
         }
+        Command::Simulate(args) => simulate(args),
         Command::Solve(args) => {
             let mut opts = match args.options() {
                 Ok(o) => o,
@@ -147,6 +189,31 @@ fn run(cli: Cli) -> ExitCode {
             shell::solve::run(&args.file, &opts, &files, show)
         }
     }
+}
+
+fn simulate(args: SimulateArgs) -> ExitCode {
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    if !(positive(args.rtol) && positive(args.atol) && positive(args.goal_tol))
+        || args.until.is_some_and(|t| !t.is_finite())
+        || args.samples == 1
+    {
+        eprintln!(
+            "error: --rtol, --atol and --goal-tol must be positive numbers, --until finite, --samples 0 or at least 2"
+        );
+        return ExitCode::from(2);
+    }
+    let opts = ocp::solve::SimulateOptions {
+        until: args.until,
+        from: args.from,
+        random: args.random,
+        seed: args.seed,
+        rtol: args.rtol,
+        atol: args.atol,
+        goal_tol: args.goal_tol,
+        lyapunov_samples: args.lyapunov_samples,
+        samples: args.samples,
+    };
+    shell::simulate::run(&args.file, &opts, args.out.as_ref(), args.json)
 }
 
 fn main() -> ExitCode {

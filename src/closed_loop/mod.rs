@@ -40,6 +40,9 @@ pub struct ClosedLoopDerivation {
     pub laws_evaluable: Vec<ExprId>,
     /// Each `e` of a rewritten `sin(e)/e`.
     pub removable: Vec<ExprId>,
+    /// The bases of negative powers in the evaluable dynamics: where one vanishes the closed
+    /// loop is singular (the simulator names it).
+    pub denominators: Vec<ExprId>,
     pub lyapunov: Option<LyapunovDerivation>,
     /// The constants' values.
     pub constants: FxHashMap<Sym, f64>,
@@ -61,6 +64,7 @@ pub fn derive_closed_loop(p: &ClosedLoop, arena: &mut Arena) -> ClosedLoopDeriva
     };
     let dynamics_evaluable: Vec<ExprId> = dynamics.iter().map(|&f| evaluable(arena, f)).collect();
     let laws_evaluable: Vec<ExprId> = p.laws.iter().map(|l| evaluable(arena, l.expr)).collect();
+    let denominators = denominators(arena, &dynamics_evaluable);
     let lyapunov = p.lyapunov.as_ref().map(|l| {
         let v = l.expr;
         let mut terms = vec![arena.diff(v, p.time)];
@@ -74,7 +78,38 @@ pub fn derive_closed_loop(p: &ClosedLoop, arena: &mut Arena) -> ClosedLoopDeriva
         let derivative_evaluable = evaluable(arena, derivative);
         LyapunovDerivation { candidate: v, derivative, derivative_evaluable, proof }
     });
-    ClosedLoopDerivation { dynamics, dynamics_evaluable, laws_evaluable, removable, lyapunov, constants }
+    ClosedLoopDerivation {
+        dynamics,
+        dynamics_evaluable,
+        laws_evaluable,
+        removable,
+        denominators,
+        lyapunov,
+        constants,
+    }
+}
+
+/// Every base `b` of a power `b^k` with k < 0 in `roots`, each once (a DAG walk).
+fn denominators(arena: &Arena, roots: &[ExprId]) -> Vec<ExprId> {
+    let mut seen = rustc_hash::FxHashSet::default();
+    let mut stack: Vec<ExprId> = roots.to_vec();
+    let mut out = Vec::new();
+    while let Some(e) = stack.pop() {
+        if !seen.insert(e) {
+            continue;
+        }
+        match arena.node(e) {
+            Node::Pow(b, x) => {
+                if arena.as_num(*x).is_some_and(|k| k < 0.0) && !out.contains(b) {
+                    out.push(*b);
+                }
+                stack.extend([*b, *x]);
+            }
+            Node::Add(ts) | Node::Mul(ts) | Node::Call(_, ts) => stack.extend(ts.iter().copied()),
+            Node::Num(_) | Node::Sym(_) => {}
+        }
+    }
+    out
 }
 
 /// Each term of the sum `e` is ≤ 0 everywhere when it is a number times factors that are

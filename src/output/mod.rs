@@ -6,6 +6,7 @@
 mod json;
 mod latex;
 pub mod plot;
+pub mod simulation;
 pub mod solution;
 pub mod text;
 

@@ -1,6 +1,7 @@
 //! The commands' IO: reading the problem file, rendering diagnostics, exit statuses.
 
 pub mod repl;
+pub mod simulate;
 pub mod solve;
 
 use ocp::diagnostic::{self, Diagnostic, has_errors};

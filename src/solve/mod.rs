@@ -10,6 +10,7 @@ mod indirect;
 mod init;
 mod minimum;
 mod options;
+mod simulate;
 mod static_problem;
 mod trajectory;
 mod verify;
@@ -19,6 +20,9 @@ pub use indirect::{NlpRun, OcpSolution, PolishNote, SolverRun, hint};
 pub use init::Initial;
 pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
+pub use simulate::{
+    LyapunovCheck, Run, RunStatus, SimulateOptions, Simulation, SimulationStatus, parse_assignments, simulate,
+};
 pub use static_problem::{Candidate, PointKind, StaticSolution};
 pub use trajectory::Trajectory;
 pub use verify::{Integrator, Verification};
@@ -119,6 +123,8 @@ pub enum SolveError {
     Evaluation(String),
     /// A closed-loop system (every control given by `feedback`): nothing to optimise.
     ClosedLoop,
+    /// An option that does not fit the problem (a `--from` name that is not a state).
+    Option(String),
 }
 
 impl fmt::Display for SolveError {
@@ -129,9 +135,10 @@ impl fmt::Display for SolveError {
                 write!(f, "the indirect method cannot treat this problem{first}")
             }
             SolveError::Evaluation(s) => write!(f, "cannot evaluate `{s}`"),
+            SolveError::Option(s) => f.write_str(s),
             SolveError::ClosedLoop => write!(
                 f,
-                "this file is a closed-loop system (every control has a feedback law): there is nothing to optimise; `ocp compile` shows its closed loop and Lyapunov derivative (`ocp simulate` is not available yet)"
+                "this file is a closed-loop system (every control has a feedback law): there is nothing to optimise; `ocp compile` shows its closed loop and Lyapunov derivative and `ocp simulate` integrates it"
             ),
         }
     }

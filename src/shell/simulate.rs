@@ -1,0 +1,45 @@
+//! `ocp simulate`: options → the library's simulation → summary, files, exit status.
+
+use super::{FAILED, USAGE, compiled};
+use ocp::Compiled;
+use ocp::output::simulation;
+use ocp::solve::{SimulateOptions, simulate};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+pub fn run(path: &Path, opts: &SimulateOptions, out: Option<&PathBuf>, json: bool) -> ExitCode {
+    let (_, c) = match compiled(path) {
+        Ok(x) => x,
+        Err(code) => return code,
+    };
+    let Compiled::ClosedLoop(c) = c else {
+        eprintln!(
+            "error: {}: not a closed-loop system: `ocp simulate` needs a `feedback` law for every control (and no cost); tracking an optimal trajectory (--track) is not available yet",
+            path.display()
+        );
+        return ExitCode::from(FAILED);
+    };
+    let s = match simulate(&c, opts) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(USAGE);
+        }
+    };
+    if let Some(p) = out {
+        let text = match p.extension().and_then(|e| e.to_str()) {
+            Some("json") => serde_json::to_string_pretty(&simulation::runs_json(&s)).unwrap_or_default(),
+            _ => simulation::runs_csv(&s),
+        };
+        if let Err(e) = std::fs::write(p, text) {
+            eprintln!("error: cannot write {}: {e}", p.display());
+            return ExitCode::from(USAGE);
+        }
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&simulation::summary_json(&s)).unwrap_or_default());
+    } else {
+        print!("{}", simulation::summary_text(&s));
+    }
+    if s.status.succeeded() { ExitCode::SUCCESS } else { ExitCode::from(FAILED) }
+}
