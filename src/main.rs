@@ -74,6 +74,9 @@ struct SimulateArgs {
     /// Write every run's trajectory as CSV, or JSON for a .json file.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Plot the states, the x–y path of a planar vehicle and V(t) (.svg or .png).
+    #[arg(long)]
+    plot: Option<PathBuf>,
     /// Print the summary as JSON on standard output.
     #[arg(long)]
     json: bool,
@@ -213,7 +216,7 @@ fn simulate(args: SimulateArgs) -> ExitCode {
         lyapunov_samples: args.lyapunov_samples,
         samples: args.samples,
     };
-    shell::simulate::run(&args.file, &opts, args.out.as_ref(), args.json)
+    shell::simulate::run(&args.file, &opts, args.out.as_ref(), args.plot.as_ref(), args.json)
 }
 
 fn main() -> ExitCode {

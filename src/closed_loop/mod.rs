@@ -74,7 +74,14 @@ pub fn derive_closed_loop(p: &ClosedLoop, arena: &mut Arena) -> ClosedLoopDeriva
         }
         let sum = arena.add(&terms);
         let derivative = arena.expand(sum);
-        let proof = prove_non_positive(arena, derivative, &constants);
+        // A state declared `in [lo, hi]` with lo ≥ 0 (a polar radius) is never negative.
+        let nonneg: Vec<Sym> = p
+            .states
+            .iter()
+            .filter(|s| s.bounds.as_ref().is_some_and(|b| b.lo_value >= 0.0))
+            .map(|s| s.sym)
+            .collect();
+        let proof = prove_non_positive(arena, derivative, &constants, &nonneg);
         let derivative_evaluable = evaluable(arena, derivative);
         LyapunovDerivation { candidate: v, derivative, derivative_evaluable, proof }
     });
@@ -113,33 +120,33 @@ fn denominators(arena: &Arena, roots: &[ExprId]) -> Vec<ExprId> {
 }
 
 /// Each term of the sum `e` is ≤ 0 everywhere when it is a number times factors that are
-/// never negative (even integer powers, `exp`, `cosh`, positive constants, `abs`) and the
-/// number times the constants' signs is ≤ 0.
-fn prove_non_positive(arena: &Arena, e: ExprId, constants: &FxHashMap<Sym, f64>) -> Proof {
+/// never negative (even integer powers, `exp`, `cosh`, positive constants, `abs`, states
+/// bounded below by 0 and their powers) and the number times the constants' signs is ≤ 0.
+fn prove_non_positive(arena: &Arena, e: ExprId, constants: &FxHashMap<Sym, f64>, nonneg: &[Sym]) -> Proof {
     let terms: Vec<ExprId> = match arena.node(e) {
         Node::Add(ts) => ts.to_vec(),
         _ if arena.is_zero(e) => Vec::new(),
         _ => vec![e],
     };
     let open: Vec<ExprId> =
-        terms.iter().copied().filter(|&t| sign_of(arena, t, constants) != Some(-1)).collect();
+        terms.iter().copied().filter(|&t| sign_of(arena, t, constants, nonneg) != Some(-1)).collect();
     if open.is_empty() { Proof::Proved { terms } } else { Proof::NotProved { open } }
 }
 
 /// −1 when the term is ≤ 0 for all states, +1 when ≥ 0, None when unknown.
-fn sign_of(arena: &Arena, t: ExprId, constants: &FxHashMap<Sym, f64>) -> Option<i32> {
+fn sign_of(arena: &Arena, t: ExprId, constants: &FxHashMap<Sym, f64>, nonneg: &[Sym]) -> Option<i32> {
     let factors: Vec<ExprId> = match arena.node(t) {
         Node::Mul(fs) => fs.to_vec(),
         _ => vec![t],
     };
     let mut sign = 1;
     for f in factors {
-        sign *= factor_sign(arena, f, constants)?;
+        sign *= factor_sign(arena, f, constants, nonneg)?;
     }
     Some(sign)
 }
 
-fn factor_sign(arena: &Arena, f: ExprId, constants: &FxHashMap<Sym, f64>) -> Option<i32> {
+fn factor_sign(arena: &Arena, f: ExprId, constants: &FxHashMap<Sym, f64>, nonneg: &[Sym]) -> Option<i32> {
     // A constant expression: its value's sign.
     if arena.free_syms(f).iter().all(|s| constants.contains_key(s)) {
         let v = eval(arena, f, &|s| constants.get(&s).copied())?;
@@ -152,6 +159,8 @@ fn factor_sign(arena: &Arena, f: ExprId, constants: &FxHashMap<Sym, f64>) -> Opt
         };
     }
     match arena.node(f) {
+        Node::Sym(s) if nonneg.contains(s) => Some(1),
+        Node::Pow(b, _) if arena.as_sym(*b).is_some_and(|s| nonneg.contains(&s)) => Some(1),
         Node::Pow(_, x) => {
             let k = arena.as_num(*x)?;
             (k == k.round() && (k as i64) % 2 == 0).then_some(1)

@@ -1,7 +1,7 @@
 //! `--plot`: panels of states, controls, costates and (direct solutions) path-constraint
 //! multipliers with their active arcs shaded, against physical time (SVG or PNG).
 
-use crate::solve::OcpSolution;
+use crate::solve::{OcpSolution, Simulation};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -127,17 +127,150 @@ pub fn plot(s: &OcpSolution, format: PlotFormat) -> Result<Vec<u8>, String> {
     if s.trajectory.t.len() < 2 {
         return Err("the solution has fewer than two points to plot".into());
     }
+    render(format, |a| draw(a, s), |a| draw(a, s))
+}
+
+/// A simulation: the states of every run against time, the x–y path of a planar vehicle
+/// (states `x`, `y`; or `rho`, `delta` read as x = −ρ cos δ, y = −ρ sin δ), and V(t).
+pub fn plot_simulation(s: &Simulation, format: PlotFormat) -> Result<Vec<u8>, String> {
+    if !s.runs.iter().any(|r| r.t.len() >= 2) {
+        return Err("no run has two points to plot".into());
+    }
+    render(format, |a| draw_simulation(a, s), |a| draw_simulation(a, s))
+}
+
+/// Up to this many runs are drawn (each in its own colour, thin).
+const PLOTTED_RUNS: usize = 50;
+
+fn draw_simulation<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Simulation) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let n = s.state_names.len();
+    let position = |name: &str| s.state_names.iter().position(|x| x == name);
+    let path: Option<(usize, usize, bool)> =
+        match (position("x"), position("y"), position("rho"), position("delta")) {
+            (Some(x), Some(y), _, _) => Some((x, y, false)),
+            (_, _, Some(r), Some(d)) => Some((r, d, true)),
+            _ => None,
+        };
+    let has_v = s.lyapunov.is_some();
+    let panels = 1 + usize::from(path.is_some()) + usize::from(has_v);
+    let areas = root.split_evenly((panels, 1));
+    let runs: Vec<&crate::solve::Run> = s.runs.iter().filter(|r| r.t.len() >= 2).take(PLOTTED_RUNS).collect();
+    let style = |k: usize| COLORS[k % COLORS.len()].stroke_width(if runs.len() > 8 { 1 } else { 2 });
+    let bounds = |pts: &mut dyn Iterator<Item = (f64, f64)>| {
+        let (mut x0, mut x1, mut y0, mut y1) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for (x, y) in pts {
+            if x.is_finite() && y.is_finite() {
+                (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+            }
+        }
+        if !x0.is_finite() {
+            (x0, x1, y0, y1) = (0.0, 1.0, -1.0, 1.0);
+        }
+        let px = 0.05 * (x1 - x0).max(1e-9);
+        let py = 0.05 * (y1 - y0).max(1e-9);
+        ((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))
+    };
+    // States against time: every state of every run (a colour per state).
+    {
+        let (xr, yr) = bounds(&mut runs.iter().flat_map(|r| {
+            r.t.iter().zip(&r.rows).flat_map(|(&t, row)| row[..n].iter().map(move |&v| (t, v)))
+        }));
+        let mut chart = ChartBuilder::on(&areas[0])
+            .caption("states", ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xr, yr)
+            .map_err(|e| e.to_string())?;
+        chart.configure_mesh().x_desc("t").draw().map_err(|e| e.to_string())?;
+        for i in 0..n {
+            for (k, r) in runs.iter().enumerate() {
+                let series = chart
+                    .draw_series(LineSeries::new(
+                        r.t.iter().zip(&r.rows).map(|(&t, row)| (t, row[i])),
+                        style(i),
+                    ))
+                    .map_err(|e| e.to_string())?;
+                if k == 0 {
+                    let c = COLORS[i % COLORS.len()];
+                    series
+                        .label(s.state_names[i].clone())
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+                }
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    }
+    let mut next = 1;
+    if let Some((a, b, polar)) = path {
+        let xy = |row: &[f64]| {
+            if polar { (-row[a] * row[b].cos(), -row[a] * row[b].sin()) } else { (row[a], row[b]) }
+        };
+        let (xr, yr) = bounds(&mut runs.iter().flat_map(|r| r.rows.iter().map(|row| xy(row))));
+        let title = if polar { "path (x = -rho cos delta, y = -rho sin delta)" } else { "path" };
+        let mut chart = ChartBuilder::on(&areas[next])
+            .caption(title, ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xr, yr)
+            .map_err(|e| e.to_string())?;
+        chart.configure_mesh().x_desc("x").y_desc("y").draw().map_err(|e| e.to_string())?;
+        for (k, r) in runs.iter().enumerate() {
+            chart
+                .draw_series(LineSeries::new(r.rows.iter().map(|row| xy(row)), style(k)))
+                .map_err(|e| e.to_string())?;
+        }
+        next += 1;
+    }
+    if has_v {
+        let (xr, yr) = bounds(
+            &mut runs.iter().flat_map(|r| r.t.iter().zip(&r.rows).map(|(&t, row)| (t, row[row.len() - 1]))),
+        );
+        let mut chart = ChartBuilder::on(&areas[next])
+            .caption("Lyapunov candidate V(t)", ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xr, yr)
+            .map_err(|e| e.to_string())?;
+        chart.configure_mesh().x_desc("t").draw().map_err(|e| e.to_string())?;
+        for (k, r) in runs.iter().enumerate() {
+            chart
+                .draw_series(LineSeries::new(
+                    r.t.iter().zip(&r.rows).map(|(&t, row)| (t, row[row.len() - 1])),
+                    style(k),
+                ))
+                .map_err(|e| e.to_string())?;
+        }
+    }
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Renders `draw` on an SVG or a PNG canvas (two closures: the backends differ in type).
+fn render(
+    format: PlotFormat,
+    svg_draw: impl FnOnce(DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), String>,
+    png_draw: impl FnOnce(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>,
+) -> Result<Vec<u8>, String> {
     // Registering twice fails harmlessly.
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
     match format {
         PlotFormat::Svg => {
             let mut svg = String::new();
-            draw(SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area(), s)?;
+            svg_draw(SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area())?;
             Ok(svg.into_bytes())
         }
         PlotFormat::Png => {
             let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
-            draw(BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area(), s)?;
+            png_draw(BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area())?;
             let mut out = Vec::new();
             let mut encoder = png::Encoder::new(&mut out, WIDTH, HEIGHT);
             encoder.set_color(png::ColorType::Rgb);

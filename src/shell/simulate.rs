@@ -2,12 +2,28 @@
 
 use super::{FAILED, USAGE, compiled};
 use ocp::Compiled;
-use ocp::output::simulation;
+use ocp::output::{PlotFormat, simulation};
 use ocp::solve::{SimulateOptions, simulate};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-pub fn run(path: &Path, opts: &SimulateOptions, out: Option<&PathBuf>, json: bool) -> ExitCode {
+pub fn run(
+    path: &Path,
+    opts: &SimulateOptions,
+    out: Option<&PathBuf>,
+    plot: Option<&PathBuf>,
+    json: bool,
+) -> ExitCode {
+    let format = match plot {
+        Some(p) => match PlotFormat::from_path(&p.to_string_lossy()) {
+            Some(f) => Some(f),
+            None => {
+                eprintln!("error: {}: --plot needs a .svg or .png file", p.display());
+                return ExitCode::from(USAGE);
+            }
+        },
+        None => None,
+    };
     let (_, c) = match compiled(path) {
         Ok(x) => x,
         Err(code) => return code,
@@ -34,6 +50,20 @@ pub fn run(path: &Path, opts: &SimulateOptions, out: Option<&PathBuf>, json: boo
         if let Err(e) = std::fs::write(p, text) {
             eprintln!("error: cannot write {}: {e}", p.display());
             return ExitCode::from(USAGE);
+        }
+    }
+    if let (Some(p), Some(format)) = (plot, format) {
+        match ocp::output::plot::plot_simulation(&s, format) {
+            Ok(bytes) => {
+                if let Err(e) = std::fs::write(p, bytes) {
+                    eprintln!("error: cannot write {}: {e}", p.display());
+                    return ExitCode::from(USAGE);
+                }
+            }
+            Err(e) => {
+                eprintln!("error: cannot plot: {e}");
+                return ExitCode::from(USAGE);
+            }
         }
     }
     if json {

@@ -306,11 +306,18 @@ pub fn simulate(c: &CompiledClosedLoop, opts: &SimulateOptions) -> Result<Simula
     // The box: each state within ± max(1, its largest |initial value|) of the origin (the
     // equilibrium, or the singular point of a polar chart, ρ = 0, where the closed loop is
     // not defined).
+    // A state's declared bounds (`state rho in [0, 10]`) cut the box: they describe the
+    // domain of the chart.
     let centre = vec![0.0; n];
     let bounds: Vec<(f64, f64)> = (0..n)
         .map(|i| {
             let r = starts.iter().chain([&file_start]).fold(1.0f64, |m, x| m.max((x[i] - centre[i]).abs()));
-            (centre[i] - r, centre[i] + r)
+            let (lo, hi) = p.states[i]
+                .bounds
+                .as_ref()
+                .map_or((f64::NEG_INFINITY, f64::INFINITY), |b| (b.lo_value, b.hi_value));
+            let (a, b) = ((centre[i] - r).max(lo), (centre[i] + r).min(hi));
+            if a < b { (a, b) } else { (lo.max(-r), hi.min(r).max(lo.max(-r))) }
         })
         .collect();
     let mut rng = StdRng::seed_from_u64(opts.seed);
