@@ -243,3 +243,35 @@ fn options_are_validated_as_on_the_command_line() {
     assert!(s.eval(":set order 5").text.contains("order is 4 (Lobatto IIIA) or 6 (MIRK6)"));
     assert_eq!(s.options, ocp::SolveOptions::default());
 }
+
+/// `:simulate` on a closed loop typed line by line, with `--from` and `--until`; bad options
+/// and an optimal control problem are refused.
+#[test]
+fn simulate_a_closed_loop() {
+    let mut s = Session::new();
+    for line in [
+        "time t in [0, 10]",
+        "state x",
+        "control u",
+        "x' = u",
+        "feedback u = -2*x",
+        "lyapunov x^2",
+        "x(0) = 1",
+    ] {
+        assert!(!s.eval(line).failed, "{line}");
+    }
+    let r = s.eval(":simulate --from \"x=3\" --until 2");
+    assert!(!r.failed, "{}", r.text);
+    assert!(r.text.contains("status           simulated"), "{}", r.text);
+    assert!(r.text.contains("from x=3.000000e0: ended at t = 2.000000"), "{}", r.text);
+    assert!(r.text.contains("proved (symbolic): -4*x^2"), "{}", r.text);
+    assert!(s.eval(":simulate --from \"y=1\"").failed);
+    assert!(s.eval(":simulate --until soon").failed);
+    let mut ocp = Session::new();
+    for line in
+        ["time t in [0, 1]", "state x", "control u", "x' = u", "minimize integral(u^2)", "x(0) = 0, x(1) = 1"]
+    {
+        ocp.eval(line);
+    }
+    assert!(ocp.eval(":simulate").text.contains("not a closed-loop system"));
+}

@@ -16,7 +16,7 @@ use crate::syntax::ast::StmtKind;
 use crate::syntax::parse_file;
 
 /// The commands, for `:help` and completion.
-pub const COMMANDS: [(&str, &str); 18] = [
+pub const COMMANDS: [(&str, &str); 19] = [
     (":help", "this list"),
     (":show", "the problem so far, as .ocp text"),
     (":check", "diagnostics of the problem so far"),
@@ -28,6 +28,10 @@ pub const COMMANDS: [(&str, &str); 18] = [
     (":latex", "the derivation as LaTeX"),
     (":solve", "solve (as `ocp solve`; options --method, --tol, --nodes, --max-nodes, --order)"),
     (":plot", ":plot FILE.svg|png — plot the last solution"),
+    (
+        ":simulate",
+        "simulate a closed loop (as `ocp simulate`; options --until, --from \"x=1, y=0\", --random, --seed)",
+    ),
     (":save", ":save FILE — write the problem as a .ocp file"),
     (":load", ":load FILE — replace the problem by a file's"),
     (":undo", "take back the last change"),
@@ -260,6 +264,7 @@ impl Session {
             "control" => self.section(Section::Control),
             "bc" => self.section(Section::Boundary),
             "solve" => self.solve(rest),
+            "simulate" => self.simulate(rest),
             "plot" => self.plot(rest),
             "save" if rest.is_empty() => Reply::err(":save needs a file name"),
             "save" => Reply::effect(Effect::Write {
@@ -339,6 +344,49 @@ impl Session {
                 "{}error: the indirect method cannot treat this problem: use --method direct (or auto)",
                 render(&why, "<problem>", &self.source())
             )),
+            Err(e) => Reply::err(format!("error: {e}")),
+        }
+    }
+
+    fn simulate(&mut self, rest: &str) -> Reply {
+        let mut opts = solve::SimulateOptions::default();
+        let usage = "usage: :simulate [--until T] [--from \"x=1, y=0\"]… [--random N] [--seed K]";
+        for chunk in rest.split("--").map(str::trim).filter(|c| !c.is_empty()) {
+            let (key, value) = chunk.split_once(char::is_whitespace).unwrap_or((chunk, ""));
+            let value = value.trim().trim_matches('"');
+            let number = |v: &str| v.parse::<f64>().ok().filter(|x| x.is_finite());
+            match key {
+                "until" => match number(value) {
+                    Some(t) => opts.until = Some(t),
+                    None => return Reply::err(format!("--until needs a number, not `{value}`")),
+                },
+                "from" => match solve::parse_assignments(value) {
+                    Ok(a) => opts.from.push(a),
+                    Err(e) => return Reply::err(format!("--from: {e}")),
+                },
+                "random" | "seed" => match value.parse::<u64>() {
+                    Ok(k) if key == "random" => opts.random = k as usize,
+                    Ok(k) => opts.seed = k,
+                    Err(_) => return Reply::err(format!("--{key} needs a whole number, not `{value}`")),
+                },
+                _ => return Reply::err(usage),
+            }
+        }
+        let c = match self.compiled() {
+            Ok(c) => c,
+            Err(r) => return r,
+        };
+        let Compiled::ClosedLoop(c) = c else {
+            return Reply::err(
+                "not a closed-loop system: :simulate needs a `feedback` law for every control (and no cost)",
+            );
+        };
+        match solve::simulate(&c, &opts) {
+            Ok(s) => Reply {
+                text: output::simulation::summary_text(&s).trim_end().to_string(),
+                failed: !s.status.succeeded(),
+                ..Reply::default()
+            },
             Err(e) => Reply::err(format!("error: {e}")),
         }
     }
