@@ -54,6 +54,9 @@ struct SimulateArgs {
     /// N more initial conditions drawn uniformly from the box (see docs/language.md).
     #[arg(long, default_value_t = 0)]
     random: usize,
+    /// K evenly spaced values of every state across the box (K^n runs).
+    #[arg(long, default_value_t = 0)]
+    grid: usize,
     /// Seed of the random initial conditions and Lyapunov samples.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -209,6 +212,7 @@ fn simulate(args: SimulateArgs) -> ExitCode {
         until: args.until,
         from: args.from,
         random: args.random,
+        grid: args.grid,
         seed: args.seed,
         rtol: args.rtol,
         atol: args.atol,

@@ -305,3 +305,47 @@ fn direct_method_and_init() {
     assert!(stderr(&o).contains("--method direct"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `ocp simulate` as a user runs it: the summary, JSON, files and exit codes (0 simulated,
+/// 1 not certified or not a closed loop, 2 a bad option).
+#[test]
+fn simulate_command() {
+    let dir = std::env::temp_dir().join(format!("ocp-simulate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("runs.csv");
+    let png = dir.join("runs.png");
+    let o = ocp(&[
+        "simulate",
+        "examples/unicycle_polar.ocp",
+        "--from",
+        "rho=2, alpha=-1, delta=1",
+        "--random",
+        "3",
+        "--out",
+        csv.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("status           simulated"), "{}", stdout(&o));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.starts_with("run,t,rho,alpha,delta,V,om,lyapunov\n"), "{}", &text[..60]);
+    assert!(text.lines().skip(1).all(|l| !l.contains("NaN")));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    let o = ocp(&["simulate", "examples/damped_pendulum.ocp", "--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["status"], "simulated");
+    assert_eq!(j["lyapunov"]["proved"], true);
+    assert_eq!(j["runs"][0]["final_state"]["theta"].as_f64().map(|v| v.abs() < 1e-2), Some(true));
+    // Bad options exit 2; a file that is not a closed loop exits 1.
+    for bad in [&["--from", "x=1"][..], &["--rtol", "-1"], &["--grid", "1"], &["--until", "-5"]] {
+        let mut args = vec!["simulate", "examples/unicycle_polar.ocp"];
+        args.extend_from_slice(bad);
+        let o = ocp(&args);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
+    }
+    let o = ocp(&["simulate", "examples/double_integrator.ocp"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("not a closed-loop system"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -107,8 +107,9 @@ pub fn summary_json(s: &Simulation) -> Value {
 
 fn columns(s: &Simulation) -> Vec<String> {
     let mut c: Vec<String> = s.state_names.iter().chain(&s.control_names).cloned().collect();
+    // Not `V`: a control may be called that (the unicycle's speed).
     if s.lyapunov.is_some() {
-        c.push("V".into());
+        c.push("lyapunov".into());
     }
     c
 }

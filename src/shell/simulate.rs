@@ -3,7 +3,8 @@
 use super::{FAILED, USAGE, compiled};
 use ocp::Compiled;
 use ocp::output::{PlotFormat, simulation};
-use ocp::solve::{SimulateOptions, simulate};
+use ocp::solve::{SimulateOptions, simulate_with};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -35,7 +36,31 @@ pub fn run(
         );
         return ExitCode::from(FAILED);
     };
-    let s = match simulate(&c, opts) {
+    // A bar on a terminal for many runs; nothing under --json or when piped.
+    let bar = (!json && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::hidden();
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let progress = |done: usize, total: usize| {
+        if let Some(b) = &bar
+            && total > 1
+        {
+            if b.is_hidden() {
+                b.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            }
+            b.set_length(total as u64);
+            b.set_position(done as u64);
+        }
+    };
+    let result = simulate_with(&c, opts, &progress);
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let s = match result {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");

@@ -21,7 +21,8 @@ pub use init::Initial;
 pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
 pub use simulate::{
-    LyapunovCheck, Run, RunStatus, SimulateOptions, Simulation, SimulationStatus, parse_assignments, simulate,
+    LyapunovCheck, Run, RunStatus, SimulateOptions, Simulation, SimulationStatus, parse_assignments,
+    simulate, simulate_with,
 };
 pub use static_problem::{Candidate, PointKind, StaticSolution};
 pub use trajectory::Trajectory;

@@ -21,6 +21,8 @@ pub struct SimulateOptions {
     pub from: Vec<Vec<(String, f64)>>,
     /// `--random N`: N initial conditions drawn uniformly from the box.
     pub random: usize,
+    /// `--grid K`: K evenly spaced values of every state across the box (Kⁿ runs).
+    pub grid: usize,
     pub seed: u64,
     pub rtol: f64,
     pub atol: f64,
@@ -37,6 +39,7 @@ impl Default for SimulateOptions {
             until: None,
             from: Vec::new(),
             random: 0,
+            grid: 0,
             seed: 0,
             rtol: 1e-8,
             atol: 1e-10,
@@ -268,7 +271,21 @@ impl Evaluator {
 /// ρ = α = 0, where roundoff gives either sign).
 const DERIVATIVE_TOLERANCE: f64 = 1e-9;
 
+/// Most runs a `--grid` may ask for.
+const MAX_GRID: usize = 1_000_000;
+
+/// [`simulate_with`] without progress reports.
 pub fn simulate(c: &CompiledClosedLoop, opts: &SimulateOptions) -> Result<Simulation, SolveError> {
+    simulate_with(c, opts, &|_, _| {})
+}
+
+/// Simulates every run; `progress(done, total)` is called (from the worker threads) as runs
+/// finish, for the shell's progress bar.
+pub fn simulate_with(
+    c: &CompiledClosedLoop,
+    opts: &SimulateOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Simulation, SolveError> {
     let start = std::time::Instant::now();
     let (a, p) = (&c.arena, &c.problem);
     let values = &c.derivation.constants;
@@ -293,7 +310,7 @@ pub fn simulate(c: &CompiledClosedLoop, opts: &SimulateOptions) -> Result<Simula
         }
         starts.push(x);
     }
-    if starts.is_empty() && opts.random == 0 {
+    if starts.is_empty() && opts.random == 0 && opts.grid == 0 {
         starts.push(file_start.clone());
     }
     let mut ev = Evaluator::new(c)?;
@@ -320,6 +337,27 @@ pub fn simulate(c: &CompiledClosedLoop, opts: &SimulateOptions) -> Result<Simula
             if a < b { (a, b) } else { (lo.max(-r), hi.min(r).max(lo.max(-r))) }
         })
         .collect();
+    if opts.grid > 0 {
+        let k = opts.grid;
+        let total = (k as f64).powi(n as i32);
+        if k < 2 || total > MAX_GRID as f64 {
+            return Err(SolveError::Option(format!(
+                "--grid needs at least 2 points per state and at most {MAX_GRID} runs in all ({k}^{n} asked)"
+            )));
+        }
+        for index in 0..total as usize {
+            let mut rest = index;
+            let x: Vec<f64> = bounds
+                .iter()
+                .map(|&(lo, hi)| {
+                    let j = rest % k;
+                    rest /= k;
+                    lo + (hi - lo) * j as f64 / (k - 1) as f64
+                })
+                .collect();
+            starts.push(x);
+        }
+    }
     let mut rng = StdRng::seed_from_u64(opts.seed);
     for _ in 0..opts.random {
         starts.push(bounds.iter().map(|&(lo, hi)| rng.random_range(lo..=hi)).collect());
@@ -328,11 +366,17 @@ pub fn simulate(c: &CompiledClosedLoop, opts: &SimulateOptions) -> Result<Simula
     if tf.partial_cmp(&p.t0) != Some(std::cmp::Ordering::Greater) {
         return Err(SolveError::Option(format!("--until must be after t0 = {}", p.t0)));
     }
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let total = starts.len();
     let runs: Vec<Run> = starts
         .par_iter()
         .map_init(
             || ev.clone(),
-            |ev, x0| run(ev, x0, (p.t0, tf), equilibrium.as_deref(), opts, p.controls.len()),
+            |ev, x0| {
+                let r = run(ev, x0, (p.t0, tf), equilibrium.as_deref(), opts, p.controls.len());
+                progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, total);
+                r
+            },
         )
         .collect();
     let lyapunov = c.derivation.lyapunov.as_ref().map(|l| {

@@ -79,6 +79,7 @@ impl Arena {
             Func::Log   => self.powi(a, -1),                                            // 1/a
             Func::Abs   => self.call1(Func::Sign, a),                                   // sign(a)
             Func::Sign  => return self.zero(),                                          // 0 (a.e.)
+            Func::Wrap  => self.one(),                                                  // 1 (a.e.)
             Func::Sinc  => self.call1(Func::DSinc, a),                                  // dsinc(a)
             // sinc'' = −sinc − 2·dsinc/a: loses digits near 0 (third derivatives are not used).
             Func::DSinc => { let s = self.call1(Func::Sinc, a); let d = self.call1(Func::DSinc, a); let q = self.div(d, a); let two = self.num(-2.0); let t = self.mul(&[two, q]); let ns = self.neg(s); self.add(&[ns, t]) }

@@ -26,11 +26,18 @@ pub fn apply(f: Func, v: &[f64]) -> f64 {
         // 0; (x cos x − sin x)/x² cancels: 1e-8 relative at 1e-4).
         Func::Sinc if a.abs() < 1e-4 => 1.0 - a * a / 6.0,
         Func::Sinc => a.sin() / a,
-        Func::DSinc if a.abs() < 1e-2 => {
+        // Below 0.1 the series to x⁹ (next term < 2e-20); above it the closed form loses
+        // at most about 3e-14 relative.
+        Func::DSinc if a.abs() < 0.1 => {
             let a2 = a * a;
-            a * (-1.0 / 3.0 + a2 * (1.0 / 30.0 - a2 / 840.0))
+            a * (-1.0 / 3.0 + a2 * (1.0 / 30.0 + a2 * (-1.0 / 840.0 + a2 * (1.0 / 45360.0 - a2 / 3991680.0))))
         }
         Func::DSinc => (a * a.cos() - a.sin()) / (a * a),
+        Func::Wrap => {
+            let tau = std::f64::consts::TAU;
+            let r = (a + std::f64::consts::PI).rem_euclid(tau) - std::f64::consts::PI;
+            if r <= -std::f64::consts::PI { r + tau } else { r }
+        }
         Func::Sign => {
             if a > 0.0 {
                 1.0

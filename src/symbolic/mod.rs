@@ -59,11 +59,13 @@ pub enum Func {
     Sinc,
     /// The derivative of `sinc`, `(x cos x − sin x)/x²`, 0 at 0 (a series near 0).
     DSinc,
+    /// An angle wrapped into (−π, π]: jumps by 2π, slope 1 elsewhere.
+    Wrap,
 }
 
 impl Func {
     /// Every function with its name and arity; `sqrt` is handled by the caller (a power).
-    pub const ALL: [(Func, &'static str, usize); 18] = [
+    pub const ALL: [(Func, &'static str, usize); 19] = [
         (Func::Sin, "sin", 1),
         (Func::Cos, "cos", 1),
         (Func::Tan, "tan", 1),
@@ -82,6 +84,7 @@ impl Func {
         (Func::Sign, "sign", 1),
         (Func::Sinc, "sinc", 1),
         (Func::DSinc, "dsinc", 1),
+        (Func::Wrap, "wrap", 1),
     ];
 
     pub fn name(self) -> &'static str {
@@ -98,7 +101,7 @@ impl Func {
 
     /// Functions that are not differentiable everywhere (kinks or jumps).
     pub fn is_nonsmooth(self) -> bool {
-        matches!(self, Func::Abs | Func::Min | Func::Max | Func::Sign)
+        matches!(self, Func::Abs | Func::Min | Func::Max | Func::Sign | Func::Wrap)
     }
 }
 

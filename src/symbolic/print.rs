@@ -337,6 +337,7 @@ impl<'a> Latex<'a> {
             Func::Atan2 => "\\operatorname{atan2}",
             Func::Sign => "\\operatorname{sign}",
             Func::Sinc => "\\operatorname{sinc}",
+            Func::Wrap => "\\operatorname{wrap}",
             Func::DSinc => "\\operatorname{sinc}'",
             Func::Abs => {
                 let s = format!("\\left|{joined}\\right|");

@@ -90,3 +90,32 @@ fn latex_names() {
     assert_eq!(latex_name("x1(tf)"), "x_{1}(t_{f})");
     assert_eq!(latex_name("θ"), "\\theta");
 }
+
+#[test]
+fn wrap_maps_angles_into_minus_pi_to_pi() {
+    use std::f64::consts::PI;
+    let w = |a: f64| apply(Func::Wrap, &[a]);
+    assert!((w(1.5 * PI) + 0.5 * PI).abs() < 1e-15);
+    assert_eq!(w(PI), PI);
+    assert!((w(-PI) - PI).abs() < 1e-15);
+    assert!((w(7.0) - (7.0 - 2.0 * PI)).abs() < 1e-15);
+    assert_eq!(w(0.25), 0.25);
+}
+
+#[test]
+fn sinc_and_its_derivative_keep_their_digits_near_zero() {
+    for x in [0.0, 1e-9, 1e-5, 1e-3, 0.009, 0.011, 0.099, 0.101, 0.5] {
+        let s = apply(Func::Sinc, &[x]);
+        let exact = if x == 0.0 { 1.0 } else { x.sin() / x };
+        assert!((s - exact).abs() <= 1e-15, "sinc({x})");
+        // Against the Taylor series to x¹¹ (exact to roundoff for |x| ≤ 0.5 at this order).
+        let d = apply(Func::DSinc, &[x]);
+        let series: f64 = (1..=12)
+            .map(|k| {
+                let fact: f64 = (1..=2 * k + 1).map(f64::from).product();
+                (-1f64).powi(k) * f64::from(2 * k) * x.powi(2 * k - 1) / fact
+            })
+            .sum();
+        assert!((d - series).abs() <= 1e-13 * series.abs() + 1e-300, "dsinc({x}) = {d}, {series}");
+    }
+}
