@@ -219,6 +219,7 @@ fn simulate(args: SimulateArgs) -> ExitCode {
         goal_tol: args.goal_tol,
         lyapunov_samples: args.lyapunov_samples,
         samples: args.samples,
+        trajectories: args.out.is_some() || args.plot.is_some(),
     };
     shell::simulate::run(&args.file, &opts, args.out.as_ref(), args.plot.as_ref(), args.json)
 }

@@ -44,7 +44,7 @@ pub fn summary_text(s: &Simulation) -> String {
             o,
             "                 {}: {}",
             if l.proved { "proved (symbolic)" } else { "not proved (symbolic), terms not shown <= 0" },
-            listed(&l.terms)
+            if l.terms.is_empty() { "V' = 0 identically".to_string() } else { listed(&l.terms) }
         );
         let bx: Vec<String> =
             s.state_names.iter().zip(&l.bounds).map(|(n, (a, b))| format!("{n} in [{a}, {b}]")).collect();

@@ -85,11 +85,15 @@ pub fn closed_loop(c: &crate::pipeline::CompiledClosedLoop) -> String {
         match &l.proof {
             Proof::Proved { terms } => {
                 let ts: Vec<String> = terms.iter().map(|&t| a.text(t)).collect();
-                let _ = writeln!(
-                    o,
-                    "  proved: V' <= 0, every term is <= 0 under the constants' values ({})",
-                    ts.join("; ")
-                );
+                if ts.is_empty() {
+                    let _ = writeln!(o, "  proved: V' = 0 identically");
+                } else {
+                    let _ = writeln!(
+                        o,
+                        "  proved: V' <= 0, every term is <= 0 under the constants' values ({})",
+                        ts.join("; ")
+                    );
+                }
             }
             Proof::NotProved { open } => {
                 let ts: Vec<String> = open.iter().map(|&t| a.text(t)).collect();

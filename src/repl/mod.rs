@@ -349,7 +349,7 @@ impl Session {
     }
 
     fn simulate(&mut self, rest: &str) -> Reply {
-        let mut opts = solve::SimulateOptions::default();
+        let mut opts = solve::SimulateOptions { trajectories: false, ..Default::default() };
         let usage = "usage: :simulate [--until T] [--from \"x=1, y=0\"]… [--random N] [--seed K]";
         for chunk in rest.split("--").map(str::trim).filter(|c| !c.is_empty()) {
             let (key, value) = chunk.split_once(char::is_whitespace).unwrap_or((chunk, ""));

@@ -31,6 +31,9 @@ pub struct SimulateOptions {
     pub lyapunov_samples: usize,
     /// Points written per run (uniform in time); 0: every integrator step.
     pub samples: usize,
+    /// Keep each run's trajectory (for `--out` and `--plot`); without it a run keeps its
+    /// start, end and Lyapunov figures only, so a million runs fit in memory.
+    pub trajectories: bool,
 }
 
 impl Default for SimulateOptions {
@@ -46,6 +49,7 @@ impl Default for SimulateOptions {
             goal_tol: 1e-6,
             lyapunov_samples: 1000,
             samples: 201,
+            trajectories: true,
         }
     }
 }
@@ -177,6 +181,7 @@ struct Evaluator {
     /// The closed loop's denominators, and their texts.
     denominators: Tape,
     denominator_texts: Vec<String>,
+    names: Vec<String>,
     v: Option<(Tape, Tape)>,
     input: Vec<f64>,
     regs: Vec<f64>,
@@ -217,6 +222,7 @@ impl Evaluator {
             laws,
             denominators,
             denominator_texts,
+            names: p.states.iter().map(|s| s.name.clone()).collect(),
             v,
             input: vec![0.0; inputs.len()],
             regs: vec![0.0; regs],
@@ -474,7 +480,10 @@ fn run(
     ev.rhs(t0, x0, &mut f0);
     if let Some(i) = f0.iter().position(|v| !v.is_finite()) {
         out.status = RunStatus::Singular;
-        out.message = format!("the dynamics of state {} are not finite at the start", i + 1);
+        out.message = match ev.vanishing_denominator(t0, x0) {
+            Some((d, v)) => format!("the dynamics divide by `{d}`, which is {v:.3e} at the start"),
+            None => format!("the dynamics of `{}` are not finite at the start", ev.names[i]),
+        };
         return out;
     }
     let cell = RefCell::new(&mut *ev);
@@ -512,6 +521,7 @@ fn run(
     macro_rules! steps {
         ($solver:expr) => {{
             let mut status = None;
+            $solver.config_mut().maximum_number_timesteps = MAX_STEPS;
             if $solver.set_stop_time(t1).is_err() {
                 status = Some((RunStatus::Failed, "the stop time was refused".to_string()));
             }
@@ -524,7 +534,8 @@ fn run(
                 match r {
                     Ok(reason) => {
                         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                            status = Some((RunStatus::NonFinite, format!("state {} is not finite at t = {t}", i + 1)));
+                            let name = cell.borrow().names[i].clone();
+                            status = Some((RunStatus::NonFinite, format!("`{name}` is not finite at t = {t}")));
                             break;
                         }
                         t_steps.push(t);
@@ -543,10 +554,17 @@ fn run(
                         let mut y = vec![0.0; n];
                         f(&x, t, &mut y);
                         let vanishing = cell.borrow_mut().vanishing_denominator(t, &x);
-                        status = Some(if let Some((d, v)) = vanishing {
+                        let size = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                        let start = x0.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+                        status = Some(if size > 1e6 * start {
+                            let (i, v) = x.iter().enumerate().max_by(|a, b| a.1.abs().total_cmp(&b.1.abs())).map(|(i, v)| (i, *v)).unwrap_or((0, size));
+                            let name = cell.borrow().names[i].clone();
+                            (RunStatus::NonFinite, format!("the state grows without bound: `{name}` = {v:.3e} at t = {t} (a finite-time blow-up)"))
+                        } else if let Some((d, v)) = vanishing {
                             (RunStatus::Singular, format!("the dynamics divide by `{d}`, which is {v:.3e} at t = {t}: a singularity"))
                         } else if let Some(i) = y.iter().position(|v| !v.is_finite()) {
-                            (RunStatus::Singular, format!("the dynamics of state {} are not finite at t = {t} (a division by zero?)", i + 1))
+                            let name = cell.borrow().names[i].clone();
+                            (RunStatus::Singular, format!("the dynamics of `{name}` are not finite at t = {t}"))
                         } else {
                             (RunStatus::Failed, format!("the integrator stopped at t = {t}: {e}"))
                         });
@@ -620,7 +638,7 @@ fn run(
         out.lyapunov_worst = Some(worst);
         out.lyapunov_decreasing = Some(decreasing);
     }
-    for (t, x) in ts.iter().zip(&xs) {
+    for (t, x) in ts.iter().zip(&xs).filter(|_| opts.trajectories) {
         ev.controls(*t, x, &mut u);
         let mut row: Vec<f64> = x.iter().chain(&u).copied().collect();
         if let Some((v, _)) = ev.lyapunov(*t, x) {
