@@ -3,6 +3,7 @@
 
 use crate::solve::{OcpSolution, Simulation};
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
@@ -16,6 +17,24 @@ const COLORS: [RGBColor; 8] = [
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
 ];
+
+/// A captioned chart over `x × y` on `area`, its mesh drawn with the axes' labels.
+fn chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    (x, y): (std::ops::Range<f64>, std::ops::Range<f64>),
+    (x_desc, y_desc): (&str, &str),
+) -> Result<ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>, String> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(28)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x, y)
+        .map_err(|e| e.to_string())?;
+    chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw().map_err(|e| e.to_string())?;
+    Ok(chart)
+}
 
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
@@ -40,14 +59,7 @@ fn panel<DB: DrawingBackend>(
         (lo, hi) = (-1.0, 1.0);
     }
     let pad = 0.05 * (hi - lo).max(1e-9);
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 18))
-        .margin(8)
-        .x_label_area_size(28)
-        .y_label_area_size(60)
-        .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
-        .map_err(|e| e.to_string())?;
-    chart.configure_mesh().x_desc("t").draw().map_err(|e| e.to_string())?;
+    let mut chart = chart(area, title, (t0..t1, (lo - pad)..(hi + pad)), ("t", ""))?;
     // A touch point gets a thin band so that it shows.
     let thin = 2e-3 * (t1 - t0);
     for &(a, b, k) in shade {
@@ -177,14 +189,7 @@ fn draw_simulation<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Simulat
         let (xr, yr) = bounds(&mut runs.iter().flat_map(|r| {
             r.t.iter().zip(&r.rows).flat_map(|(&t, row)| row[..n].iter().map(move |&v| (t, v)))
         }));
-        let mut chart = ChartBuilder::on(&areas[0])
-            .caption("states", ("sans-serif", 18))
-            .margin(8)
-            .x_label_area_size(28)
-            .y_label_area_size(60)
-            .build_cartesian_2d(xr, yr)
-            .map_err(|e| e.to_string())?;
-        chart.configure_mesh().x_desc("t").draw().map_err(|e| e.to_string())?;
+        let mut chart = chart(&areas[0], "states", (xr, yr), ("t", ""))?;
         for i in 0..n {
             for (k, r) in runs.iter().enumerate() {
                 let series = chart
@@ -215,14 +220,7 @@ fn draw_simulation<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Simulat
         };
         let (xr, yr) = bounds(&mut runs.iter().flat_map(|r| r.rows.iter().map(|row| xy(row))));
         let title = if polar { "path (x = -rho cos delta, y = -rho sin delta)" } else { "path" };
-        let mut chart = ChartBuilder::on(&areas[next])
-            .caption(title, ("sans-serif", 18))
-            .margin(8)
-            .x_label_area_size(28)
-            .y_label_area_size(60)
-            .build_cartesian_2d(xr, yr)
-            .map_err(|e| e.to_string())?;
-        chart.configure_mesh().x_desc("x").y_desc("y").draw().map_err(|e| e.to_string())?;
+        let mut chart = chart(&areas[next], title, (xr, yr), ("x", "y"))?;
         for (k, r) in runs.iter().enumerate() {
             chart
                 .draw_series(LineSeries::new(r.rows.iter().map(|row| xy(row)), style(k)))
@@ -234,14 +232,7 @@ fn draw_simulation<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Simulat
         let (xr, yr) = bounds(
             &mut runs.iter().flat_map(|r| r.t.iter().zip(&r.rows).map(|(&t, row)| (t, row[row.len() - 1]))),
         );
-        let mut chart = ChartBuilder::on(&areas[next])
-            .caption("Lyapunov candidate V(t)", ("sans-serif", 18))
-            .margin(8)
-            .x_label_area_size(28)
-            .y_label_area_size(60)
-            .build_cartesian_2d(xr, yr)
-            .map_err(|e| e.to_string())?;
-        chart.configure_mesh().x_desc("t").draw().map_err(|e| e.to_string())?;
+        let mut chart = chart(&areas[next], "Lyapunov candidate V(t)", (xr, yr), ("t", ""))?;
         for (k, r) in runs.iter().enumerate() {
             chart
                 .draw_series(LineSeries::new(

@@ -109,23 +109,7 @@ impl Checker<'_> {
         else {
             return None;
         };
-        let mut dynamics = Vec::new();
-        for (k, st) in self.states.iter().enumerate() {
-            match self.dynamics[k] {
-                Some(line) => dynamics.push(line.rhs),
-                None => {
-                    let d =
-                        Diagnostic::error(st.span, format!("state `{}` has no dynamics equation", st.name))
-                            .with_label("no dynamics")
-                            .with_hint(format!("add a line `{}' = …`", st.name))
-                            .incomplete();
-                    self.diags.push(d);
-                }
-            }
-        }
-        if dynamics.len() != self.states.len() {
-            return None;
-        }
+        let dynamics = self.dynamics_lines()?;
         self.check_manifolds(&tf);
         for c in &self.controls {
             if !self.used.contains(&c.sym) {
@@ -187,22 +171,10 @@ impl Checker<'_> {
             self.err(d);
             return None;
         }
-        let mut ok = true;
-        let mut dynamics = Vec::new();
+        let dynamics = self.dynamics_lines();
+        let mut ok = dynamics.is_some();
         let mut initial = Vec::new();
         for (k, st) in self.states.clone().iter().enumerate() {
-            match self.dynamics[k] {
-                Some(line) => dynamics.push(line.rhs),
-                None => {
-                    let d =
-                        Diagnostic::error(st.span, format!("state `{}` has no dynamics equation", st.name))
-                            .with_label("no dynamics")
-                            .with_hint(format!("add a line `{}' = …`", st.name))
-                            .incomplete();
-                    self.diags.push(d);
-                    ok = false;
-                }
-            }
             match self.initial[k].clone() {
                 Some(c) => initial.push(c),
                 None => {
@@ -252,9 +224,7 @@ impl Checker<'_> {
                 ok = false;
             }
         }
-        if !ok {
-            return None;
-        }
+        let (Some(dynamics), true) = (dynamics, ok) else { return None };
         Some(Problem::ClosedLoop(ClosedLoop {
             name,
             constants: self.consts.clone(),
@@ -270,6 +240,26 @@ impl Checker<'_> {
             initial,
             lets: self.checked_lets(),
         }))
+    }
+
+    /// The right-hand side of every state's dynamics line; a diagnostic for each state
+    /// without one.
+    fn dynamics_lines(&mut self) -> Option<Vec<ExprId>> {
+        let mut dynamics = Vec::new();
+        for (k, st) in self.states.iter().enumerate() {
+            match self.dynamics[k] {
+                Some(line) => dynamics.push(line.rhs),
+                None => {
+                    let d =
+                        Diagnostic::error(st.span, format!("state `{}` has no dynamics equation", st.name))
+                            .with_label("no dynamics")
+                            .with_hint(format!("add a line `{}' = …`", st.name))
+                            .incomplete();
+                    self.diags.push(d);
+                }
+            }
+        }
+        (dynamics.len() == self.states.len()).then_some(dynamics)
     }
 
     /// Terminal manifolds must constrain something free, and not more things than are free.
