@@ -250,6 +250,8 @@ pub(crate) fn integrate(
     macro_rules! run {
         ($solver:expr, $limit:expr) => {{
             let mut steps = 0;
+            // diffsol stops at 5000 steps by default: ours is the limit.
+            $solver.config_mut().maximum_number_timesteps = $limit + 1;
             let mut ok = $solver.set_stop_time(t1).is_ok();
             while ok {
                 match $solver.step() {
