@@ -90,6 +90,7 @@ pub fn summary_json(s: &Simulation) -> Value {
             "final_state": state_map(names, &r.final_state),
             "lyapunov_max_derivative": r.lyapunov_max_derivative,
             "lyapunov_decreasing": r.lyapunov_decreasing,
+            "lyapunov_holds": r.lyapunov_holds,
         })).collect::<Vec<_>>(),
         "lyapunov": s.lyapunov.as_ref().map(|l| json!({
             "derivative": l.derivative,

@@ -64,7 +64,9 @@ pub fn run(
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(USAGE);
+            // An option that does not fit the file is a usage error; anything else a failure.
+            let code = if matches!(e, ocp::SolveError::Option(_)) { USAGE } else { FAILED };
+            return ExitCode::from(code);
         }
     };
     if let Some(p) = out {

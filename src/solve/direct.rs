@@ -262,6 +262,8 @@ pub(crate) fn solve(
         hamiltonian_drift: None,
         free_time_condition: None,
     };
+    // Each point's quadrature weight in physical time (the multipliers' scale).
+    let weights: Vec<f64> = (0..points).map(|k| t.weight(k) * duration).collect();
     let minimum_principle = match indirect {
         Some(derivation) if report.status.success() => {
             let mut hamiltonian = Hamiltonian::new(&arena, p, derivation, &values)?;
@@ -301,7 +303,6 @@ pub(crate) fn solve(
             // a control held off its bound by the interior point (z·d = complementarity)
             // leaves H above its bound value by about z·d over the point's weight.
             let complementarity = report.errors.complementarity;
-            let weights: Vec<f64> = (0..points).map(|k| t.weight(k) * duration).collect();
             let mut allowance = |i: usize, u: &[f64]| {
                 let tf = final_time;
                 let f_best = dynamics.eval(times[i], &states[i], u, tf).to_vec();
@@ -333,7 +334,6 @@ pub(crate) fn solve(
     if let nlp::Status::Infeasible { violated } = &report.status {
         log.extend(violations(&arena, p, &d, &t, violated).into_iter().map(|v| format!("violated: {v}")));
     }
-    let weights: Vec<f64> = (0..points).map(|k| t.weight(k) * duration).collect();
     let (constraints, multipliers) = if report.status.success() {
         activities(&arena, p, &d, &t, &report, &times, &weights, opts.tol())
     } else {

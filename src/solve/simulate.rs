@@ -119,6 +119,8 @@ pub struct Run {
     /// Where along the run V' was largest.
     pub lyapunov_worst: Option<Vec<f64>>,
     pub lyapunov_decreasing: Option<bool>,
+    /// V' ≤ 1e-9·(1 + |V|) at every step of the run.
+    pub lyapunov_holds: Option<bool>,
 }
 
 #[derive(Clone, Debug)]
@@ -408,11 +410,15 @@ pub fn simulate_with(
         // The value at the worst point, not the relative excess.
         let max_sampled = ev.lyapunov(p.t0, &worst.1).map_or(f64::NAN, |(_, dv)| dv);
         let along = runs.iter().filter_map(|r| r.lyapunov_max_derivative).fold(f64::NEG_INFINITY, f64::max);
-        let runs_ok = runs.iter().all(|r| r.lyapunov_decreasing != Some(false));
+        let runs_ok =
+            runs.iter().all(|r| r.lyapunov_decreasing != Some(false) && r.lyapunov_holds != Some(false));
         let (max_derivative, worst_point) = if along > max_sampled {
             let r = runs
                 .iter()
-                .max_by(|a, b| a.lyapunov_max_derivative.partial_cmp(&b.lyapunov_max_derivative).unwrap())
+                .max_by(|a, b| {
+                    let key = |r: &Run| r.lyapunov_max_derivative.unwrap_or(f64::NEG_INFINITY);
+                    key(a).total_cmp(&key(b))
+                })
                 .and_then(|r| r.lyapunov_worst.clone())
                 .unwrap_or_else(|| worst.1.clone());
             (along, r)
@@ -475,6 +481,7 @@ fn run(
         lyapunov_max_derivative: None,
         lyapunov_worst: None,
         lyapunov_decreasing: None,
+        lyapunov_holds: None,
     };
     let mut f0 = vec![0.0; n];
     ev.rhs(t0, x0, &mut f0);
@@ -488,17 +495,7 @@ fn run(
     }
     let cell = RefCell::new(&mut *ev);
     let f = |x: &[f64], t: f64, y: &mut [f64]| cell.borrow_mut().rhs(t, x, y);
-    let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| {
-        let h = 1e-7 * x.iter().fold(1.0f64, |a, b| a.max(b.abs()))
-            / v.iter().fold(1e-300f64, |a, b| a.max(b.abs()));
-        let shifted: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + h * b).collect();
-        let mut base = vec![0.0; x.len()];
-        f(x, t, &mut base);
-        f(&shifted, t, y);
-        for (yi, bi) in y.iter_mut().zip(&base) {
-            *yi = (*yi - bi) / h;
-        }
-    };
+    let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| super::verify::forward_difference(&f, x, t, v, y);
     let start = x0.to_vec();
     let Ok(problem) = OdeBuilder::<NalgebraMat<f64>>::new()
         .t0(t0)
@@ -617,6 +614,7 @@ fn run(
     let mut max_dv = f64::NEG_INFINITY;
     let mut worst = x0.to_vec();
     let mut decreasing = true;
+    let mut holds = true;
     let mut prev: Option<f64> = None;
     // V along the integrator's own steps (not the interpolation).
     for (t, x) in t_steps.iter().zip(&x_steps) {
@@ -624,6 +622,9 @@ fn run(
             if dv > max_dv {
                 max_dv = dv;
                 worst = x.clone();
+            }
+            if dv.is_nan() || dv > DERIVATIVE_TOLERANCE * (1.0 + v.abs()) {
+                holds = false;
             }
             if let Some(pv) = prev
                 && v > pv + 1e-9 * pv.abs().max(1.0)
@@ -637,6 +638,7 @@ fn run(
         out.lyapunov_max_derivative = Some(max_dv);
         out.lyapunov_worst = Some(worst);
         out.lyapunov_decreasing = Some(decreasing);
+        out.lyapunov_holds = Some(holds);
     }
     for (t, x) in ts.iter().zip(&xs).filter(|_| opts.trajectories) {
         ev.controls(*t, x, &mut u);

@@ -282,10 +282,10 @@ pub(crate) fn integrate(
 }
 
 /// A right-hand side `f(x, t) → y`.
-type Rhs<'a> = dyn Fn(&[f64], f64, &mut [f64]) + 'a;
+pub(crate) type Rhs<'a> = dyn Fn(&[f64], f64, &mut [f64]) + 'a;
 
 /// J·v by a forward difference: only the implicit method needs it, and only to converge.
-fn forward_difference(f: &Rhs<'_>, x: &[f64], t: f64, v: &[f64], y: &mut [f64]) {
+pub(crate) fn forward_difference(f: &Rhs<'_>, x: &[f64], t: f64, v: &[f64], y: &mut [f64]) {
     let norm = v.iter().fold(0.0f64, |a, b| a.max(b.abs()));
     if norm == 0.0 {
         y.fill(0.0);
