@@ -167,6 +167,30 @@ pub struct Ocp {
     pub path: Vec<PathConstraint>,
     pub lets: Vec<Let>,
     pub guesses: Vec<Guess>,
+    /// `feedback` laws that follow the optimal solution through `nominal(...)`.
+    pub tracking: Option<Tracking>,
+}
+
+/// What `nominal(x)` stands for: the nominal value of a state or a control (an index).
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum NominalOf {
+    State(usize),
+    Control(usize),
+}
+
+/// The symbol of one `nominal(...)` in the laws.
+#[derive(Clone, Debug)]
+pub struct Nominal {
+    pub sym: Sym,
+    pub of: NominalOf,
+}
+
+/// The tracking laws of an optimal control problem (lecture 3.6): one per control, of the
+/// states, the time, constants, lets and the nominal's values.
+#[derive(Clone, Debug)]
+pub struct Tracking {
+    pub laws: Vec<Law>,
+    pub nominals: Vec<Nominal>,
 }
 
 impl Ocp {

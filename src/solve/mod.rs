@@ -8,6 +8,7 @@ mod direct;
 mod guess;
 mod indirect;
 mod init;
+mod integrate;
 mod minimum;
 mod options;
 mod simulate;

@@ -5,6 +5,7 @@
 
 use super::OptionError;
 use super::SolveError;
+use super::integrate::{Rhs, Settings, integrate};
 use crate::closed_loop::Proof;
 use crate::numeric::Tape;
 use crate::pipeline::CompiledClosedLoop;
@@ -275,6 +276,20 @@ impl Evaluator {
     }
 }
 
+impl Rhs for Evaluator {
+    fn rhs(&mut self, t: f64, x: &[f64], y: &mut [f64]) {
+        Evaluator::rhs(self, t, x, y);
+    }
+
+    fn state_name(&self, i: usize) -> String {
+        self.names[i].clone()
+    }
+
+    fn vanishing(&mut self, t: f64, x: &[f64]) -> Option<(String, f64)> {
+        self.vanishing_denominator(t, x)
+    }
+}
+
 /// V' counts as ≤ 0 up to this, relative to 1 + |V| (V' vanishes on a whole set, e.g.
 /// ρ = α = 0, where roundoff gives either sign).
 const DERIVATIVE_TOLERANCE: f64 = 1e-9;
@@ -467,8 +482,6 @@ fn run(
     opts: &SimulateOptions,
     m: usize,
 ) -> Run {
-    use diffsol::{NalgebraLU, NalgebraMat, OdeBuilder, OdeSolverMethod, OdeSolverStopReason, Vector};
-    use std::cell::RefCell;
     let n = x0.len();
     let mut out = Run {
         from: x0.to_vec(),
@@ -483,108 +496,20 @@ fn run(
         lyapunov_decreasing: None,
         lyapunov_holds: None,
     };
-    let mut f0 = vec![0.0; n];
-    ev.rhs(t0, x0, &mut f0);
-    if let Some(i) = f0.iter().position(|v| !v.is_finite()) {
-        out.status = RunStatus::Singular;
-        out.message = match ev.vanishing_denominator(t0, x0) {
-            Some((d, v)) => format!("the dynamics divide by `{d}`, which is {v:.3e} at the start"),
-            None => format!("the dynamics of `{}` are not finite at the start", ev.names[i]),
-        };
-        return out;
-    }
-    let cell = RefCell::new(&mut *ev);
-    let f = |x: &[f64], t: f64, y: &mut [f64]| cell.borrow_mut().rhs(t, x, y);
-    let jv = |x: &[f64], t: f64, v: &[f64], y: &mut [f64]| super::verify::forward_difference(&f, x, t, v, y);
-    let start = x0.to_vec();
-    let Ok(problem) = OdeBuilder::<NalgebraMat<f64>>::new()
-        .t0(t0)
-        .h0(((t1 - t0) * 1e-4).max(1e-10))
-        .rtol(opts.rtol)
-        .atol([opts.atol])
-        .rhs_implicit(|x, _p, t, y| f(x, t, y), |x, _p, t, v, y| jv(x, t, v, y))
-        .init(|_p, _t, y| y.copy_from_slice(&start), n)
-        .build()
-    else {
-        out.message = "the integrator could not be set up".into();
-        return out;
-    };
-    let mut t_steps: Vec<f64> = vec![t0];
-    let mut x_steps: Vec<Vec<f64>> = vec![x0.to_vec()];
     let near =
         |x: &[f64]| equilibrium.is_some_and(|e| x.iter().zip(e).all(|(a, b)| (a - b).abs() <= opts.goal_tol));
-    // Steps until the end, the equilibrium or trouble; the explicit method first, and the
-    // implicit one from where it gave up (stiffness).
-    macro_rules! steps {
-        ($solver:expr) => {{
-            let mut status = None;
-            $solver.config_mut().maximum_number_timesteps = MAX_STEPS;
-            if $solver.set_stop_time(t1).is_err() {
-                status = Some((RunStatus::Failed, "the stop time was refused".to_string()));
-            }
-            let mut count = 0;
-            while status.is_none() {
-                let r = $solver.step();
-                let st = $solver.state();
-                let t = st.t;
-                let x: Vec<f64> = (0..n).map(|i| st.y.get_index(i)).collect();
-                match r {
-                    Ok(reason) => {
-                        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                            let name = cell.borrow().names[i].clone();
-                            status = Some((RunStatus::NonFinite, format!("`{name}` is not finite at t = {t}")));
-                            break;
-                        }
-                        t_steps.push(t);
-                        x_steps.push(x.clone());
-                        if near(&x) {
-                            status = Some((RunStatus::Equilibrium, format!("within {:e} of the equilibrium at t = {t:.6}", opts.goal_tol)));
-                        } else if matches!(reason, OdeSolverStopReason::TstopReached) {
-                            status = Some((RunStatus::Ended, format!("reached t = {t}")));
-                        }
-                        count += 1;
-                        if count > MAX_STEPS && status.is_none() {
-                            status = Some((RunStatus::Failed, format!("more than {MAX_STEPS} steps by t = {t}")));
-                        }
-                    }
-                    Err(e) => {
-                        let mut y = vec![0.0; n];
-                        f(&x, t, &mut y);
-                        let vanishing = cell.borrow_mut().vanishing_denominator(t, &x);
-                        let size = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-                        let start = x0.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-                        status = Some(if size > 1e6 * start {
-                            let (i, v) = x.iter().enumerate().max_by(|a, b| a.1.abs().total_cmp(&b.1.abs())).map(|(i, v)| (i, *v)).unwrap_or((0, size));
-                            let name = cell.borrow().names[i].clone();
-                            (RunStatus::NonFinite, format!("the state grows without bound: `{name}` = {v:.3e} at t = {t} (a finite-time blow-up)"))
-                        } else if let Some((d, v)) = vanishing {
-                            (RunStatus::Singular, format!("the dynamics divide by `{d}`, which is {v:.3e} at t = {t}: a singularity"))
-                        } else if let Some(i) = y.iter().position(|v| !v.is_finite()) {
-                            let name = cell.borrow().names[i].clone();
-                            (RunStatus::Singular, format!("the dynamics of `{name}` are not finite at t = {t}"))
-                        } else {
-                            (RunStatus::Failed, format!("the integrator stopped at t = {t}: {e}"))
-                        });
-                    }
-                }
-            }
-            status.unwrap_or((RunStatus::Failed, String::new()))
-        }};
-    }
-    let (mut status, mut message) = match problem.tsit45() {
-        Ok(mut s) => steps!(s),
-        Err(e) => (RunStatus::Failed, format!("{e}")),
+    let settings = Settings { rtol: opts.rtol, atol: opts.atol, max_steps: MAX_STEPS, goal: &near };
+    let steps = integrate(ev, x0, &[t0, t1], &settings);
+    let (t_steps, x_steps) = (steps.t, steps.x);
+    out.status = steps.status;
+    out.message = match steps.status {
+        RunStatus::Equilibrium => format!(
+            "within {:e} of the equilibrium at t = {:.6}",
+            opts.goal_tol,
+            t_steps.last().copied().unwrap_or(t0)
+        ),
+        _ => steps.message,
     };
-    if status == RunStatus::Failed {
-        // Again with the implicit method, from the start (stiffness).
-        t_steps.truncate(1);
-        x_steps.truncate(1);
-        if let Ok(mut s) = problem.tr_bdf2::<NalgebraLU<f64>>() {
-            (status, message) = steps!(s);
-        }
-    }
-    out.status = status;
-    out.message = message;
     out.final_time = *t_steps.last().unwrap_or(&t0);
     out.final_state = x_steps.last().cloned().unwrap_or_else(|| x0.to_vec());
     // The written trajectory: every step, or `samples` uniform times (linear between steps).

@@ -242,6 +242,46 @@ impl Checker<'_> {
         Some(self.arena.var(sym))
     }
 
+    /// `nominal(x)`: the nominal trajectory's value of a state or control, a symbol of its
+    /// own (only in a feedback law).
+    fn nominal(&mut self, f: &Ident, args: &[Expr], span: Span, ctx: Ctx) -> Option<ExprId> {
+        if ctx != Ctx::Feedback {
+            let d = Diagnostic::error(f.span, "`nominal(...)` is only allowed in a feedback law")
+                .with_label("not allowed here")
+                .with_hint("write a tracking law such as `feedback u = nominal(u) - k*(x - nominal(x))`");
+            self.err(d);
+            return None;
+        }
+        let target = match args {
+            [Expr { kind: ExprKind::Name(name), span }] => Some((name.as_str(), *span)),
+            _ => None,
+        };
+        let found = target.and_then(|(name, _)| match self.decls.get(name).map(|d| d.kind) {
+            Some(Kind::State(k)) => Some((name, NominalOf::State(k))),
+            Some(Kind::Control(k)) => Some((name, NominalOf::Control(k))),
+            _ => None,
+        });
+        let Some((name, of)) = found else {
+            let at = target.map_or(span, |(_, s)| s);
+            let what = match target.map(|(name, _)| (name, self.decls.get(name).map(|d| d.kind))) {
+                Some((name, Some(kind))) => format!("`{name}` is {}", kind.describe()),
+                Some((name, None)) => format!("`{name}` is not declared"),
+                None => format!("it takes one name, found {} argument{}", args.len(), if args.len() == 1 { " that is not a name" } else { "s" }),
+            };
+            let d = Diagnostic::error(at, format!("`nominal(...)` takes a state or a control; {what}"))
+                .with_label("not a state or control")
+                .with_hint("e.g. `nominal(x)` or `nominal(u)`: the optimal solution's value at the current time");
+            self.err(d);
+            return None;
+        };
+        let sym = self.arena.symbol(&format!("nominal({name})"));
+        if !self.nominals.iter().any(|n| n.sym == sym) {
+            self.nominals.push(Nominal { sym, of });
+        }
+        self.nominal_span.get_or_insert(f.span);
+        Some(self.arena.var(sym))
+    }
+
     pub(super) fn call(&mut self, f: &Ident, args: &[Expr], span: Span, ctx: Ctx) -> Option<ExprId> {
         let name = f.name.as_str();
         if name == "integral" {
@@ -269,14 +309,7 @@ impl Checker<'_> {
             return Some(self.arena.var(sym));
         }
         if name == "nominal" {
-            let d = Diagnostic::error(
-                f.span,
-                "tracking a nominal trajectory (`nominal(...)`) is not available yet",
-            )
-            .with_label("reserved for trajectory tracking")
-            .with_hint("write the law in the states alone for a closed loop, e.g. `feedback u = -k*x`");
-            self.err(d);
-            return None;
+            return self.nominal(f, args, span, ctx);
         }
         // `x(tf)`: a state at a time.
         if let Some(decl) = self.decls.get(name).cloned() {

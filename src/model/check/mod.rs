@@ -166,6 +166,9 @@ struct Checker<'a> {
     lyapunov: Option<Lyapunov>,
     /// The first `feedback` line.
     feedback_span: Option<Span>,
+    /// The `nominal(...)` symbols of the feedback laws, and the first use.
+    nominals: Vec<Nominal>,
+    nominal_span: Option<Span>,
 }
 
 /// Checks a parsed file and lowers it into a [`Problem`]; `None` if there were errors.
@@ -213,6 +216,8 @@ pub fn check(src: &str, stmts: &[Stmt], arena: &mut Arena) -> (Option<Problem>, 
         laws: Vec::new(),
         lyapunov: None,
         feedback_span: None,
+        nominals: Vec::new(),
+        nominal_span: None,
     };
     c.declare_all(stmts);
     if !has_errors(&c.diags) {

@@ -7,19 +7,20 @@ impl Checker<'_> {
     pub(super) fn finish(&mut self, stmts: &[Stmt]) -> Option<Problem> {
         let name = self.problem_name.as_ref().map(|n| n.name.clone());
         let first_span = stmts.first().map_or(Span::default(), |s| s.span);
-        if let Some(span) = self.feedback_span {
+        let tracking = self.feedback_span.is_some() && self.nominal_span.is_some();
+        if let (Some(span), false) = (self.feedback_span, tracking) {
             if let Some(o) = self.objective {
                 let d = Diagnostic::error(span, "a file with `feedback` laws is a closed-loop system and has no cost")
                     .with_label("a feedback law")
                     .with_secondary(o.span, "a cost")
-                    .with_hint("remove the objective to simulate the closed loop (tracking a nominal with `nominal(...)` is not available yet)");
+                    .with_hint("remove the objective to simulate the closed loop; to track this problem's optimal solution, write the law with `nominal(...)` (e.g. `feedback u = nominal(u) - k*(x - nominal(x))`) or drop the feedback lines and use `ocp simulate --track lqr`");
                 self.err(d);
                 return None;
             }
             self.warn_unused_constants();
             return self.finish_closed_loop(name, first_span);
         }
-        if let Some(l) = &self.lyapunov {
+        if let (Some(l), false) = (&self.lyapunov, tracking) {
             let d = Diagnostic::error(
                 l.span,
                 "a Lyapunov candidate needs a closed loop: `feedback` laws for the controls",
@@ -30,6 +31,14 @@ impl Checker<'_> {
             return None;
         }
         let Some(objective) = self.objective else {
+            if let Some(span) = self.nominal_span.filter(|_| tracking) {
+                let d = Diagnostic::error(span, "a tracking law follows the optimal solution of this file's problem, which has no cost")
+                    .with_label("the nominal trajectory")
+                    .with_hint("add the cost that defines the nominal, e.g. `minimize integral(u^2)`, and its boundary conditions")
+                    .incomplete();
+                self.err(d);
+                return None;
+            }
             let d = Diagnostic::error(first_span, "the problem has no objective")
                 .with_label("in this problem")
                 .with_hint("add a line such as `minimize integral(u^2)`")
@@ -39,7 +48,11 @@ impl Checker<'_> {
         };
         self.warn_unused_constants();
         if self.variables.is_empty() {
-            self.finish_ocp(name, objective, first_span)
+            let mut problem = self.finish_ocp(name, objective, first_span)?;
+            if tracking && let Problem::Ocp(ocp) = &mut problem {
+                ocp.tracking = Some(self.tracking_laws()?);
+            }
+            Some(problem)
         } else {
             self.finish_static(name, objective)
         }
@@ -140,7 +153,32 @@ impl Checker<'_> {
             path: self.path.clone(),
             lets: self.checked_lets(),
             guesses: self.guesses.clone(),
+            tracking: None,
         }))
+    }
+
+    /// The laws of a tracking problem: one per control.
+    fn tracking_laws(&mut self) -> Option<Tracking> {
+        self.laws.resize(self.controls.len(), None);
+        let mut ok = true;
+        for (k, c) in self.controls.clone().iter().enumerate() {
+            if self.laws[k].is_none() {
+                let d = Diagnostic::error(c.span, format!("control `{}` has no feedback law", c.name))
+                    .with_label("no law")
+                    .with_hint(format!("add `feedback {0} = nominal({0}) - …` (a law of the states, the time, lets and the nominal)", c.name))
+                    .incomplete();
+                self.err(d);
+                ok = false;
+            }
+        }
+        if let Some(l) = &self.lyapunov {
+            let d = Diagnostic::error(l.span, "a Lyapunov candidate is checked on a closed loop with an equilibrium, not on a tracking law")
+                .with_label("in a tracking problem")
+                .with_hint("remove the `lyapunov` line; `ocp simulate` reports the deviation from the nominal instead");
+            self.err(d);
+            ok = false;
+        }
+        ok.then(|| Tracking { laws: self.laws.iter().flatten().cloned().collect(), nominals: self.nominals.clone() })
     }
 
     fn finish_closed_loop(&mut self, name: Option<String>, first_span: Span) -> Option<Problem> {
