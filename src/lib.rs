@@ -23,6 +23,7 @@ pub mod solve;
 pub mod solver;
 pub mod symbolic;
 pub mod syntax;
+pub mod tracking;
 
 pub use diagnostic::{Diagnostic, Severity, Span};
 pub use pipeline::{

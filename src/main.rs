@@ -83,6 +83,34 @@ struct SimulateArgs {
     /// Print the summary as JSON on standard output.
     #[arg(long)]
     json: bool,
+    /// Tracking (a file with a cost): follow the nominal with TVLQR, the file's
+    /// `nominal(...)` laws, or the nominal control alone.
+    #[arg(long, value_parser = ocp::solve::TrackMode::parse)]
+    track: Option<ocp::solve::TrackMode>,
+    /// TVLQR state weights on the diagonal, e.g. "x=10, theta=10".
+    #[arg(long)]
+    q: Option<String>,
+    /// TVLQR control weights, e.g. "u=1".
+    #[arg(long)]
+    r: Option<String>,
+    /// TVLQR final-state weights (default: the terminal cost's, else Q).
+    #[arg(long)]
+    qf: Option<String>,
+    /// Constants of the simulated plant that differ from the model, e.g. "m=2.6, c=0.05".
+    #[arg(long)]
+    plant: Option<String>,
+    /// σ of a random disturbance added to every state derivative, held between breakpoints.
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// How long each disturbance sample is held (default: a hundredth of the horizon).
+    #[arg(long)]
+    noise_period: Option<f64>,
+    /// Disturbance streams per start (with --noise).
+    #[arg(long, default_value_t = 1)]
+    runs: usize,
+    /// How the nominal is solved: auto, indirect or direct.
+    #[arg(long, value_parser = ocp::solve::parse_method, default_value = "auto")]
+    method: ocp::Method,
 }
 
 #[derive(clap::Args)]
@@ -208,6 +236,17 @@ fn simulate(args: SimulateArgs) -> ExitCode {
         );
         return ExitCode::from(2);
     }
+    let mut weights = Vec::new();
+    for (name, v) in [("--q", &args.q), ("--r", &args.r), ("--qf", &args.qf), ("--plant", &args.plant)] {
+        match ocp::solve::parse_assignments(v.as_deref().unwrap_or("")) {
+            Ok(w) => weights.push(w),
+            Err(e) => {
+                eprintln!("error: {name}: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    let [q, r, qf, plant] = <[Vec<(String, f64)>; 4]>::try_from(weights).unwrap_or_default();
     let opts = ocp::solve::SimulateOptions {
         until: args.until,
         from: args.from,
@@ -220,6 +259,19 @@ fn simulate(args: SimulateArgs) -> ExitCode {
         lyapunov_samples: args.lyapunov_samples,
         samples: args.samples,
         trajectories: args.out.is_some() || args.plot.is_some(),
+        track: args.track,
+        q,
+        r,
+        qf,
+        plant,
+        noise: args.noise,
+        noise_period: args.noise_period,
+        runs: args.runs,
+        solve: {
+            let mut so = ocp::SolveOptions::default();
+            so.set_method(args.method);
+            so
+        },
     };
     shell::simulate::run(&args.file, &opts, args.out.as_ref(), args.plot.as_ref(), args.json)
 }

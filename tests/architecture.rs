@@ -61,7 +61,7 @@ fn the_library_does_no_io() {
 /// collocation solver import nothing of the crate (they know nothing of the language).
 #[test]
 fn stages_import_only_earlier_stages() {
-    const ORDER: [&str; 13] = [
+    const ORDER: [&str; 14] = [
         "diagnostic",
         "symbolic",
         "syntax",
@@ -69,6 +69,7 @@ fn stages_import_only_earlier_stages() {
         "derive",
         "direct",
         "closed_loop",
+        "tracking",
         "solver",
         "numeric",
         "pipeline",

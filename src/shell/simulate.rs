@@ -3,7 +3,7 @@
 use super::{FAILED, USAGE, compiled};
 use ocp::Compiled;
 use ocp::output::{PlotFormat, simulation};
-use ocp::solve::{SimulateOptions, simulate_with};
+use ocp::solve::{SimulateOptions, simulate_with, track_with};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -29,13 +29,13 @@ pub fn run(
         Ok(x) => x,
         Err(code) => return code,
     };
-    let Compiled::ClosedLoop(c) = c else {
+    if matches!(c, Compiled::Static(_)) {
         eprintln!(
-            "error: {}: not a closed-loop system: `ocp simulate` needs a `feedback` law for every control (and no cost); tracking an optimal trajectory (--track) is not available yet",
+            "error: {}: a static problem has nothing to simulate: `ocp simulate` takes a closed-loop system (`feedback` laws) or an optimal control problem to track",
             path.display()
         );
         return ExitCode::from(FAILED);
-    };
+    }
     // A bar on a terminal for many runs; nothing under --json or when piped.
     let bar = (!json && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::hidden();
@@ -56,7 +56,20 @@ pub fn run(
             b.set_position(done as u64);
         }
     };
-    let result = simulate_with(&c, opts, &progress);
+    let result = match &c {
+        Compiled::ClosedLoop(c) => {
+            if opts.track.is_some() || !opts.plant.is_empty() || opts.noise > 0.0 {
+                eprintln!(
+                    "error: {}: --track, --plant and --noise follow a nominal: they need an optimal control problem (a cost), and this file is a closed-loop system",
+                    path.display()
+                );
+                return ExitCode::from(USAGE);
+            }
+            simulate_with(c, opts, &progress)
+        }
+        Compiled::Ocp(c) => track_with(c, opts, &progress),
+        Compiled::Static(_) => return ExitCode::from(FAILED),
+    };
     if let Some(b) = &bar {
         b.finish_and_clear();
     }

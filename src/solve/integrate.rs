@@ -32,14 +32,15 @@ pub(crate) struct Settings<'a> {
     pub atol: f64,
     pub max_steps: usize,
     /// The run stops (as `Equilibrium`) when this holds.
-    pub goal: &'a dyn Fn(&[f64]) -> bool,
+    pub goal: &'a (dyn Fn(&[f64]) -> bool + Sync),
 }
 
 /// Integrates from `x0` at `breaks[0]` to the last breakpoint; a fresh solver per segment.
 pub(crate) fn integrate<R: Rhs>(r: &mut R, x0: &[f64], breaks: &[f64], s: &Settings<'_>) -> Steps {
     let n = x0.len();
     let t0 = breaks.first().copied().unwrap_or(0.0);
-    let mut out = Steps { t: vec![t0], x: vec![x0.to_vec()], status: RunStatus::Ended, message: String::new() };
+    let mut out =
+        Steps { t: vec![t0], x: vec![x0.to_vec()], status: RunStatus::Ended, message: String::new() };
     let mut f0 = vec![0.0; n];
     r.segment(0);
     r.rhs(t0, x0, &mut f0);
@@ -173,4 +174,28 @@ fn segment<R: Rhs>(
 pub(crate) fn breakpoints(a: f64, b: f64, period: Option<f64>) -> Vec<f64> {
     let k = period.filter(|p| *p > 0.0).map_or(1, |p| ((b - a) / p).ceil().clamp(1.0, 1e7) as usize);
     (0..=k).map(|j| if j == k { b } else { a + (b - a) * j as f64 / k as f64 }).collect()
+}
+
+/// `samples` uniform times over the steps' span with the states linear between steps; every
+/// step when `samples` < 2.
+pub(crate) fn resample(t: &[f64], x: &[Vec<f64>], samples: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+    if samples < 2 || t.len() < 2 {
+        return (t.to_vec(), x.to_vec());
+    }
+    let n = x[0].len();
+    let (a, b) = (t[0], t[t.len() - 1]);
+    let mut ts = Vec::with_capacity(samples);
+    let mut xs = Vec::with_capacity(samples);
+    let mut k = 0;
+    for j in 0..samples {
+        let s = a + (b - a) * j as f64 / (samples - 1) as f64;
+        while k + 2 < t.len() && t[k + 1] < s {
+            k += 1;
+        }
+        let (ta, tb) = (t[k], t[k + 1]);
+        let w = if tb > ta { ((s - ta) / (tb - ta)).clamp(0.0, 1.0) } else { 0.0 };
+        xs.push((0..n).map(|i| x[k][i] + w * (x[k + 1][i] - x[k][i])).collect());
+        ts.push(s);
+    }
+    (ts, xs)
 }

@@ -11,8 +11,10 @@ mod init;
 mod integrate;
 mod minimum;
 mod options;
+mod riccati;
 mod simulate;
 mod static_problem;
+mod track;
 mod trajectory;
 mod verify;
 
@@ -26,6 +28,7 @@ pub use simulate::{
     simulate, simulate_with,
 };
 pub use static_problem::{Candidate, PointKind, StaticSolution};
+pub use track::{Design, Deviation, NominalSummary, PlantConstant, TrackMode, TrackingSummary, track_with};
 pub use trajectory::Trajectory;
 pub use verify::{Integrator, Verification};
 

@@ -5,7 +5,7 @@
 
 use super::OptionError;
 use super::SolveError;
-use super::integrate::{Rhs, Settings, integrate};
+use super::integrate::{Rhs, Settings, integrate, resample};
 use crate::closed_loop::Proof;
 use crate::numeric::Tape;
 use crate::pipeline::CompiledClosedLoop;
@@ -35,6 +35,23 @@ pub struct SimulateOptions {
     /// Keep each run's trajectory (for `--out` and `--plot`); without it a run keeps its
     /// start, end and Lyapunov figures only, so a million runs fit in memory.
     pub trajectories: bool,
+    /// Tracking (files with a cost): how the plant follows the nominal (default: the file's
+    /// `nominal(...)` laws if it has them, else TVLQR).
+    pub track: Option<super::track::TrackMode>,
+    /// TVLQR weights by name, on the diagonal (`--q`, `--r`, `--qf`).
+    pub q: Vec<(String, f64)>,
+    pub r: Vec<(String, f64)>,
+    pub qf: Vec<(String, f64)>,
+    /// Constants of the simulated plant that differ from the model's (`--plant`).
+    pub plant: Vec<(String, f64)>,
+    /// σ of the disturbance added to every state derivative, held over `noise_period`
+    /// (default: a hundredth of the horizon).
+    pub noise: f64,
+    pub noise_period: Option<f64>,
+    /// Disturbance streams per start (`--runs`).
+    pub runs: usize,
+    /// How the nominal is solved.
+    pub solve: super::SolveOptions,
 }
 
 impl Default for SimulateOptions {
@@ -51,6 +68,15 @@ impl Default for SimulateOptions {
             lyapunov_samples: 1000,
             samples: 201,
             trajectories: true,
+            track: None,
+            q: Vec::new(),
+            r: Vec::new(),
+            qf: Vec::new(),
+            plant: Vec::new(),
+            noise: 0.0,
+            noise_period: None,
+            runs: 1,
+            solve: super::SolveOptions::default(),
         }
     }
 }
@@ -122,6 +148,34 @@ pub struct Run {
     pub lyapunov_decreasing: Option<bool>,
     /// V' ≤ 1e-9·(1 + |V|) at every step of the run.
     pub lyapunov_holds: Option<bool>,
+    /// Tracking: the deviation from the nominal.
+    pub tracking: Option<super::track::Deviation>,
+    /// Tracking: the open loop from the same start, under the same plant and disturbance.
+    pub open_loop: Option<Box<Run>>,
+    /// Tracking with noise: the run's disturbance stream.
+    pub stream: Option<usize>,
+}
+
+impl Run {
+    /// A run that has not moved from `x0` yet.
+    pub(crate) fn started(x0: &[f64]) -> Self {
+        Run {
+            from: x0.to_vec(),
+            status: RunStatus::Failed,
+            message: String::new(),
+            final_time: 0.0,
+            final_state: x0.to_vec(),
+            t: Vec::new(),
+            rows: Vec::new(),
+            lyapunov_max_derivative: None,
+            lyapunov_worst: None,
+            lyapunov_decreasing: None,
+            lyapunov_holds: None,
+            tracking: None,
+            open_loop: None,
+            stream: None,
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -149,6 +203,12 @@ pub enum SimulationStatus {
     LyapunovNotCertified,
     /// Some run stopped early (singular, non-finite, integrator failure).
     RunFailed,
+    /// Tracking: every tracked run reached the end of the horizon.
+    Tracked,
+    /// Tracking: the problem's solve (the nominal) did not succeed; nothing was simulated.
+    NominalFailed,
+    /// Tracking: the TVLQR design failed (the Riccati integration, or P lost P ⪰ 0).
+    DesignFailed,
 }
 
 impl SimulationStatus {
@@ -157,11 +217,14 @@ impl SimulationStatus {
             SimulationStatus::Simulated => "simulated",
             SimulationStatus::LyapunovNotCertified => "lyapunov_not_certified",
             SimulationStatus::RunFailed => "run_failed",
+            SimulationStatus::Tracked => "tracked",
+            SimulationStatus::NominalFailed => "nominal_failed",
+            SimulationStatus::DesignFailed => "design_failed",
         }
     }
 
     pub fn succeeded(&self) -> bool {
-        *self == SimulationStatus::Simulated
+        matches!(self, SimulationStatus::Simulated | SimulationStatus::Tracked)
     }
 }
 
@@ -174,6 +237,8 @@ pub struct Simulation {
     pub runs: Vec<Run>,
     pub lyapunov: Option<LyapunovCheck>,
     pub seconds: f64,
+    /// Tracking: the nominal, the design, the plant and the disturbance.
+    pub tracking: Option<super::track::TrackingSummary>,
 }
 
 /// The closed loop's tapes with their scratch: one per thread.
@@ -468,6 +533,7 @@ pub fn simulate_with(
         runs,
         lyapunov,
         seconds: start.elapsed().as_secs_f64(),
+        tracking: None,
     })
 }
 
@@ -482,20 +548,7 @@ fn run(
     opts: &SimulateOptions,
     m: usize,
 ) -> Run {
-    let n = x0.len();
-    let mut out = Run {
-        from: x0.to_vec(),
-        status: RunStatus::Failed,
-        message: String::new(),
-        final_time: t0,
-        final_state: x0.to_vec(),
-        t: Vec::new(),
-        rows: Vec::new(),
-        lyapunov_max_derivative: None,
-        lyapunov_worst: None,
-        lyapunov_decreasing: None,
-        lyapunov_holds: None,
-    };
+    let mut out = Run::started(x0);
     let near =
         |x: &[f64]| equilibrium.is_some_and(|e| x.iter().zip(e).all(|(a, b)| (a - b).abs() <= opts.goal_tol));
     let settings = Settings { rtol: opts.rtol, atol: opts.atol, max_steps: MAX_STEPS, goal: &near };
@@ -513,28 +566,7 @@ fn run(
     out.final_time = *t_steps.last().unwrap_or(&t0);
     out.final_state = x_steps.last().cloned().unwrap_or_else(|| x0.to_vec());
     // The written trajectory: every step, or `samples` uniform times (linear between steps).
-    let (ts, xs) = if opts.samples >= 2 && t_steps.len() >= 2 {
-        let (a, b) = (t_steps[0], out.final_time);
-        let mut ts = Vec::with_capacity(opts.samples);
-        let mut xs = Vec::with_capacity(opts.samples);
-        let mut k = 0;
-        for j in 0..opts.samples {
-            let t = a + (b - a) * j as f64 / (opts.samples - 1) as f64;
-            while k + 2 < t_steps.len() && t_steps[k + 1] < t {
-                k += 1;
-            }
-            let (ta, tb) = (t_steps[k], t_steps[(k + 1).min(t_steps.len() - 1)]);
-            let w = if tb > ta { ((t - ta) / (tb - ta)).clamp(0.0, 1.0) } else { 0.0 };
-            let x: Vec<f64> = (0..n)
-                .map(|i| x_steps[k][i] + w * (x_steps[(k + 1).min(x_steps.len() - 1)][i] - x_steps[k][i]))
-                .collect();
-            ts.push(t);
-            xs.push(x);
-        }
-        (ts, xs)
-    } else {
-        (t_steps.clone(), x_steps.clone())
-    };
+    let (ts, xs) = resample(&t_steps, &x_steps, opts.samples);
     let mut u = vec![0.0; m];
     let mut max_dv = f64::NEG_INFINITY;
     let mut worst = x0.to_vec();

@@ -70,6 +70,7 @@ impl Verification {
 }
 
 /// The dynamics `f(t, x, u)` with the control as an input.
+#[derive(Clone)]
 pub(crate) struct Dynamics {
     tape: Tape,
     input: Vec<f64>,

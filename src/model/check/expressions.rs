@@ -266,11 +266,17 @@ impl Checker<'_> {
             let what = match target.map(|(name, _)| (name, self.decls.get(name).map(|d| d.kind))) {
                 Some((name, Some(kind))) => format!("`{name}` is {}", kind.describe()),
                 Some((name, None)) => format!("`{name}` is not declared"),
-                None => format!("it takes one name, found {} argument{}", args.len(), if args.len() == 1 { " that is not a name" } else { "s" }),
+                None => format!(
+                    "it takes one name, found {} argument{}",
+                    args.len(),
+                    if args.len() == 1 { " that is not a name" } else { "s" }
+                ),
             };
             let d = Diagnostic::error(at, format!("`nominal(...)` takes a state or a control; {what}"))
                 .with_label("not a state or control")
-                .with_hint("e.g. `nominal(x)` or `nominal(u)`: the optimal solution's value at the current time");
+                .with_hint(
+                    "e.g. `nominal(x)` or `nominal(u)`: the optimal solution's value at the current time",
+                );
             self.err(d);
             return None;
         };

@@ -172,13 +172,21 @@ impl Checker<'_> {
             }
         }
         if let Some(l) = &self.lyapunov {
-            let d = Diagnostic::error(l.span, "a Lyapunov candidate is checked on a closed loop with an equilibrium, not on a tracking law")
-                .with_label("in a tracking problem")
-                .with_hint("remove the `lyapunov` line; `ocp simulate` reports the deviation from the nominal instead");
+            let d = Diagnostic::error(
+                l.span,
+                "a Lyapunov candidate is checked on a closed loop with an equilibrium, not on a tracking law",
+            )
+            .with_label("in a tracking problem")
+            .with_hint(
+                "remove the `lyapunov` line; `ocp simulate` reports the deviation from the nominal instead",
+            );
             self.err(d);
             ok = false;
         }
-        ok.then(|| Tracking { laws: self.laws.iter().flatten().cloned().collect(), nominals: self.nominals.clone() })
+        ok.then(|| Tracking {
+            laws: self.laws.iter().flatten().cloned().collect(),
+            nominals: self.nominals.clone(),
+        })
     }
 
     fn finish_closed_loop(&mut self, name: Option<String>, first_span: Span) -> Option<Problem> {
