@@ -344,8 +344,8 @@ fn simulate_command() {
         let o = ocp(&args);
         assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
     }
-    let o = ocp(&["simulate", "examples/double_integrator.ocp"]);
+    let o = ocp(&["simulate", "examples/circle.ocp"]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("not a closed-loop system"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("static problem"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -95,6 +95,7 @@ fn problem_fields(a: &Arena, p: &Ocp) -> Value {
         "state_bounds": map(p.states.iter().filter_map(|s| s.bounds.as_ref().map(|b| (s.name.clone(), json!([b.lo_value, b.hi_value]))))),
         "path_constraints": path,
         "lets": map(p.lets.iter().map(|l| (l.name.clone(), Value::String(a.text(l.expr))))),
+        "tracking": p.tracking.as_ref().map(|t| map(t.laws.iter().map(|l| (p.controls[l.control].name.clone(), Value::String(a.text(l.expr)))))),
         "controls": controls.iter().map(|c| c["name"].clone()).collect::<Vec<_>>(),
         "control_bounds": map(controls.iter().map(|c| (c["name"].as_str().unwrap_or("").to_string(), c["bounds"].clone()))),
         "costates": p.states.iter().map(|s| a.sym_name(s.costate).to_string()).collect::<Vec<_>>(),

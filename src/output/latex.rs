@@ -134,6 +134,15 @@ fn problem_paragraph(a: &Arena, p: &Ocp) -> String {
         }
     }
     align(&mut o, &lines);
+    if let Some(tr) = &p.tracking {
+        let _ = writeln!(o, "Tracking the optimal solution (the nominal) with");
+        let laws: Vec<String> = tr
+            .laws
+            .iter()
+            .map(|l| format!("{} &= {}", latex_name(&p.controls[l.control].name), a.latex(l.expr)))
+            .collect();
+        align(&mut o, &laws);
+    }
     let free = if p.tf.is_free() { format!(", ${tf}$ free") } else { String::new() };
     let _ = writeln!(o, "with ${t} \\in [{t0}, {tf}]${free}.");
     if !p.constants.is_empty() {

@@ -336,6 +336,7 @@ fn tracking_json(s: &Simulation, t: &TrackingSummary) -> Value {
                 "riccati_steps": d.steps,
                 "positive_semidefinite": d.semidefinite,
                 "gain_t0": d.gain_t0,
+                "gains": d.gains.iter().map(|(t, k)| json!({"t": t, "k": k})).collect::<Vec<_>>(),
             })),
         },
         "plant": Value::Object(t.plant.iter().map(|c| (c.name.clone(), json!({"model": c.model, "plant": c.plant}))).collect::<Map<_, _>>()),

@@ -173,6 +173,10 @@ fn problem(a: &Arena, p: &Ocp) -> String {
         let head = if k == 0 { "let" } else { "" };
         let _ = writeln!(o, "  {head:<11}{} = {}", l.name, a.text(l.expr));
     }
+    for (k, l) in p.tracking.iter().flat_map(|t| &t.laws).enumerate() {
+        let head = if k == 0 { "tracking" } else { "" };
+        let _ = writeln!(o, "  {head:<11}{} = {}", p.controls[l.control].name, a.text(l.expr));
+    }
     o
 }
 

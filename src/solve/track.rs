@@ -79,6 +79,8 @@ pub struct Design {
     pub semidefinite: bool,
     /// K(t0), m×n.
     pub gain_t0: Vec<Vec<f64>>,
+    /// K(t) at evenly spaced times over the horizon (the gain schedule).
+    pub gains: Vec<(f64, Vec<Vec<f64>>)>,
 }
 
 #[derive(Clone, Debug)]
@@ -568,9 +570,18 @@ pub fn track_with(
                     let mut pm = DMatrix::zeros(n, n);
                     let (mut a, mut b) = (DMatrix::zeros(n, n), DMatrix::zeros(n, m));
                     let (mut xd, mut ud) = (vec![0.0; n], vec![0.0; m]);
-                    path.at(t0, &mut xd, &mut ud);
-                    jac.eval(t0, &xd, &ud, tf, &mut a, &mut b);
-                    lqr.p_at(t0, &mut pm);
+                    let mut gain = |t: f64| {
+                        path.at(t, &mut xd, &mut ud);
+                        jac.eval(t, &xd, &ud, tf, &mut a, &mut b);
+                        lqr.p_at(t, &mut pm);
+                        matrix_rows(&lqr.gain(&pm, &b))
+                    };
+                    let gains: Vec<(f64, Vec<Vec<f64>>)> = (0..GAIN_SAMPLES)
+                        .map(|j| {
+                            let t = t0 + (tf - t0) * j as f64 / (GAIN_SAMPLES - 1) as f64;
+                            (t, gain(t))
+                        })
+                        .collect();
                     summary.design = Some(Design {
                         q: matrix_rows(&q),
                         r: matrix_rows(&r),
@@ -578,7 +589,8 @@ pub fn track_with(
                         sources: [qs, rs, qfs],
                         steps: lqr.steps(),
                         semidefinite: lqr.semidefinite,
-                        gain_t0: matrix_rows(&lqr.gain(&pm, &b)),
+                        gain_t0: gains[0].1.clone(),
+                        gains,
                     });
                     if !lqr.semidefinite {
                         return fail(
@@ -710,6 +722,8 @@ pub fn track_with(
     })
 }
 
+/// Times at which the gain schedule is reported.
+const GAIN_SAMPLES: usize = 21;
 /// Qf for a state fixed at the final time, relative to Q's largest diagonal entry.
 const FIXED_END_WEIGHT: f64 = 1e3;
 /// Tolerances of the Riccati integration (relative to P's size: its entries grow with Qf).
