@@ -267,11 +267,25 @@ fn simulate_a_closed_loop() {
     assert!(r.text.contains("proved (symbolic): -4*x^2"), "{}", r.text);
     assert!(s.eval(":simulate --from \"y=1\"").failed);
     assert!(s.eval(":simulate --until soon").failed);
+    assert!(s.eval(":simulate --plant \"k=1\"").failed);
+    // An optimal control problem is tracked: the nominal, TVLQR and the open loop.
     let mut ocp = Session::new();
-    for line in
-        ["time t in [0, 1]", "state x", "control u", "x' = u", "minimize integral(u^2)", "x(0) = 0, x(1) = 1"]
-    {
-        ocp.eval(line);
+    for line in [
+        "constant a = 1",
+        "time t in [0, 1]",
+        "state x",
+        "control u",
+        "x' = a*x + u",
+        "minimize integral(x^2 + u^2)",
+        "x(0) = 0, x(1) = 1",
+    ] {
+        assert!(!ocp.eval(line).failed, "{line}");
     }
-    assert!(ocp.eval(":simulate").text.contains("not a closed-loop system"));
+    let r = ocp.eval(":simulate --plant \"a=1.5\" --q \"x=10\"");
+    assert!(!r.failed, "{}", r.text);
+    assert!(r.text.contains("status           tracked"), "{}", r.text);
+    assert!(r.text.contains("a = 1.5 (model 1)"), "{}", r.text);
+    assert!(r.text.contains("open-loop"), "{}", r.text);
+    assert!(ocp.eval(":simulate --track feedback").failed);
+    assert!(ocp.eval(":simulate --track sideways").failed);
 }

@@ -148,7 +148,79 @@ pub fn plot_simulation(s: &Simulation, format: PlotFormat) -> Result<Vec<u8>, St
     if !s.runs.iter().any(|r| r.t.len() >= 2) {
         return Err("no run has two points to plot".into());
     }
+    if let Some(t) = &s.tracking {
+        return render(format, |a| draw_tracking(a, s, t), |a| draw_tracking(a, s, t));
+    }
     render(format, |a| draw_simulation(a, s), |a| draw_simulation(a, s))
+}
+
+/// Tracking: a panel per state and per control, each with the nominal (black), the tracked
+/// runs (blue) and their open loops (red).
+fn draw_tracking<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    s: &Simulation,
+    t: &crate::solve::TrackingSummary,
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let names: Vec<&String> = s.state_names.iter().chain(&s.control_names).collect();
+    let cols = names.len();
+    let areas = root.split_evenly((cols.div_ceil(2), 2));
+    let runs: Vec<&crate::solve::Run> = s.runs.iter().filter(|r| r.t.len() >= 2).take(PLOTTED_RUNS).collect();
+    let width = if runs.len() > 8 { 1 } else { 2 };
+    let (tracked_colour, open_colour) = (COLORS[0], COLORS[3]);
+    let nominal = (&t.nominal.t, &t.nominal.rows);
+    for (j, area) in areas.iter().enumerate().take(cols) {
+        let series = |tt: &[f64], rows: &[Vec<f64>]| -> Vec<(f64, f64)> {
+            tt.iter().zip(rows).map(|(&t, r)| (t, r[j])).filter(|p| p.1.is_finite()).collect()
+        };
+        let nom = series(nominal.0, nominal.1);
+        let tracked: Vec<Vec<(f64, f64)>> = runs.iter().map(|r| series(&r.t, &r.rows)).collect();
+        let open: Vec<Vec<(f64, f64)>> =
+            runs.iter().filter_map(|r| r.open_loop.as_ref()).map(|o| series(&o.t, &o.rows)).collect();
+        let all = nom.iter().chain(tracked.iter().flatten()).chain(open.iter().flatten());
+        let (mut x0, mut x1, mut y0, mut y1) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for &(x, y) in all {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+        if !x0.is_finite() {
+            (x0, x1, y0, y1) = (0.0, 1.0, -1.0, 1.0);
+        }
+        let py = 0.05 * (y1 - y0).max(1e-9);
+        let mut chart = chart(area, names[j], (x0..x1.max(x0 + 1e-9), (y0 - py)..(y1 + py)), ("t", ""))?;
+        for (k, line) in open.iter().enumerate() {
+            let drawn = chart
+                .draw_series(LineSeries::new(line.iter().copied(), open_colour.stroke_width(width)))
+                .map_err(|e| e.to_string())?;
+            if k == 0 {
+                drawn.label("open loop").legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], open_colour.stroke_width(2))
+                });
+            }
+        }
+        for (k, line) in tracked.iter().enumerate() {
+            let drawn = chart
+                .draw_series(LineSeries::new(line.iter().copied(), tracked_colour.stroke_width(width)))
+                .map_err(|e| e.to_string())?;
+            if k == 0 {
+                drawn.label(t.mode.name()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], tracked_colour.stroke_width(2))
+                });
+            }
+        }
+        chart
+            .draw_series(LineSeries::new(nom.iter().copied(), BLACK.stroke_width(1)))
+            .map_err(|e| e.to_string())?
+            .label("nominal")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(1)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())
 }
 
 /// Up to this many runs are drawn (each in its own colour, thin).

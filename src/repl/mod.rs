@@ -30,7 +30,7 @@ pub const COMMANDS: [(&str, &str); 19] = [
     (":plot", ":plot FILE.svg|png — plot the last solution"),
     (
         ":simulate",
-        "simulate a closed loop (as `ocp simulate`; options --until, --from \"x=1, y=0\", --random, --seed)",
+        "simulate a closed loop, or track the problem's solution (as `ocp simulate`; options --until, --from \"x=1, y=0\", --random, --seed, --track lqr|feedback|open-loop, --q, --r, --qf, --plant \"m=2.6\", --noise, --noise-period, --runs, --method)",
     ),
     (":save", ":save FILE — write the problem as a .ocp file"),
     (":load", ":load FILE — replace the problem by a file's"),
@@ -350,22 +350,46 @@ impl Session {
 
     fn simulate(&mut self, rest: &str) -> Reply {
         let mut opts = solve::SimulateOptions { trajectories: false, ..Default::default() };
-        let usage = "usage: :simulate [--until T] [--from \"x=1, y=0\"]… [--random N] [--seed K]";
+        let usage = "usage: :simulate [--until T] [--from \"x=1, y=0\"]… [--random N] [--seed K] [--track lqr|feedback|open-loop] [--q \"x=10\"] [--r \"u=1\"] [--qf …] [--plant \"m=2.6\"] [--noise SIGMA] [--noise-period H] [--runs N] [--method auto|indirect|direct]";
         for chunk in rest.split("--").map(str::trim).filter(|c| !c.is_empty()) {
             let (key, value) = chunk.split_once(char::is_whitespace).unwrap_or((chunk, ""));
             let value = value.trim().trim_matches('"');
             let number = |v: &str| v.parse::<f64>().ok().filter(|x| x.is_finite());
+            let assignments =
+                |v: &str| solve::parse_assignments(v).map_err(|e| Reply::err(format!("--{key}: {e}")));
             match key {
-                "until" => match number(value) {
-                    Some(t) => opts.until = Some(t),
-                    None => return Reply::err(format!("--until needs a number, not `{value}`")),
+                "until" | "noise" | "noise-period" => match number(value) {
+                    Some(t) if key == "until" => opts.until = Some(t),
+                    Some(t) if key == "noise" => opts.noise = t,
+                    Some(t) => opts.noise_period = Some(t),
+                    None => return Reply::err(format!("--{key} needs a number, not `{value}`")),
                 },
-                "from" => match solve::parse_assignments(value) {
+                "from" => match assignments(value) {
                     Ok(a) => opts.from.push(a),
-                    Err(e) => return Reply::err(format!("--from: {e}")),
+                    Err(r) => return r,
                 },
-                "random" | "seed" => match value.parse::<u64>() {
+                "q" | "r" | "qf" | "plant" => match assignments(value) {
+                    Ok(a) => match key {
+                        "q" => opts.q = a,
+                        "r" => opts.r = a,
+                        "qf" => opts.qf = a,
+                        _ => opts.plant = a,
+                    },
+                    Err(r) => return r,
+                },
+                "track" => match solve::TrackMode::parse(value) {
+                    Ok(m) => opts.track = Some(m),
+                    Err(e) => return Reply::err(e.to_string()),
+                },
+                "method" => match solve::parse_method(value) {
+                    Ok(m) => {
+                        opts.solve.set_method(m);
+                    }
+                    Err(e) => return Reply::err(e.to_string()),
+                },
+                "random" | "seed" | "runs" => match value.parse::<u64>() {
                     Ok(k) if key == "random" => opts.random = k as usize,
+                    Ok(k) if key == "runs" => opts.runs = k as usize,
                     Ok(k) => opts.seed = k,
                     Err(_) => return Reply::err(format!("--{key} needs a whole number, not `{value}`")),
                 },
@@ -376,12 +400,23 @@ impl Session {
             Ok(c) => c,
             Err(r) => return r,
         };
-        let Compiled::ClosedLoop(c) = c else {
-            return Reply::err(
-                "not a closed-loop system: :simulate needs a `feedback` law for every control (and no cost)",
-            );
+        let result = match &c {
+            Compiled::ClosedLoop(c) => {
+                if opts.track.is_some() || !opts.plant.is_empty() || opts.noise > 0.0 {
+                    return Reply::err(
+                        "--track, --plant and --noise follow a nominal: they need an optimal control problem (a cost), and this is a closed-loop system",
+                    );
+                }
+                solve::simulate(c, &opts)
+            }
+            Compiled::Ocp(c) => solve::track_with(c, &opts, &|_, _| {}),
+            Compiled::Static(_) => {
+                return Reply::err(
+                    "a static problem has nothing to simulate: :simulate takes a closed loop (`feedback` laws) or an optimal control problem to track",
+                );
+            }
         };
-        match solve::simulate(&c, &opts) {
+        match result {
             Ok(s) => Reply {
                 text: output::simulation::summary_text(&s).trim_end().to_string(),
                 failed: !s.status.succeeded(),
