@@ -218,7 +218,7 @@ fn tracking_text(s: &Simulation, t: &TrackingSummary) -> String {
         let _ = writeln!(o, "                 Qf = {}: {}", matrix_text(&d.qf), d.sources[2]);
         let _ = writeln!(
             o,
-            "                 Riccati backward from Qf in {} steps (ESDIRK34, exact Jacobian); P ⪰ 0 at every step: {}",
+            "                 Riccati backward from Qf in {} steps (BDF, exact Jacobian); P ⪰ 0 at every step: {}",
             d.steps,
             if d.semidefinite { "yes" } else { "NO" }
         );

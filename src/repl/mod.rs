@@ -30,7 +30,7 @@ pub const COMMANDS: [(&str, &str); 19] = [
     (":plot", ":plot FILE.svg|png — plot the last solution"),
     (
         ":simulate",
-        "simulate a closed loop, or track the problem's solution (as `ocp simulate`; options --until, --from \"x=1, y=0\", --random, --seed, --track lqr|feedback|open-loop, --q, --r, --qf, --plant \"m=2.6\", --noise, --noise-period, --runs, --method)",
+        "simulate a closed loop, or track the solution (as `ocp simulate`: --until, --from, --random, --seed, --track, --q, --r, --qf, --plant, --noise, --noise-period, --runs, --method)",
     ),
     (":save", ":save FILE — write the problem as a .ocp file"),
     (":load", ":load FILE — replace the problem by a file's"),

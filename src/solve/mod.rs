@@ -28,7 +28,10 @@ pub use simulate::{
     simulate, simulate_with,
 };
 pub use static_problem::{Candidate, PointKind, StaticSolution};
-pub use track::{Design, Deviation, NominalSummary, PlantConstant, TrackMode, TrackingSummary, track_with};
+pub use track::{
+    Design, Deviation, NominalSummary, PlantConstant, TrackMode, TrackingSummary, solve_nominal,
+    track_nominal, track_with,
+};
 pub use trajectory::Trajectory;
 pub use verify::{Integrator, Verification};
 

@@ -1,6 +1,6 @@
 //! The finite-horizon LQR of a linearisation `A(t)`, `B(t)`: the Riccati differential
 //! equation `−Ṗ = AᵀP + PA − PBR⁻¹BᵀP + Q`, `P(tf) = Qf`, integrated in reversed time
-//! `τ = tf − t` (a forward initial-value problem) by diffsol's ESDIRK34 with the exact
+//! `τ = tf − t` (a forward initial-value problem) by diffsol's BDF with the exact
 //! Jacobian-vector product `(A − BK)ᵀW + W(A − BK)`; the gains `K = R⁻¹BᵀP`.
 
 use nalgebra::{Cholesky, DMatrix, Dyn};
@@ -65,25 +65,24 @@ pub(crate) fn design(
     let m = r.nrows();
     let r_chol = Cholesky::new(r.clone()).ok_or("R is not positive definite")?;
     let mats = RefCell::new((DMatrix::<f64>::zeros(n, n), DMatrix::<f64>::zeros(n, m), &mut *ab));
-    let at = |tau: f64| {
+    let f = |y: &[f64], tau: f64, out: &mut [f64]| {
         let mut g = mats.borrow_mut();
         let (a, b, ab) = &mut *g;
         ab(tf - tau, a, b);
-        (a.clone(), b.clone())
-    };
-    let f = |y: &[f64], tau: f64, out: &mut [f64]| {
-        let (a, b) = at(tau);
         let p = DMatrix::from_column_slice(n, n, y);
-        let (fp, _) = riccati_rhs(&a, &b, &q, &r_chol, &p);
+        let (fp, _) = riccati_rhs(a, b, &q, &r_chol, &p);
         out.copy_from_slice(fp.as_slice());
     };
     let jv = |y: &[f64], tau: f64, v: &[f64], out: &mut [f64]| {
-        let (a, b) = at(tau);
+        let mut g = mats.borrow_mut();
+        let (a, b, ab) = &mut *g;
+        ab(tf - tau, a, b);
         let p = DMatrix::from_column_slice(n, n, y);
-        let (_, k) = riccati_rhs(&a, &b, &q, &r_chol, &p);
+        let ps = (&p + p.transpose()) * 0.5;
+        let k = r_chol.solve(&(b.transpose() * &ps));
         let w = DMatrix::from_column_slice(n, n, v);
         let ws = (&w + w.transpose()) * 0.5;
-        let acl = &a - &b * &k;
+        let acl = &*a - &*b * &k;
         let d = acl.transpose() * &ws + &ws * &acl;
         out.copy_from_slice(d.as_slice());
     };
@@ -99,7 +98,7 @@ pub(crate) fn design(
         .build()
         .map_err(|e| format!("the Riccati equation could not be set up: {e}"))?;
     let mut solver = problem
-        .esdirk34::<NalgebraLU<f64>>()
+        .bdf::<NalgebraLU<f64>>()
         .map_err(|e| format!("the Riccati integrator failed to start: {e}"))?;
     solver.config_mut().maximum_number_timesteps = 1_000_000;
     solver.set_stop_time(horizon).map_err(|e| format!("{e}"))?;
@@ -124,9 +123,10 @@ pub(crate) fn design(
     let mut pv = Vec::with_capacity(taus.len());
     let mut dp = Vec::with_capacity(taus.len());
     let mut semidefinite = true;
+    let (mut a, mut b) = (DMatrix::<f64>::zeros(n, n), DMatrix::<f64>::zeros(n, m));
     for (tau, p) in taus.iter().zip(&ps).rev() {
         let p = (p + p.transpose()) * 0.5;
-        let (a, b) = at(*tau);
+        ab(tf - tau, &mut a, &mut b);
         let (fp, _) = riccati_rhs(&a, &b, &q, &r_chol, &p);
         semidefinite &= positive_semidefinite(&p);
         t.push(tf - tau);

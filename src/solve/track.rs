@@ -400,20 +400,8 @@ fn weight(
     Ok((w, source))
 }
 
-/// Tracks the nominal of a compiled optimal control problem; `progress(done, total)` as
-/// [`super::simulate_with`].
-pub fn track_with(
-    c: &CompiledOcp,
-    opts: &SimulateOptions,
-    progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Simulation, SolveError> {
-    let start = std::time::Instant::now();
-    let (arena, p) = (&c.arena, &c.problem);
-    let c_arena = &c.arena;
-    let n = p.states.len();
-    let m = p.controls.len();
-    let names: Vec<String> = p.states.iter().map(|s| s.name.clone()).collect();
-    let control_names: Vec<String> = p.controls.iter().map(|c| c.name.clone()).collect();
+/// The mode the options and the file ask for, after the checks that need no solve.
+fn checked_mode(p: &Ocp, opts: &SimulateOptions) -> Result<TrackMode, SolveError> {
     let mode = opts.track.unwrap_or(if p.tracking.is_some() { TrackMode::Feedback } else { TrackMode::Lqr });
     if mode == TrackMode::Feedback && p.tracking.is_none() {
         return Err(SolveError::Option(
@@ -428,6 +416,49 @@ pub fn track_with(
     if !(opts.noise.is_finite() && opts.noise >= 0.0) {
         return Err(SolveError::Option("--noise must be a number ≥ 0".into()));
     }
+    Ok(mode)
+}
+
+/// The nominal: the file's problem solved with the options' solve settings, sampled densely
+/// (2001 uniform times unless the options set the samples).
+pub fn solve_nominal(c: &CompiledOcp, opts: &SimulateOptions) -> Result<super::OcpSolution, SolveError> {
+    checked_mode(&c.problem, opts)?;
+    let mut so = opts.solve.clone();
+    if so.samples().is_none() {
+        let _ = so.set_samples(Some(NOMINAL_SAMPLES));
+    }
+    solve_ocp(c, &so, &mut ())
+}
+
+/// Tracks the nominal of a compiled optimal control problem: [`solve_nominal`], then
+/// [`track_nominal`]; `progress(done, total)` as [`super::simulate_with`].
+pub fn track_with(
+    c: &CompiledOcp,
+    opts: &SimulateOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Simulation, SolveError> {
+    let start = std::time::Instant::now();
+    let sol = solve_nominal(c, opts)?;
+    let mut s = track_nominal(c, &sol, opts, progress)?;
+    s.seconds = start.elapsed().as_secs_f64();
+    Ok(s)
+}
+
+/// Tracks a given nominal (a solution of the file's problem, sampled densely).
+pub fn track_nominal(
+    c: &CompiledOcp,
+    sol: &super::OcpSolution,
+    opts: &SimulateOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Simulation, SolveError> {
+    let start = std::time::Instant::now();
+    let (arena, p) = (&c.arena, &c.problem);
+    let c_arena = &c.arena;
+    let n = p.states.len();
+    let m = p.controls.len();
+    let names: Vec<String> = p.states.iter().map(|s| s.name.clone()).collect();
+    let control_names: Vec<String> = p.controls.iter().map(|c| c.name.clone()).collect();
+    let mode = checked_mode(p, opts)?;
     let (plant_values, plant) = plant_constants(arena, p, &opts.plant)?;
     let model_values: FxHashMap<Sym, f64> = p.constants.iter().map(|c| (c.sym, c.value)).collect();
     let bounds: Vec<(f64, f64)> = p
@@ -436,12 +467,6 @@ pub fn track_with(
         .map(|c| c.bounds.as_ref().map_or((f64::NEG_INFINITY, f64::INFINITY), |b| (b.lo_value, b.hi_value)))
         .collect();
 
-    // The nominal: the file's problem solved, sampled densely.
-    let mut so = opts.solve.clone();
-    if so.samples().is_none() {
-        let _ = so.set_samples(Some(NOMINAL_SAMPLES));
-    }
-    let sol = solve_ocp(c, &so, &mut ())?;
     let traj = &sol.trajectory;
     let nominal = NominalSummary {
         status: sol.status.name().into(),
