@@ -138,7 +138,7 @@ fn segment<R: Rhs>(
                         status = Some(if size > 1e6 * start {
                             let (i, v) = x.iter().enumerate().max_by(|a, b| a.1.abs().total_cmp(&b.1.abs())).map(|(i, v)| (i, *v)).unwrap_or((0, size));
                             let name = cell.borrow().state_name(i);
-                            (RunStatus::NonFinite, format!("the state grows without bound: `{name}` = {v:.3e} at t = {t} (a finite-time blow-up)"))
+                            (RunStatus::NonFinite, format!("the state grows without bound: `{name}` = {v:.3e} at t = {t} (it diverges)"))
                         } else if let Some((d, v)) = vanishing {
                             (RunStatus::Singular, format!("the dynamics divide by `{d}`, which is {v:.3e} at t = {t}: a singularity"))
                         } else if let Some(i) = y.iter().position(|v| !v.is_finite()) {

@@ -25,10 +25,13 @@ pub(crate) fn positive_definite(m: &DMatrix<f64>) -> bool {
     (m - m.transpose()).amax() <= 1e-8 * scale && Cholesky::new(m.clone()).is_some()
 }
 
-/// Whether `m` is symmetric and positive semidefinite (to roundoff).
+/// Whether `m` is symmetric and positive semidefinite, up to a shift of 1e-6 of its largest
+/// entry: a Riccati solution with a large Qf is ill-conditioned, and its integration error is
+/// of that order (relative to the tolerance); a sign error makes an eigenvalue as large as
+/// the entries negative.
 pub(crate) fn positive_semidefinite(m: &DMatrix<f64>) -> bool {
     let n = m.nrows();
-    let eps = 1e-10 * m.amax().max(1.0);
+    let eps = 1e-6 * m.amax().max(1e-300);
     (m - m.transpose()).amax() <= 1e-8 * m.amax().max(1e-300)
         && Cholesky::new(m + DMatrix::identity(n, n) * eps).is_some()
 }

@@ -354,6 +354,19 @@ fn plant_constants(
     Ok((values, changed))
 }
 
+/// The smallest positive diagonal weight of Q and Qf (1 if none): the scale of P's smallest
+/// entries, which sets the Riccati integration's absolute tolerance.
+fn smallest_weight(q: &DMatrix<f64>, qf: &DMatrix<f64>) -> f64 {
+    let w = q
+        .diagonal()
+        .iter()
+        .chain(qf.diagonal().iter())
+        .copied()
+        .filter(|v| *v > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    if w.is_finite() { w } else { 1.0 }
+}
+
 fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
     (0..m.nrows()).map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect()).collect()
 }
@@ -415,6 +428,9 @@ fn checked_mode(p: &Ocp, opts: &SimulateOptions) -> Result<TrackMode, SolveError
     }
     if !(opts.noise.is_finite() && opts.noise >= 0.0) {
         return Err(SolveError::Option("--noise must be a number ≥ 0".into()));
+    }
+    if opts.runs == 0 {
+        return Err(SolveError::Option("--runs must be at least 1".into()));
     }
     Ok(mode)
 }
@@ -587,7 +603,7 @@ pub fn track_nominal(
                     q.clone(),
                     r.clone(),
                     qf.clone(),
-                    (RICCATI_RTOL, RICCATI_RTOL * qf.amax().max(1.0) * 1e-3),
+                    (RICCATI_RTOL, RICCATI_RTOL * 1e-3 * smallest_weight(&q, &qf)),
                 )
             };
             match designed {
@@ -705,7 +721,7 @@ pub fn track_nominal(
         summary.noise = Some((opts.noise, h, opts.seed));
     }
     let breaks = breakpoints(t0, t_end, period);
-    let streams = opts.runs.max(1);
+    let streams = opts.runs;
     let jobs: Vec<(usize, usize)> =
         (0..starts.len()).flat_map(|i| (0..streams).map(move |s| (i, s))).collect();
     let done = std::sync::atomic::AtomicUsize::new(0);
