@@ -321,6 +321,7 @@ fn tracking_json(s: &Simulation, t: &TrackingSummary) -> Value {
             "method": nm.method,
             "final_time": nm.final_time,
             "cost": nm.cost,
+            "seconds": nm.seconds,
             "samples": nm.t.len(),
         },
         "tracking": {

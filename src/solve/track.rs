@@ -89,6 +89,8 @@ pub struct NominalSummary {
     pub method: String,
     pub final_time: f64,
     pub cost: f64,
+    /// The solve's time (with its checks and sampling, under `track_with`).
+    pub seconds: f64,
     pub t: Vec<f64>,
     /// States then controls.
     pub rows: Vec<Vec<f64>>,
@@ -455,8 +457,12 @@ pub fn track_with(
 ) -> Result<Simulation, SolveError> {
     let start = std::time::Instant::now();
     let sol = solve_nominal(c, opts)?;
+    let solved = start.elapsed().as_secs_f64();
     let mut s = track_nominal(c, &sol, opts, progress)?;
-    s.seconds = start.elapsed().as_secs_f64();
+    // `seconds` is the tracking's own; the nominal's is the whole solve.
+    if let Some(t) = &mut s.tracking {
+        t.nominal.seconds = solved;
+    }
     Ok(s)
 }
 
@@ -489,6 +495,7 @@ pub fn track_nominal(
         method: sol.method.name().into(),
         final_time: sol.final_time,
         cost: sol.cost,
+        seconds: sol.solve_seconds,
         t: traj.t.clone(),
         rows: traj.rows.iter().map(|r| r[..n + m].to_vec()).collect(),
     };
