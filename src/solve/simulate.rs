@@ -362,6 +362,29 @@ const DERIVATIVE_TOLERANCE: f64 = 1e-9;
 /// Most runs a `--grid` may ask for.
 const MAX_GRID: usize = 1_000_000;
 
+/// One start per `--from`: `base` with the states each names replaced.
+pub(crate) fn starts_from(
+    base: &[f64],
+    names: &[String],
+    from: &[Vec<(String, f64)>],
+) -> Result<Vec<Vec<f64>>, SolveError> {
+    from.iter()
+        .map(|assignment| {
+            let mut x = base.to_vec();
+            for (name, v) in assignment {
+                let Some(k) = names.iter().position(|s| s == name) else {
+                    return Err(SolveError::Option(format!(
+                        "--from: `{name}` is not a state (the states are {})",
+                        names.join(", ")
+                    )));
+                };
+                x[k] = *v;
+            }
+            Ok(x)
+        })
+        .collect()
+}
+
 /// [`simulate_with`] without progress reports.
 pub fn simulate(c: &CompiledClosedLoop, opts: &SimulateOptions) -> Result<Simulation, SolveError> {
     simulate_with(c, opts, &|_, _| {})
@@ -384,20 +407,7 @@ pub fn simulate_with(
         .iter()
         .map(|c| eval(a, c.value, &|s| values.get(&s).copied()).unwrap_or(f64::NAN))
         .collect();
-    let mut starts: Vec<Vec<f64>> = Vec::new();
-    for assignment in &opts.from {
-        let mut x = file_start.clone();
-        for (name, v) in assignment {
-            let Some(k) = names.iter().position(|s| s == name) else {
-                return Err(SolveError::Option(format!(
-                    "--from: `{name}` is not a state (the states are {})",
-                    names.join(", ")
-                )));
-            };
-            x[k] = *v;
-        }
-        starts.push(x);
-    }
+    let mut starts = starts_from(&file_start, &names, &opts.from)?;
     if starts.is_empty() && opts.random == 0 && opts.grid == 0 {
         starts.push(file_start.clone());
     }

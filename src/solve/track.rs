@@ -7,7 +7,7 @@
 
 use super::integrate::{Rhs, Settings, breakpoints, integrate};
 use super::riccati::{self, Lqr};
-use super::simulate::{Run, SimulateOptions, Simulation, SimulationStatus};
+use super::simulate::{Run, SimulateOptions, Simulation, SimulationStatus, starts_from};
 use super::verify::Dynamics;
 use super::{SolveError, solve_ocp};
 use crate::model::{NominalOf, Ocp};
@@ -703,20 +703,7 @@ pub fn track_nominal(
             x_start[k] = v;
         }
     }
-    let mut starts: Vec<Vec<f64>> = Vec::new();
-    for assignment in &opts.from {
-        let mut x = x_start.clone();
-        for (name, v) in assignment {
-            let Some(k) = names.iter().position(|s| s == name) else {
-                return Err(SolveError::Option(format!(
-                    "--from: `{name}` is not a state (the states are {})",
-                    names.join(", ")
-                )));
-            };
-            x[k] = *v;
-        }
-        starts.push(x);
-    }
+    let mut starts = starts_from(&x_start, &names, &opts.from)?;
     if starts.is_empty() {
         starts.push(x_start);
     }
