@@ -140,3 +140,17 @@ fn bad_tracking_options_are_errors() {
         assert!(matches!(e, Err(ocp::SolveError::Option(_))), "{opts:?}");
     }
 }
+
+/// A controller that asks for more than a bounded control allows is clamped, and the run
+/// says for how long; the open loop (the nominal's bang-bang control, at its bounds but
+/// never beyond) is never clamped.
+#[test]
+fn saturation_is_reported() {
+    let s = track("min_time.ocp", &SimulateOptions { noise: 0.2, seed: 1, ..Default::default() });
+    let r = &s.runs[0];
+    let tracked = r.tracking.unwrap().saturated;
+    assert!(tracked > 0.0 && tracked < 1.0, "{tracked}");
+    assert_eq!(r.open_loop.as_ref().unwrap().tracking.unwrap().saturated, 0.0);
+    let s = track("pendulum.ocp", &SimulateOptions { noise: 0.05, seed: 1, ..Default::default() });
+    assert_eq!(s.runs[0].tracking.unwrap().saturated, 0.0);
+}

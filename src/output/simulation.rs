@@ -192,7 +192,15 @@ fn matrix_text(m: &[Vec<f64>]) -> String {
 }
 
 fn deviation_text(d: &Deviation) -> String {
-    format!("largest deviation {:.3e}, RMS {:.3e}, final-state error {:.3e}", d.max, d.rms, d.final_error)
+    let saturated = if d.saturated > 0.0 {
+        format!("; a control held at its bound {:.1}% of the time", 100.0 * d.saturated)
+    } else {
+        String::new()
+    };
+    format!(
+        "largest deviation {:.3e}, RMS {:.3e}, final-state error {:.3e}{saturated}",
+        d.max, d.rms, d.final_error
+    )
 }
 
 fn tracking_text(s: &Simulation, t: &TrackingSummary) -> String {
@@ -284,6 +292,7 @@ fn deviation_json(mode: TrackMode, d: Option<&Deviation>) -> Value {
             "max_deviation": d.max,
             "rms_deviation": d.rms,
             "final_state_error": d.final_error,
+            "saturated_fraction": d.saturated,
         })
     })
 }

@@ -51,12 +51,14 @@ impl TrackMode {
     }
 }
 
-/// Largest, RMS (over time) and final Euclidean distance of the states from the nominal.
+/// Largest, RMS (over time) and final Euclidean distance of the states from the nominal; and
+/// the fraction of the time the controller asked for more than a control's bounds allow.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Deviation {
     pub max: f64,
     pub rms: f64,
     pub final_error: f64,
+    pub saturated: f64,
 }
 
 /// A constant whose value in the simulated plant differs from the model's.
@@ -262,6 +264,8 @@ struct Loop<'a> {
     xd: Vec<f64>,
     ud: Vec<f64>,
     u: Vec<f64>,
+    /// The last control asked for more than its bounds allow (and was clamped).
+    clamped: bool,
 }
 
 impl Loop<'_> {
@@ -290,11 +294,15 @@ impl Loop<'_> {
                 tape.eval(input, regs, &mut self.u);
             }
         }
+        self.clamped = false;
         for (u, &(lo, hi)) in self.u.iter_mut().zip(&self.nominal.bounds) {
             // NaN stays NaN: the integrator reports it.
+            let slack = 1e-9 * (1.0 + u.abs());
             if *u < lo {
+                self.clamped |= *u < lo - slack;
                 *u = lo;
             } else if *u > hi {
+                self.clamped |= *u > hi + slack;
                 *u = hi;
             }
         }
@@ -692,6 +700,7 @@ pub fn track_nominal(
         xd: vec![0.0; n],
         ud: vec![0.0; m],
         u: vec![0.0; m],
+        clamped: false,
     };
     let open = Loop { controller: Controller::Open, ..base.clone() };
 
@@ -803,9 +812,14 @@ fn one_run(
     let mut xd = vec![0.0; n];
     let mut ud = vec![0.0; lp.u.len()];
     let mut errors = Vec::with_capacity(steps.t.len());
-    for (t, x) in steps.t.iter().zip(&steps.x) {
+    let mut saturated_time = 0.0;
+    for (k, (t, x)) in steps.t.iter().zip(&steps.x).enumerate() {
         lp.nominal.at(*t, &mut xd, &mut ud);
         errors.push(x.iter().zip(&xd).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt());
+        lp.control(*t, x);
+        if lp.clamped && k + 1 < steps.t.len() {
+            saturated_time += steps.t[k + 1] - t;
+        }
     }
     let max = errors.iter().copied().fold(0.0, f64::max);
     let mut integral = 0.0;
@@ -821,7 +835,8 @@ fn one_run(
     out.message = steps.message;
     out.final_time = steps.t.last().copied().unwrap_or(t0);
     out.final_state = steps.x.last().cloned().unwrap_or_else(|| x0.to_vec());
-    out.tracking = Some(Deviation { max, rms, final_error });
+    let saturated = if span > 0.0 { saturated_time / span } else { 0.0 };
+    out.tracking = Some(Deviation { max, rms, final_error, saturated });
     if opts.trajectories {
         for (t, x) in ts.iter().zip(&xs) {
             lp.control(*t, x);
