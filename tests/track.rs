@@ -134,6 +134,8 @@ fn bad_tracking_options_are_errors() {
         SimulateOptions { random: 5, ..Default::default() },
         SimulateOptions { until: Some(100.0), ..Default::default() },
         SimulateOptions { noise: -1.0, ..Default::default() },
+        SimulateOptions { noise: 0.1, noise_period: Some(1e-9), ..Default::default() },
+        SimulateOptions { runs: 0, ..Default::default() },
     ];
     for opts in bad {
         let e = track_with(&c, &opts, &|_, _| {});

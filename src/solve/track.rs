@@ -721,6 +721,11 @@ pub fn track_nominal(
         if !(h.is_finite() && h > 0.0) {
             return Err(SolveError::Option("--noise-period must be a positive number".into()));
         }
+        if (t_end - t0) / h > MAX_HOLDS {
+            return Err(SolveError::Option(format!(
+                "--noise-period {h} gives more than {MAX_HOLDS:e} holds over [{t0}, {t_end}]: the integrator restarts at each"
+            )));
+        }
         summary.noise = Some((opts.noise, h, opts.seed));
     }
     let breaks = breakpoints(t0, t_end, period);
@@ -775,6 +780,8 @@ const RICCATI_RTOL: f64 = 1e-7;
 
 /// Samples of the nominal (uniform in time) when the solve options do not set them.
 const NOMINAL_SAMPLES: usize = 2001;
+/// At most this many disturbance holds over a run.
+const MAX_HOLDS: f64 = 1e5;
 /// The default disturbance holds this many periods over the horizon.
 const NOISE_HOLDS: f64 = 100.0;
 const MAX_STEPS: usize = 1_000_000;
