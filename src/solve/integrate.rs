@@ -199,3 +199,9 @@ pub(crate) fn resample(t: &[f64], x: &[Vec<f64>], samples: usize) -> (Vec<f64>, 
     }
     (ts, xs)
 }
+
+/// The cubic Hermite basis at s ∈ [0, 1]: the weights of y0, h·y0', y1, h·y1'.
+pub(crate) fn hermite_weights(s: f64) -> [f64; 4] {
+    let (s2, s3) = (s * s, s * s * s);
+    [2.0 * s3 - 3.0 * s2 + 1.0, s3 - 2.0 * s2 + s, -2.0 * s3 + 3.0 * s2, s3 - s2]
+}

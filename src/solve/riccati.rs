@@ -161,24 +161,24 @@ impl Lqr {
         }
         let i = self.t.partition_point(|&s| s <= t).clamp(1, k - 1) - 1;
         let h = self.t[i + 1] - self.t[i];
-        let s = (t - self.t[i]) / h;
-        let (h00, h10, h01, h11) = (
-            2.0 * s.powi(3) - 3.0 * s * s + 1.0,
-            s.powi(3) - 2.0 * s * s + s,
-            -2.0 * s.powi(3) + 3.0 * s * s,
-            s.powi(3) - s * s,
-        );
-        out.copy_from(
-            &(&self.p[i] * h00
-                + &self.dp[i] * (h10 * h)
-                + &self.p[i + 1] * h01
-                + &self.dp[i + 1] * (h11 * h)),
-        );
+        let [w0, w1, w2, w3] = super::integrate::hermite_weights((t - self.t[i]) / h);
+        let (p0, d0, p1, d1) = (&self.p[i], &self.dp[i], &self.p[i + 1], &self.dp[i + 1]);
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = w0 * p0[j] + w1 * h * d0[j] + w2 * p1[j] + w3 * h * d1[j];
+        }
     }
 
     /// K = R⁻¹BᵀP at a time, given B there.
     pub fn gain(&self, p: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
-        self.r_chol.solve(&(b.transpose() * p))
+        let mut k = DMatrix::zeros(b.ncols(), p.ncols());
+        self.gain_into(p, b, &mut k);
+        k
+    }
+
+    /// [`Lqr::gain`] into a caller-owned m×n matrix (no allocation: the tracking loop's).
+    pub fn gain_into(&self, p: &DMatrix<f64>, b: &DMatrix<f64>, k: &mut DMatrix<f64>) {
+        b.tr_mul_to(p, k);
+        self.r_chol.solve_mut(k);
     }
 }
 

@@ -575,8 +575,6 @@ fn run(
     };
     out.final_time = *t_steps.last().unwrap_or(&t0);
     out.final_state = x_steps.last().cloned().unwrap_or_else(|| x0.to_vec());
-    // The written trajectory: every step, or `samples` uniform times (linear between steps).
-    let (ts, xs) = resample(&t_steps, &x_steps, opts.samples);
     let mut u = vec![0.0; m];
     let mut max_dv = f64::NEG_INFINITY;
     let mut worst = x0.to_vec();
@@ -607,7 +605,12 @@ fn run(
         out.lyapunov_decreasing = Some(decreasing);
         out.lyapunov_holds = Some(holds);
     }
-    for (t, x) in ts.iter().zip(&xs).filter(|_| opts.trajectories) {
+    if !opts.trajectories {
+        return out;
+    }
+    // The written trajectory: every step, or `samples` uniform times (linear between steps).
+    let (ts, xs) = resample(&t_steps, &x_steps, opts.samples);
+    for (t, x) in ts.iter().zip(&xs) {
         ev.controls(*t, x, &mut u);
         let mut row: Vec<f64> = x.iter().chain(&u).copied().collect();
         if let Some((v, _)) = ev.lyapunov(*t, x) {

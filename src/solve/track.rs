@@ -5,7 +5,7 @@
 //! breakpoints. Every tracked run is compared with the open loop under the same plant and
 //! the same disturbance.
 
-use super::integrate::{Rhs, Settings, breakpoints, integrate};
+use super::integrate::{Rhs, Settings, breakpoints, hermite_weights, integrate, resample};
 use super::riccati::{self, Lqr};
 use super::simulate::{Run, SimulateOptions, Simulation, SimulationStatus, starts_from};
 use super::verify::Dynamics;
@@ -146,11 +146,8 @@ fn pchip_slopes(t: &[f64], y: &[f64]) -> Vec<f64> {
 }
 
 fn hermite(s: f64, h: f64, (y0, m0): (f64, f64), (y1, m1): (f64, f64)) -> f64 {
-    let (s2, s3) = (s * s, s * s * s);
-    (2.0 * s3 - 3.0 * s2 + 1.0) * y0
-        + (s3 - 2.0 * s2 + s) * h * m0
-        + (-2.0 * s3 + 3.0 * s2) * y1
-        + (s3 - s2) * h * m1
+    let [w0, w1, w2, w3] = hermite_weights(s);
+    w0 * y0 + w1 * h * m0 + w2 * y1 + w3 * h * m1
 }
 
 impl NominalPath {
@@ -196,56 +193,42 @@ impl NominalPath {
     }
 }
 
-/// A linearisation tape: A and B at (t, x, u[, tf]) with the model's constants.
+/// The linearisation: A and B at (t, x, u[, tf]) with the model's constants.
 #[derive(Clone)]
 struct Jacobians {
-    tape: Tape,
-    input: Vec<f64>,
-    regs: Vec<f64>,
-    out: Vec<f64>,
+    entries: Dynamics,
     n: usize,
     m: usize,
 }
 
 impl Jacobians {
-    fn new(arena: &Arena, d: &TrackingDerivation, n: usize, m: usize) -> Result<Self, SolveError> {
+    fn new(arena: &Arena, p: &Ocp, d: &TrackingDerivation) -> Result<Self, SolveError> {
         let outs: Vec<ExprId> = d.a.iter().chain(&d.b).copied().collect();
-        let tape = Tape::compile(arena, &d.inputs, &d.constants, &outs)?;
-        Ok(Jacobians {
-            input: vec![0.0; d.inputs.len()],
-            regs: vec![0.0; tape.n_registers()],
-            out: vec![0.0; tape.n_outputs()],
-            tape,
-            n,
-            m,
-        })
+        let entries = Dynamics::of(arena, p, &d.constants, &outs)?;
+        Ok(Jacobians { entries, n: p.states.len(), m: p.controls.len() })
     }
 
     fn eval(&mut self, t: f64, x: &[f64], u: &[f64], tf: f64, a: &mut DMatrix<f64>, b: &mut DMatrix<f64>) {
         let (n, m) = (self.n, self.m);
-        self.input[0] = t;
-        self.input[1..1 + n].copy_from_slice(x);
-        self.input[1 + n..1 + n + m].copy_from_slice(u);
-        if self.input.len() > 1 + n + m {
-            self.input[1 + n + m] = tf;
-        }
-        self.tape.eval(&self.input, &mut self.regs, &mut self.out);
+        let out = self.entries.eval(t, x, u, tf);
         for i in 0..n {
             for j in 0..n {
-                a[(i, j)] = self.out[i * n + j];
+                a[(i, j)] = out[i * n + j];
             }
             for k in 0..m {
-                b[(i, k)] = self.out[n * n + i * m + k];
+                b[(i, k)] = out[n * n + i * m + k];
             }
         }
     }
 }
 
 /// How the control is computed from the state and the nominal.
+// One per worker thread: the size difference of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone)]
 enum Controller<'a> {
     Open,
-    Lqr { lqr: &'a Lqr, jac: Jacobians, p: DMatrix<f64>, a: DMatrix<f64>, b: DMatrix<f64> },
+    Lqr { lqr: &'a Lqr, jac: Jacobians, p: DMatrix<f64>, a: DMatrix<f64>, b: DMatrix<f64>, k: DMatrix<f64> },
     Feedback { tape: Tape, input: Vec<f64>, regs: Vec<f64>, nominal: &'a [(Sym, NominalOf)] },
 }
 
@@ -274,10 +257,10 @@ impl Loop<'_> {
         let n = x.len();
         match &mut self.controller {
             Controller::Open => self.u.copy_from_slice(&self.ud),
-            Controller::Lqr { lqr, jac, p, a, b } => {
+            Controller::Lqr { lqr, jac, p, a, b, k } => {
                 jac.eval(t, &self.xd, &self.ud, self.tf, a, b);
                 lqr.p_at(t, p);
-                let k = lqr.gain(p, b);
+                lqr.gain_into(p, b, k);
                 for (j, u) in self.u.iter_mut().enumerate() {
                     *u = self.ud[j] - (0..n).map(|i| k[(j, i)] * (x[i] - self.xd[i])).sum::<f64>();
                 }
@@ -483,7 +466,6 @@ pub fn track_nominal(
 ) -> Result<Simulation, SolveError> {
     let start = std::time::Instant::now();
     let (arena, p) = (&c.arena, &c.problem);
-    let c_arena = &c.arena;
     let n = p.states.len();
     let m = p.controls.len();
     let names: Vec<String> = p.states.iter().map(|s| s.name.clone()).collect();
@@ -544,8 +526,9 @@ pub fn track_nominal(
     let mut model = Dynamics::new(arena, p, &model_values)?;
     let path = NominalPath::new(traj.t.clone(), &summary.nominal.rows, n, &mut model, tf, bounds);
 
-    let mut arena = arena.clone();
-    let d = derive_tracking(p, &mut arena);
+    // The derivation's own arena: the compiled one stays as compiled.
+    let mut derived = arena.clone();
+    let d = derive_tracking(p, &mut derived);
     let lqr = match mode {
         TrackMode::Lqr => {
             let mut xd = vec![0.0; n];
@@ -565,7 +548,7 @@ pub fn track_nominal(
             }
             let value = |e: &[ExprId], k: usize| -> Option<DMatrix<f64>> {
                 let v: Option<Vec<f64>> =
-                    e.iter().map(|&x| eval(&arena, x, &|s| at.get(&s).copied())).collect();
+                    e.iter().map(|&x| eval(&derived, x, &|s| at.get(&s).copied())).collect();
                 v.map(|v| DMatrix::from_row_slice(k, k, &v))
             };
             let (q, qs) = weight(
@@ -593,7 +576,7 @@ pub fn track_nominal(
             if !riccati::positive_definite(&r) {
                 return Err(SolveError::Option("R must be positive definite: every --r weight > 0".into()));
             }
-            let mut jac = Jacobians::new(&arena, &d, n, m)?;
+            let mut jac = Jacobians::new(&derived, p, &d)?;
             // Qf: the terminal cost's curvature; else a fixed final value is a hard
             // requirement, which a weight well above the running ones stands in for.
             let qmax = (0..n).map(|i| q[(i, i)]).fold(0.0f64, f64::max).max(1e-300);
@@ -672,13 +655,14 @@ pub fn track_nominal(
             p: DMatrix::zeros(n, n),
             a: DMatrix::zeros(n, n),
             b: DMatrix::zeros(n, m),
+            k: DMatrix::zeros(m, n),
         },
         (TrackMode::Feedback, _, Some(laws)) => {
-            summary.laws = laws.iter().map(|&l| arena.text(l)).collect();
+            summary.laws = laws.iter().map(|&l| derived.text(l)).collect();
             let mut inputs = vec![p.time];
             inputs.extend(p.states.iter().map(|s| s.sym));
             inputs.extend(nominal_syms.iter().map(|(s, _)| *s));
-            let tape = Tape::compile(&arena, &inputs, &model_values, laws)?;
+            let tape = Tape::compile(&derived, &inputs, &model_values, laws)?;
             Controller::Feedback {
                 regs: vec![0.0; tape.n_registers()],
                 input: vec![0.0; inputs.len()],
@@ -688,7 +672,7 @@ pub fn track_nominal(
         }
         _ => Controller::Open,
     };
-    let plant_dynamics = Dynamics::new(&c.arena, p, &plant_values)?;
+    let plant_dynamics = Dynamics::new(arena, p, &plant_values)?;
     let base = Loop {
         nominal: &path,
         plant: plant_dynamics,
@@ -708,7 +692,7 @@ pub fn track_nominal(
     // the states each --from names.
     let mut x_start = path.x[0].clone();
     for (k, c) in p.initial.iter().enumerate() {
-        if let Some(v) = c.as_ref().and_then(|c| eval(c_arena, c.value, &|s| model_values.get(&s).copied())) {
+        if let Some(v) = c.as_ref().and_then(|c| eval(arena, c.value, &|s| model_values.get(&s).copied())) {
             x_start[k] = v;
         }
     }
@@ -813,17 +797,14 @@ fn one_run(
     opts: &SimulateOptions,
 ) -> Run {
     let steps = integrate(lp, x0, breaks, settings);
-    let n = x0.len();
     let t0 = breaks[0];
-    // Deviation along the integrator's steps: max, RMS by the trapezoidal rule, final.
-    let mut xd = vec![0.0; n];
-    let mut ud = vec![0.0; lp.u.len()];
+    // Deviation along the integrator's steps: max, RMS by the trapezoidal rule, final; and
+    // the time the controller was clamped.
     let mut errors = Vec::with_capacity(steps.t.len());
     let mut saturated_time = 0.0;
     for (k, (t, x)) in steps.t.iter().zip(&steps.x).enumerate() {
-        lp.nominal.at(*t, &mut xd, &mut ud);
-        errors.push(x.iter().zip(&xd).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt());
         lp.control(*t, x);
+        errors.push(x.iter().zip(&lp.xd).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt());
         if lp.clamped && k + 1 < steps.t.len() {
             saturated_time += steps.t[k + 1] - t;
         }
@@ -836,7 +817,6 @@ fn one_run(
     let span = steps.t.last().copied().unwrap_or(t0) - t0;
     let rms = if span > 0.0 { (integral / span).sqrt() } else { errors.first().copied().unwrap_or(0.0) };
     let final_error = errors.last().copied().unwrap_or(0.0);
-    let (ts, xs) = super::integrate::resample(&steps.t, &steps.x, opts.samples);
     let mut out = Run::started(x0);
     out.status = steps.status;
     out.message = steps.message;
@@ -845,6 +825,7 @@ fn one_run(
     let saturated = if span > 0.0 { saturated_time / span } else { 0.0 };
     out.tracking = Some(Deviation { max, rms, final_error, saturated });
     if opts.trajectories {
+        let (ts, xs) = resample(&steps.t, &steps.x, opts.samples);
         for (t, x) in ts.iter().zip(&xs) {
             lp.control(*t, x);
             let row: Vec<f64> = x.iter().chain(&lp.u).copied().collect();

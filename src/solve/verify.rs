@@ -69,7 +69,8 @@ impl Verification {
     }
 }
 
-/// The dynamics `f(t, x, u)` with the control as an input.
+/// The dynamics `f(t, x, u)` with the control as an input (or other expressions of the same
+/// inputs).
 #[derive(Clone)]
 pub(crate) struct Dynamics {
     tape: Tape,
@@ -83,13 +84,23 @@ pub(crate) struct Dynamics {
 
 impl Dynamics {
     pub(crate) fn new(arena: &Arena, p: &Ocp, values: &FxHashMap<Sym, f64>) -> Result<Self, TapeError> {
+        Self::of(arena, p, values, &p.dynamics)
+    }
+
+    /// Any expressions of (t, x, u[, tf]) evaluated the same way (the linearisation).
+    pub(crate) fn of(
+        arena: &Arena,
+        p: &Ocp,
+        values: &FxHashMap<Sym, f64>,
+        outputs: &[crate::symbolic::ExprId],
+    ) -> Result<Self, TapeError> {
         let mut inputs = vec![p.time];
         inputs.extend(p.states.iter().map(|s| s.sym));
         inputs.extend(p.controls.iter().map(|c| c.sym));
         if let FinalTime::Free { sym, .. } = &p.tf {
             inputs.push(*sym);
         }
-        let tape = Tape::compile(arena, &inputs, values, &p.dynamics)?;
+        let tape = Tape::compile(arena, &inputs, values, outputs)?;
         Ok(Dynamics {
             regs: vec![0.0; tape.n_registers()],
             out: vec![0.0; tape.n_outputs()],

@@ -5,7 +5,7 @@
 //! Derived on demand by the tracking driver, not by `compile`: the Jacobians have n² entries,
 //! which a file with thousands of states should not pay for unless it tracks.
 
-use crate::model::{FinalTime, Ocp};
+use crate::model::Ocp;
 use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 
@@ -23,9 +23,6 @@ pub struct TrackingDerivation {
     /// The file's tracking laws (`nominal(...)` as symbols), removable singularities
     /// rewritten, in control order; `None` without tracking laws.
     pub laws: Option<Vec<ExprId>>,
-    /// The inputs of every expression above, in order: t, x, u, then the final-time symbol
-    /// when it is free.
-    pub inputs: Vec<Sym>,
     /// The model's constants.
     pub constants: FxHashMap<Sym, f64>,
 }
@@ -48,12 +45,6 @@ pub fn derive_tracking(p: &Ocp, arena: &mut Arena) -> TrackingDerivation {
     let terminal_xx = hessian(arena, p.terminal, &ends);
     let laws =
         p.tracking.as_ref().map(|t| t.laws.iter().map(|l| arena.remove_singularities(l.expr).0).collect());
-    let mut inputs = vec![p.time];
-    inputs.extend(&xs);
-    inputs.extend(&us);
-    if let FinalTime::Free { sym, .. } = &p.tf {
-        inputs.push(*sym);
-    }
     TrackingDerivation {
         a,
         b,
@@ -61,7 +52,6 @@ pub fn derive_tracking(p: &Ocp, arena: &mut Arena) -> TrackingDerivation {
         running_uu,
         terminal_xx,
         laws,
-        inputs,
         constants: p.constants.iter().map(|c| (c.sym, c.value)).collect(),
     }
 }
