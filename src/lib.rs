@@ -14,6 +14,7 @@ pub mod closed_loop;
 pub mod derive;
 pub mod diagnostic;
 pub mod direct;
+pub mod flatness;
 pub mod model;
 pub mod numeric;
 pub mod output;

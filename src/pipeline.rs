@@ -7,7 +7,9 @@
 use crate::closed_loop::{ClosedLoopDerivation, derive_closed_loop};
 use crate::derive::{self, Derivation, StaticDerivation};
 use crate::diagnostic::{Diagnostic, Span, has_errors};
+use crate::flatness::{FlatDerivation, Identity, derive_flatness};
 use crate::model::{self, ClosedLoop, Ocp, Problem, StaticProblem};
+use crate::numeric::flat::{MapCheck, MapFailure, MapIdentities};
 use crate::symbolic::Arena;
 use crate::syntax;
 
@@ -18,6 +20,23 @@ pub struct CompiledOcp {
     pub arena: Arena,
     pub problem: Ocp,
     pub indirect: Result<Derivation, Vec<Diagnostic>>,
+    /// With `flat` outputs: their maps, checked.
+    pub flatness: Option<Flatness>,
+}
+
+/// Flat outputs' maps with their check.
+#[derive(Clone)]
+pub struct Flatness {
+    pub derivation: FlatDerivation,
+    pub check: MapCheck,
+}
+
+/// A flat system without a cost: planned only.
+#[derive(Clone)]
+pub struct CompiledFlat {
+    pub arena: Arena,
+    pub problem: Ocp,
+    pub flatness: Flatness,
 }
 
 /// A static problem with its Lagrange conditions.
@@ -44,6 +63,7 @@ pub enum Compiled {
     Ocp(CompiledOcp),
     Static(CompiledStatic),
     ClosedLoop(CompiledClosedLoop),
+    Flat(CompiledFlat),
 }
 
 impl Compiled {
@@ -52,6 +72,7 @@ impl Compiled {
             Compiled::Ocp(c) => &c.arena,
             Compiled::Static(c) => &c.arena,
             Compiled::ClosedLoop(c) => &c.arena,
+            Compiled::Flat(c) => &c.arena,
         }
     }
 
@@ -104,8 +125,20 @@ pub fn check(src: &str) -> (Option<(Arena, Problem)>, Vec<Diagnostic>) {
 pub fn compile(src: &str) -> (Option<Compiled>, Vec<Diagnostic>) {
     let (checked, diags) = check(src);
     let Some((mut arena, problem)) = checked else { return (None, diags) };
+    let mut diags = diags;
     let compiled = match problem {
+        Problem::Flat(problem) => {
+            let Some(flatness) = flatness(&problem, &mut arena, &mut diags) else { return (None, diags) };
+            Compiled::Flat(CompiledFlat { arena, problem, flatness })
+        }
         Problem::Ocp(problem) => {
+            let flatness = match problem.flat {
+                Some(_) => match flatness(&problem, &mut arena, &mut diags) {
+                    Some(f) => Some(f),
+                    None => return (None, diags),
+                },
+                None => None,
+            };
             // What the indirect method cannot treat is no error of the file: the direct
             // method takes every optimal control problem.
             let indirect = derive::derive_ocp(&problem, &mut arena).map_err(|ds| {
@@ -116,7 +149,7 @@ pub fn compile(src: &str) -> (Option<Compiled>, Vec<Diagnostic>) {
                     })
                     .collect()
             });
-            Compiled::Ocp(CompiledOcp { arena, problem, indirect })
+            Compiled::Ocp(CompiledOcp { arena, problem, indirect, flatness })
         }
         Problem::Static(problem) => {
             let derivation = derive::derive_static(&problem, &mut arena);
@@ -128,6 +161,86 @@ pub fn compile(src: &str) -> (Option<Compiled>, Vec<Diagnostic>) {
         }
     };
     (Some(compiled), diags)
+}
+
+/// Points at which the flat maps' identities are sampled.
+pub const MAP_SAMPLES: usize = 1000;
+
+/// The flat maps derived and checked; `None` with the diagnostics added when the outputs
+/// are not flat, a map could not be derived or a map is wrong.
+fn flatness(p: &Ocp, arena: &mut Arena, diags: &mut Vec<Diagnostic>) -> Option<Flatness> {
+    let derivation = match derive_flatness(p, arena) {
+        Ok(d) => d,
+        Err(ds) => {
+            diags.extend(ds);
+            return None;
+        }
+    };
+    let identities = match MapIdentities::new(arena, &derivation, p.time) {
+        Ok(t) => t,
+        Err(e) => {
+            let span = p.flat.as_ref().map_or(Span::default(), |f| f.span);
+            diags
+                .push(Diagnostic::error(span, format!("a flat map uses `{}`, which has no value", e.symbol)));
+            return None;
+        }
+    };
+    let t1 = match &p.tf {
+        model::FinalTime::Fixed { value, .. } => *value,
+        model::FinalTime::Free { .. } => p.t0_value + 1.0,
+    };
+    let check = identities.check((p.t0_value, t1), MAP_SAMPLES, 1);
+    if let Some(f) = &check.failure {
+        diags.push(map_failure(p, arena, &derivation, f));
+        return None;
+    }
+    Some(Flatness { derivation, check })
+}
+
+/// A wrong map: the identity that fails, where, and the maps involved.
+fn map_failure(p: &Ocp, arena: &Arena, d: &FlatDerivation, f: &MapFailure) -> Diagnostic {
+    let flat = p.flat.as_ref().expect("flat outputs");
+    let point: Vec<String> = f.point.iter().map(|(n, v)| format!("{n} = {v:.3}")).collect();
+    let (span, what, lhs_text, rhs_text) = match f.of {
+        Identity::Dynamics(j) => {
+            let st = &p.states[j];
+            (
+                p.dynamics_spans[j],
+                format!(
+                    "the flat maps do not satisfy the dynamics `{}' = {}`",
+                    st.name,
+                    arena.text(p.dynamics[j])
+                ),
+                format!("d/dt of the map of {}", st.name),
+                "the right-hand side on the maps".to_string(),
+            )
+        }
+        Identity::Output(i) => {
+            let o = &flat.outputs[i];
+            (
+                o.span,
+                format!(
+                    "the flat maps do not reproduce the flat output `{}` = {}",
+                    o.name,
+                    arena.text(o.expr)
+                ),
+                format!("{} on the maps", arena.text(o.expr)),
+                o.name.clone(),
+            )
+        }
+    };
+    let mut diag = Diagnostic::error(span, what).with_label("does not hold on the maps").with_hint(format!(
+        "at {}: {lhs_text} = {:.6}, {rhs_text} = {:.6}; check the flatmap lines",
+        point.join(", "),
+        f.lhs,
+        f.rhs
+    ));
+    for m in &d.maps {
+        if let Some(s) = m.given {
+            diag = diag.with_secondary(s, format!("the map of {}", m.name));
+        }
+    }
+    diag
 }
 
 /// Every diagnostic of a source text: the front end's and the derivations'.

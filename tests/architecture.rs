@@ -61,7 +61,7 @@ fn the_library_does_no_io() {
 /// collocation solver import nothing of the crate (they know nothing of the language).
 #[test]
 fn stages_import_only_earlier_stages() {
-    const ORDER: [&str; 14] = [
+    const ORDER: [&str; 15] = [
         "diagnostic",
         "symbolic",
         "syntax",
@@ -70,6 +70,7 @@ fn stages_import_only_earlier_stages() {
         "direct",
         "closed_loop",
         "tracking",
+        "flatness",
         "solver",
         "numeric",
         "pipeline",

@@ -159,8 +159,8 @@ fn every_example_solves() {
                 let s = solve_static(&c).unwrap();
                 assert!(s.optimum.is_some(), "{name}");
             }
-            // Simulated, not solved.
-            Compiled::ClosedLoop(_) => {}
+            // Simulated or planned, not solved.
+            Compiled::ClosedLoop(_) | Compiled::Flat(_) => {}
         }
     }
 }

@@ -96,6 +96,7 @@ fn eval_ast(e: &Expr, env: &dyn Fn(&str) -> f64) -> f64 {
     match &e.kind {
         ExprKind::Num(v) => *v,
         ExprKind::Name(n) => env(n),
+        ExprKind::Derivative(n, k) => env(&format!("{}{}", n.name, "'".repeat(*k))),
         ExprKind::Neg(x) => -eval_ast(x, env),
         ExprKind::Binary(op, a, b) => {
             let (x, y) = (eval_ast(a, env), eval_ast(b, env));

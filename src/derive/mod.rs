@@ -7,7 +7,7 @@
 
 mod bvp;
 mod control;
-mod linear;
+pub mod linear;
 
 pub use bvp::{Bvp, BvpJacobians};
 pub use control::{ControlInfo, LawKind};

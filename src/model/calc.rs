@@ -26,6 +26,7 @@ fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
             ));
         }
         ExprKind::Name(n) => arena.named(n),
+        ExprKind::Derivative(id, k) => arena.named(&super::derivative_name(&id.name, *k)),
         ExprKind::Neg(x) => {
             let x = lower(x, arena)?;
             arena.neg(x)

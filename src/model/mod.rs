@@ -90,7 +90,10 @@ pub struct Control {
     pub sym: Sym,
     pub span: Span,
     pub bounds: Option<Bounds>,
-    /// `u(tf)`, used when the control stays an algebraic unknown.
+    /// `u(t0)`: a control boundary value (flatness planning).
+    pub at_t0: Sym,
+    /// `u(tf)`, used when the control stays an algebraic unknown, and a control boundary
+    /// value.
     pub at_tf: Sym,
 }
 
@@ -152,6 +155,8 @@ pub struct Ocp {
     pub controls: Vec<Control>,
     /// `f_i` of `x_i' = f_i`, in state order.
     pub dynamics: Vec<ExprId>,
+    /// Where each dynamics line is.
+    pub dynamics_spans: Vec<Span>,
     /// The running cost `g` (of `integral(g)`) and the terminal cost `h`, both as minimised.
     pub running: ExprId,
     pub terminal: ExprId,
@@ -169,6 +174,53 @@ pub struct Ocp {
     pub guesses: Vec<Guess>,
     /// `feedback` laws that follow the optimal solution through `nominal(...)`.
     pub tracking: Option<Tracking>,
+    /// `flat` outputs, `flatmap` lines and control boundary values (lecture 3.4).
+    pub flat: Option<Flat>,
+}
+
+/// `flat z1 = x`: a flat output, an expression of the states, the controls and the time.
+#[derive(Clone, Debug)]
+pub struct FlatOutput {
+    pub name: String,
+    /// The output's own symbol (`z1`); its k-th derivative is the symbol named `z1` with
+    /// k primes.
+    pub sym: Sym,
+    pub expr: ExprId,
+    pub span: Span,
+}
+
+/// What a `flatmap` line (or a derived map) gives.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash)]
+pub enum MapTarget {
+    State(usize),
+    Control(usize),
+}
+
+/// `flatmap theta = atan2(z2', z1')`: a state or control as an expression of the flat
+/// outputs, their derivatives, constants and the time.
+#[derive(Clone, Debug)]
+pub struct FlatMap {
+    pub target: MapTarget,
+    pub expr: ExprId,
+    pub span: Span,
+}
+
+/// The flatness declarations of a file.
+#[derive(Clone, Debug)]
+pub struct Flat {
+    /// One per control, in the order written.
+    pub outputs: Vec<FlatOutput>,
+    pub maps: Vec<FlatMap>,
+    /// The first `flat` line.
+    pub span: Span,
+    /// `u(t0) = c` and `u(tf) = c`, per control.
+    pub control_initial: Vec<Option<Condition>>,
+    pub control_final: Vec<Option<Condition>>,
+}
+
+/// The name of the symbol of `name` differentiated `k` times: `z1''`.
+pub fn derivative_name(name: &str, k: usize) -> String {
+    format!("{name}{}", "'".repeat(k))
 }
 
 /// What `nominal(x)` stands for: the nominal value of a state or a control (an index).
@@ -266,6 +318,9 @@ pub struct StaticProblem {
 #[derive(Clone, Debug)]
 pub enum Problem {
     Ocp(Ocp),
+    /// A flat system without a cost: only planned (`ocp plan`). The `Ocp` has `flat` set
+    /// and a zero cost.
+    Flat(Ocp),
     Static(StaticProblem),
     ClosedLoop(ClosedLoop),
 }
@@ -273,7 +328,7 @@ pub enum Problem {
 impl Problem {
     pub fn name(&self) -> Option<&str> {
         match self {
-            Problem::Ocp(p) => p.name.as_deref(),
+            Problem::Ocp(p) | Problem::Flat(p) => p.name.as_deref(),
             Problem::Static(p) => p.name.as_deref(),
             Problem::ClosedLoop(p) => p.name.as_deref(),
         }
@@ -281,7 +336,7 @@ impl Problem {
 
     pub fn constants(&self) -> &[Constant] {
         match self {
-            Problem::Ocp(p) => &p.constants,
+            Problem::Ocp(p) | Problem::Flat(p) => &p.constants,
             Problem::Static(p) => &p.constants,
             Problem::ClosedLoop(p) => &p.constants,
         }

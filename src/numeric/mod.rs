@@ -4,6 +4,7 @@
 mod bvp;
 pub(crate) mod dense;
 pub mod direct;
+pub mod flat;
 mod tape;
 
 pub use bvp::CompiledBvp;

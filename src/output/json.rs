@@ -8,11 +8,28 @@ use serde_json::{Map, Value, json};
 
 pub fn json(c: &Compiled) -> String {
     let v = match c {
-        Compiled::Ocp(CompiledOcp { arena, problem, indirect: Ok(d) }) => ocp(arena, problem, d),
-        Compiled::Ocp(CompiledOcp { arena, problem, indirect: Err(why) }) => {
-            let mut v = problem_fields(arena, problem);
-            let reasons: Vec<Value> = why.iter().map(|d| Value::String(d.message.clone())).collect();
-            v["indirect_unavailable"] = Value::Array(reasons);
+        Compiled::Ocp(CompiledOcp { arena, problem, indirect, flatness }) => {
+            let mut v = match indirect {
+                Ok(d) => ocp(arena, problem, d),
+                Err(why) => {
+                    let mut v = problem_fields(arena, problem);
+                    let reasons: Vec<Value> = why.iter().map(|d| Value::String(d.message.clone())).collect();
+                    v["indirect_unavailable"] = Value::Array(reasons);
+                    v
+                }
+            };
+            v["flatness"] = flatness.as_ref().map_or(Value::Null, |f| super::flat::json(arena, problem, f));
+            v
+        }
+        Compiled::Flat(c) => {
+            let mut v = problem_fields(&c.arena, &c.problem);
+            v["kind"] = json!("flat_system");
+            if let Some(o) = v.as_object_mut() {
+                for k in ["cost", "costates", "tracking"] {
+                    o.remove(k);
+                }
+            }
+            v["flatness"] = super::flat::json(&c.arena, &c.problem, &c.flatness);
             v
         }
         Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),

@@ -8,7 +8,12 @@ use std::fmt::Write;
 
 pub fn latex(c: &Compiled) -> String {
     match c {
-        Compiled::Ocp(CompiledOcp { arena, problem, indirect }) => {
+        Compiled::Flat(c) => {
+            let mut o = problem_paragraph(&c.arena, &c.problem);
+            o.push_str(&super::flat::latex(&c.arena, &c.problem, &c.flatness));
+            o
+        }
+        Compiled::Ocp(CompiledOcp { arena, problem, indirect, flatness }) => {
             let mut o = problem_paragraph(arena, problem);
             match indirect {
                 Ok(d) => derivation(&mut o, arena, problem, d),
@@ -20,6 +25,9 @@ pub fn latex(c: &Compiled) -> String {
                     }
                     let _ = writeln!(o, "\\end{{itemize}}");
                 }
+            }
+            if let Some(f) = flatness {
+                o.push_str(&super::flat::latex(arena, problem, f));
             }
             o
         }

@@ -3,6 +3,7 @@
 //!
 //! Architecture invariant: output only reads a [`Compiled`]; it derives nothing itself.
 
+pub mod flat;
 mod json;
 mod latex;
 pub mod plot;

@@ -46,8 +46,12 @@ pub fn text(c: &Compiled) -> String {
                     }
                 }
             }
+            if let Some(f) = &c.flatness {
+                parts.push(super::flat::text(&c.arena, &c.problem, f));
+            }
             parts.join("\n")
         }
+        Compiled::Flat(c) => super::flat::flat_system_text(&c.arena, &c.problem, &c.flatness),
         Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
         Compiled::ClosedLoop(c) => closed_loop(c),
     }

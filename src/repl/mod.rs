@@ -217,6 +217,7 @@ impl Session {
             Ok(Compiled::ClosedLoop(_)) => {
                 Reply::err("a closed-loop system has no such section (try :compile)")
             }
+            Ok(Compiled::Flat(_)) => Reply::err("a flat system has no such section (try :compile)"),
             Err(r) => r,
         }
     }
@@ -410,6 +411,9 @@ impl Session {
                 solve::simulate(c, &opts)
             }
             Compiled::Ocp(c) => solve::track_with(c, &opts, &|_, _| {}),
+            Compiled::Flat(_) => {
+                return Reply::err("a flat system without a cost has no nominal to track: :plan plans it");
+            }
             Compiled::Static(_) => {
                 return Reply::err(
                     "a static problem has nothing to simulate: :simulate takes a closed loop (`feedback` laws) or an optimal control problem to track",

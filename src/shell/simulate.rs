@@ -69,6 +69,13 @@ pub fn run(
         }
         Compiled::Ocp(c) => track_with(c, opts, &progress),
         Compiled::Static(_) => return ExitCode::from(FAILED),
+        Compiled::Flat(_) => {
+            eprintln!(
+                "error: {}: a flat system without a cost has no nominal to track; `ocp plan` plans its trajectory",
+                path.display()
+            );
+            return ExitCode::from(FAILED);
+        }
     };
     if let Some(b) = &bar {
         b.finish_and_clear();

@@ -133,6 +133,8 @@ pub enum SolveError {
     ClosedLoop,
     /// An option that does not fit the problem (a `--from` name that is not a state).
     Option(String),
+    /// A flat system without a cost: nothing to optimise (`ocp plan` plans it).
+    FlatSystem,
 }
 
 impl fmt::Display for SolveError {
@@ -144,6 +146,10 @@ impl fmt::Display for SolveError {
             }
             SolveError::Evaluation(s) => write!(f, "cannot evaluate `{s}`"),
             SolveError::Option(s) => f.write_str(s),
+            SolveError::FlatSystem => write!(
+                f,
+                "this file declares flat outputs and no cost: there is nothing to optimise; `ocp plan` plans its trajectory (add a cost such as `minimize integral(u^2)` to solve it as an optimal control problem)"
+            ),
             SolveError::ClosedLoop => write!(
                 f,
                 "this file is a closed-loop system (every control has a feedback law): there is nothing to optimise; `ocp compile` shows its closed loop and Lyapunov derivative and `ocp simulate` integrates it"
@@ -164,6 +170,7 @@ pub fn solve(c: &Compiled, opts: &SolveOptions, observer: &mut dyn Observer) -> 
         Compiled::Ocp(c) => solve_ocp(c, opts, observer).map(Solution::Ocp),
         Compiled::Static(c) => solve_static(c).map(Solution::Static),
         Compiled::ClosedLoop(_) => Err(SolveError::ClosedLoop),
+        Compiled::Flat(_) => Err(SolveError::FlatSystem),
     }
 }
 
@@ -175,6 +182,13 @@ pub fn solve_ocp(
     opts: &SolveOptions,
     observer: &mut dyn Observer,
 ) -> Result<OcpSolution, SolveError> {
+    if let Some(f) = &c.problem.flat
+        && f.control_initial.iter().chain(&f.control_final).any(Option::is_some)
+    {
+        return Err(SolveError::Option(
+            "control boundary values (`u(0) = …`) are taken by `ocp plan` only, and `ocp solve` would not enforce them; remove them to solve the problem".into(),
+        ));
+    }
     match (opts.method(), &c.indirect) {
         (Method::Direct, _) => direct::solve(&c.arena, &c.problem, c.indirect.as_ref().ok(), opts, observer),
         (Method::Auto, Err(diags)) => {

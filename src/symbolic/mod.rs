@@ -536,6 +536,20 @@ impl Arena {
         match (f, self.node(args[0]).clone()) {
             (Func::Abs, Node::Call(Func::Abs, _)) => return args[0],
             (Func::Sign, Node::Call(Func::Sign, _)) => return args[0],
+            // An angle's sine and cosine by its tangent's sides (flatness maps give angles
+            // as atan2): cos(atan2(y, x)) = x/√(x² + y²), everywhere but the origin.
+            (Func::Cos | Func::Sin | Func::Tan, Node::Call(Func::Atan2, yx)) => {
+                let (y, x) = (yx[0], yx[1]);
+                if f == Func::Tan {
+                    return self.div(y, x);
+                }
+                let (x2, y2) = (self.powi(x, 2), self.powi(y, 2));
+                let r2 = self.add2(x2, y2);
+                let h = self.num(-0.5);
+                let inv = self.pow(r2, h);
+                return self.mul2(if f == Func::Cos { x } else { y }, inv);
+            }
+            (Func::Tan, Node::Call(Func::Atan, a)) => return a[0],
             _ => {}
         }
         if matches!(f, Func::Min | Func::Max) && args[0] == args[1] {

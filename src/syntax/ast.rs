@@ -23,6 +23,8 @@ pub enum ExprKind {
     Name(String),
     /// `f(a, b)`; also `x(tf)` (a state at a time) and `integral(g)`.
     Call(Ident, Vec<Expr>),
+    /// `z1''`: the k-th derivative of a name (flat outputs in `flatmap` lines).
+    Derivative(Ident, usize),
     Neg(Box<Expr>),
     Binary(BinOp, Box<Expr>, Box<Expr>),
 }
@@ -138,6 +140,10 @@ pub enum StmtKind {
     Guess(Vec<Def>),
     /// `feedback u = law`: a control given by a law of the states, the time and lets.
     Feedback(Vec<Def>),
+    /// `flat z1 = x, z2 = y`: flat outputs as expressions of the states and controls.
+    Flat(Vec<Def>),
+    /// `flatmap theta = atan2(z2', z1')`: a state or control in the flat outputs' derivatives.
+    FlatMap(Vec<Def>),
     /// `lyapunov V`: a Lyapunov candidate for the closed loop.
     Lyapunov(Expr),
     Dynamics {

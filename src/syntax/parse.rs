@@ -166,6 +166,8 @@ impl Builder {
             Rule::guess => StmtKind::Guess(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
             Rule::feedback => StmtKind::Feedback(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
             Rule::lyapunov => StmtKind::Lyapunov(self.expr(next(&mut it, span)?)?),
+            Rule::flat => StmtKind::Flat(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
+            Rule::flatmap => StmtKind::FlatMap(it.map(|d| self.def(d)).collect::<Result<_, _>>()?),
             Rule::time => {
                 let var = self.ident(next(&mut it, span)?);
                 let interval = self.interval(next(&mut it, span)?)?;
@@ -307,6 +309,12 @@ impl Builder {
                 let args = it.map(|a| self.expr(a)).collect::<Result<Vec<_>, _>>()?;
                 Ok(Expr { kind: ExprKind::Call(name, args), span })
             }
+            Rule::derivative => {
+                let mut it = p.into_inner();
+                let name = self.ident(next(&mut it, span)?);
+                let order = next(&mut it, span)?.as_str().len();
+                Ok(Expr { kind: ExprKind::Derivative(name, order), span })
+            }
             Rule::bexpr | Rule::expr => self.expr(p),
             _ => Err(Diagnostic::error(span, "unexpected token")),
         }
@@ -332,6 +340,8 @@ fn is_keyword_rule(r: Rule) -> bool {
             | Rule::kw_maximize
             | Rule::kw_feedback
             | Rule::kw_lyapunov
+            | Rule::kw_flat
+            | Rule::kw_flatmap
             | Rule::kw_subject
             | Rule::kw_to
             | Rule::kw_guess
@@ -369,6 +379,8 @@ fn describe(rule: Rule) -> Option<&'static str> {
         | Rule::guess
         | Rule::feedback
         | Rule::lyapunov
+        | Rule::flat
+        | Rule::flatmap
         | Rule::dynamics
         | Rule::equations
         | Rule::equation => "a statement",
@@ -534,7 +546,18 @@ mod tests {
             }
             ExprKind::Neg(x) => format!("(neg {})", sexpr(x)),
             ExprKind::Binary(op, a, b) => format!("({op:?} {} {})", sexpr(a), sexpr(b)),
+            ExprKind::Derivative(n, k) => format!("(d{k} {})", n.name),
         }
+    }
+
+    #[test]
+    fn derivatives_of_names() {
+        let e = parse_expr("atan2(z2', z1'') - z^2").unwrap();
+        assert_eq!(sexpr(&e), "(Sub (atan2 (d1 z2) (d2 z1)) (Pow z 2))");
+        let stmts = parse_file("flat z1 = x, z2 = y\nflatmap V = sqrt(z1'^2 + z2'^2)\nx' = V").unwrap();
+        assert!(matches!(&stmts[0].kind, StmtKind::Flat(d) if d.len() == 2));
+        assert!(matches!(&stmts[1].kind, StmtKind::FlatMap(d) if d.len() == 1));
+        assert!(matches!(&stmts[2].kind, StmtKind::Dynamics { .. }));
     }
 
     fn check(src: &str, expect: &str) {

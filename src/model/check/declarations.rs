@@ -10,6 +10,7 @@ struct Found {
     states: Vec<Ident>,
     controls: Vec<Ident>,
     variables: Vec<Ident>,
+    flat: Vec<Ident>,
 }
 
 impl Checker<'_> {
@@ -131,6 +132,12 @@ impl Checker<'_> {
                     }
                 }
             }
+            StmtKind::Flat(defs) => {
+                for d in defs {
+                    self.declare(&d.name, Kind::Flat(found.flat.len()), i);
+                    found.flat.push(d.name.clone());
+                }
+            }
             StmtKind::Variable(ids) => {
                 for id in ids {
                     if self.declare(id, Kind::Var(found.variables.len()), i) {
@@ -198,6 +205,7 @@ impl Checker<'_> {
                 sym,
                 span: id.span,
                 bounds: None,
+                at_t0: sym,
                 at_tf: sym,
             });
         }
@@ -212,6 +220,8 @@ impl Checker<'_> {
         self.dynamics = vec![None; self.states.len()];
         self.initial = vec![None; self.states.len()];
         self.final_fixed = vec![None; self.states.len()];
+        self.control_initial = vec![None; self.controls.len()];
+        self.control_final = vec![None; self.controls.len()];
     }
 
     /// Boundary-value symbols are named after the time they are taken at, e.g. `x1(tf)`.
@@ -228,8 +238,11 @@ impl Checker<'_> {
             self.boundary_of.insert(s.at_t0, (k, At::T0));
             self.boundary_of.insert(s.at_tf, (k, At::Tf));
         }
-        for c in &mut self.controls {
+        for (k, c) in self.controls.iter_mut().enumerate() {
+            c.at_t0 = self.arena.symbol(&format!("{}({t0})", c.name));
             c.at_tf = self.arena.symbol(&format!("{}({tf})", c.name));
+            self.control_boundary_of.insert(c.at_t0, (k, At::T0));
+            self.control_boundary_of.insert(c.at_tf, (k, At::Tf));
         }
     }
 }

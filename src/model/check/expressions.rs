@@ -105,6 +105,7 @@ impl Checker<'_> {
                 }
             }
             ExprKind::Call(f, args) => self.call(f, args, e.span, ctx)?,
+            ExprKind::Derivative(id, k) => self.derivative(id, *k, ctx)?,
         };
         // Constant subexpressions must be finite (catches 1/0, log(0), 10^400 …).
         if !matches!(e.kind, ExprKind::Num(_) | ExprKind::Name(_)) && self.is_constant_expr(id) {
@@ -144,6 +145,7 @@ impl Checker<'_> {
                             | Ctx::Static
                             | Ctx::Feedback
                             | Ctx::Lyapunov
+                            | Ctx::Flat
                     )
                 {
                     return true;
@@ -160,7 +162,31 @@ impl Checker<'_> {
                 self.err(d);
                 return false;
             }
-            (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Let | Ctx::Path) => true,
+            (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Let | Ctx::Path | Ctx::Flat) => true,
+            (Kind::Flat(_) | Kind::Time, Ctx::FlatMap) => true,
+            (Kind::State(_) | Kind::Control(_), Ctx::FlatMap) => {
+                let d = Diagnostic::error(
+                    id.span,
+                    format!(
+                        "a flatmap gives `{name}` in the flat outputs and their derivatives, not in {}",
+                        kind.describe()
+                    ),
+                )
+                .with_label("not a flat output")
+                .with_hint("write it with the flat outputs, e.g. `atan2(z2', z1')`");
+                self.err(d);
+                return false;
+            }
+            (Kind::Flat(_), _) => {
+                let d = Diagnostic::error(
+                    id.span,
+                    format!("the flat output `{name}` is only used in `flatmap` lines"),
+                )
+                .with_label("not allowed here")
+                .with_hint("elsewhere write the states and controls it stands for");
+                self.err(d);
+                return false;
+            }
             (Kind::Var(_), Ctx::Let) => true,
             (Kind::State(_) | Kind::Time, Ctx::Feedback | Ctx::Lyapunov) => true,
             (Kind::State(_) | Kind::Control(_) | Kind::Time, Ctx::Dynamics | Ctx::Running) => true,
@@ -228,6 +254,7 @@ impl Checker<'_> {
             | Kind::Control(_)
             | Kind::State(_)
             | Kind::Time
+            | Kind::Flat(_)
             | Kind::FinalTime => self.arena.symbol(name),
         };
         if matches!(kind, Kind::Const(_) | Kind::Control(_)) {
@@ -239,6 +266,35 @@ impl Checker<'_> {
             // Declared earlier in the same statement but failed to evaluate.
             return None;
         }
+        Some(self.arena.var(sym))
+    }
+
+    /// `z1''`: a derivative of a flat output, a symbol of its own (only in a flatmap).
+    fn derivative(&mut self, id: &Ident, k: usize, ctx: Ctx) -> Option<ExprId> {
+        let kind = self.resolve(id, ctx, false)?;
+        let name = id.name.as_str();
+        if ctx != Ctx::FlatMap || !matches!(kind, Kind::Flat(_)) {
+            let what = if matches!(kind, Kind::Flat(_)) {
+                "only in `flatmap` lines".to_string()
+            } else {
+                format!("only of flat outputs, in `flatmap` lines (`{name}` is {})", kind.describe())
+            };
+            let d = Diagnostic::error(
+                id.span,
+                format!("a derivative `{name}{}` is written {what}", "'".repeat(k)),
+            )
+            .with_label("not allowed here")
+            .with_hint("dynamics are written `x' = …` at the start of a line");
+            self.err(d);
+            return None;
+        }
+        if k > 32 {
+            self.err(
+                Diagnostic::error(id.span, "a derivative of order above 32").with_label("too many primes"),
+            );
+            return None;
+        }
+        let sym = self.arena.symbol(&derivative_name(name, k));
         Some(self.arena.var(sym))
     }
 
@@ -379,13 +435,19 @@ impl Checker<'_> {
         ctx: Ctx,
     ) -> Option<ExprId> {
         let name = f.name.as_str();
-        let Kind::State(k) = decl.kind else {
-            let d =
-                Diagnostic::error(f.span, format!("`{name}` is {}, not a function", decl.kind.describe()))
-                    .with_label("cannot be called")
-                    .with_hint("only states can be evaluated at a time, as in `x1(tf)`");
-            self.err(d);
-            return None;
+        let (k, control) = match decl.kind {
+            Kind::State(k) => (k, false),
+            Kind::Control(k) if ctx == Ctx::Boundary => (k, true),
+            _ => {
+                let d = Diagnostic::error(
+                    f.span,
+                    format!("`{name}` is {}, not a function", decl.kind.describe()),
+                )
+                .with_label("cannot be called")
+                .with_hint("only states can be evaluated at a time, as in `x1(tf)` (and controls in boundary values, `u(0) = 1`)");
+                self.err(d);
+                return None;
+            }
         };
         self.resolve(f, ctx, false)?;
         if ctx == Ctx::Path {
@@ -460,8 +522,12 @@ impl Checker<'_> {
                 }
             }
         };
-        let st = &self.states[k];
-        let sym = if at == At::T0 { st.at_t0 } else { st.at_tf };
+        let sym = match (control, at) {
+            (true, At::T0) => self.controls[k].at_t0,
+            (true, At::Tf) => self.controls[k].at_tf,
+            (false, At::T0) => self.states[k].at_t0,
+            (false, At::Tf) => self.states[k].at_tf,
+        };
         Some(self.arena.var(sym))
     }
 }
@@ -480,5 +546,7 @@ fn place(ctx: Ctx) -> &'static str {
         Ctx::Path => "in a path constraint (use states, controls, the time, constants and lets)",
         Ctx::Feedback => "in a feedback law (use states, the time, constants and lets)",
         Ctx::Lyapunov => "in a Lyapunov candidate (use states, the time, constants and lets)",
+        Ctx::Flat => "in a flat output (use states, controls, the time, constants and lets)",
+        Ctx::FlatMap => "in a flatmap (use the flat outputs, their derivatives, the time and constants)",
     }
 }

@@ -26,6 +26,7 @@ enum Kind {
     FinalTime,
     Pi,
     Let(usize),
+    Flat(usize),
 }
 
 impl Kind {
@@ -38,6 +39,7 @@ impl Kind {
             Kind::Time => "the time variable",
             Kind::FinalTime => "the final time",
             Kind::Let(_) => "a named expression",
+            Kind::Flat(_) => "a flat output",
         }
     }
 }
@@ -71,6 +73,10 @@ enum Ctx {
     Feedback,
     /// A `lyapunov` candidate.
     Lyapunov,
+    /// A `flat` output's definition.
+    Flat,
+    /// A `flatmap` line.
+    FlatMap,
 }
 
 /// A checked `let`: its body and what it depends on, which decides where it may be used.
@@ -169,6 +175,13 @@ struct Checker<'a> {
     /// The `nominal(...)` symbols of the feedback laws, and the first use.
     nominals: Vec<Nominal>,
     nominal_span: Option<Span>,
+    flat_outputs: Vec<FlatOutput>,
+    flat_maps: Vec<FlatMap>,
+    flat_span: Option<Span>,
+    /// Which control and which end each control boundary-value symbol (`V(0)`) stands for.
+    control_boundary_of: FxHashMap<Sym, (usize, At)>,
+    control_initial: Vec<Option<Condition>>,
+    control_final: Vec<Option<Condition>>,
 }
 
 /// Checks a parsed file and lowers it into a [`Problem`]; `None` if there were errors.
@@ -218,6 +231,12 @@ pub fn check(src: &str, stmts: &[Stmt], arena: &mut Arena) -> (Option<Problem>, 
         feedback_span: None,
         nominals: Vec::new(),
         nominal_span: None,
+        flat_outputs: Vec::new(),
+        flat_maps: Vec::new(),
+        flat_span: None,
+        control_boundary_of: FxHashMap::default(),
+        control_initial: Vec::new(),
+        control_final: Vec::new(),
     };
     c.declare_all(stmts);
     if !has_errors(&c.diags) {

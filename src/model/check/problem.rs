@@ -8,6 +8,22 @@ impl Checker<'_> {
         let name = self.problem_name.as_ref().map(|n| n.name.clone());
         let first_span = stmts.first().map_or(Span::default(), |s| s.span);
         let tracking = self.feedback_span.is_some() && self.nominal_span.is_some();
+        if !self.flat_rules(tracking) {
+            return None;
+        }
+        let flat_only = self.flat_span.is_some() && self.objective.is_none();
+        if let (true, Some(span)) = (flat_only, self.flat_span) {
+            self.warn_unused_constants();
+            let zero = self.arena.num(0.0);
+            let objective = Objective { running: zero, terminal: zero, maximize: false, span };
+            return match self.finish_ocp(name, objective, first_span)? {
+                Problem::Ocp(mut ocp) => {
+                    ocp.flat = Some(self.flat());
+                    Some(Problem::Flat(ocp))
+                }
+                other => Some(other),
+            };
+        }
         if let (Some(span), false) = (self.feedback_span, tracking) {
             if let Some(o) = self.objective {
                 let d = Diagnostic::error(span, "a file with `feedback` laws is a closed-loop system and has no cost")
@@ -51,6 +67,11 @@ impl Checker<'_> {
             let mut problem = self.finish_ocp(name, objective, first_span)?;
             if tracking && let Problem::Ocp(ocp) = &mut problem {
                 ocp.tracking = Some(self.tracking_laws()?);
+            }
+            if self.flat_span.is_some()
+                && let Problem::Ocp(ocp) = &mut problem
+            {
+                ocp.flat = Some(self.flat());
             }
             Some(problem)
         } else {
@@ -143,6 +164,7 @@ impl Checker<'_> {
             states: self.states.clone(),
             controls: self.controls.clone(),
             dynamics,
+            dynamics_spans: self.dynamics.iter().map(|d| d.map_or(Span::default(), |d| d.span)).collect(),
             running,
             terminal,
             maximize,
@@ -154,7 +176,78 @@ impl Checker<'_> {
             lets: self.checked_lets(),
             guesses: self.guesses.clone(),
             tracking: None,
+            flat: None,
         }))
+    }
+
+    fn flat(&self) -> Flat {
+        Flat {
+            outputs: self.flat_outputs.clone(),
+            maps: self.flat_maps.clone(),
+            span: self.flat_span.unwrap_or_default(),
+            control_initial: self.control_initial.clone(),
+            control_final: self.control_final.clone(),
+        }
+    }
+
+    /// Where `flat`, `flatmap` and control boundary values may stand; false after an error.
+    fn flat_rules(&mut self, tracking: bool) -> bool {
+        let control_value =
+            self.control_initial.iter().chain(&self.control_final).flatten().next().map(|c| c.span);
+        let Some(span) = self.flat_span else {
+            if let Some(m) = self.flat_maps.first() {
+                let d = Diagnostic::error(m.span, "a flatmap needs the flat outputs it is written in")
+                    .with_label("no `flat` line in this file")
+                    .with_hint("declare them, e.g. `flat z1 = x, z2 = y`");
+                self.err(d);
+                return false;
+            }
+            if let Some(at) = control_value {
+                let d = Diagnostic::error(at, "control boundary values are for flatness planning")
+                    .with_label("a control's value at one end")
+                    .with_hint("declare the flat outputs (`flat z1 = …`) and plan with `ocp plan`; `ocp solve` finds the controls itself");
+                self.err(d);
+                return false;
+            }
+            return true;
+        };
+        if let Some(f) = self.feedback_span.filter(|_| !tracking) {
+            let d = Diagnostic::error(
+                span,
+                "flat outputs plan an open-loop trajectory; this file is a closed loop",
+            )
+            .with_label("flat outputs")
+            .with_secondary(f, "a feedback law")
+            .with_hint("put the planning problem in a file of its own");
+            self.err(d);
+            return false;
+        }
+        if !self.variables.is_empty() {
+            let d = Diagnostic::error(span, "a static problem has no flat outputs")
+                .with_label("flat outputs need dynamics");
+            self.err(d);
+            return false;
+        }
+        let (n, m) = (self.flat_outputs.len(), self.controls.len());
+        if n != m {
+            let d = Diagnostic::error(
+                span,
+                format!(
+                    "{n} flat output{} for {m} control{}: a flat system has one flat output per control",
+                    if n == 1 { "" } else { "s" },
+                    if m == 1 { "" } else { "s" }
+                ),
+            )
+            .with_label("the flat outputs")
+            .with_hint(if n < m {
+                "declare another flat output"
+            } else {
+                "remove a flat output"
+            });
+            self.err(d);
+            return false;
+        }
+        true
     }
 
     /// The laws of a tracking problem: one per control.

@@ -74,7 +74,75 @@ impl Checker<'_> {
                 }
             }
             StmtKind::Lyapunov(e) => self.lyapunov_candidate(e, s.span),
+            StmtKind::Flat(defs) => {
+                self.flat_span.get_or_insert(s.span);
+                for d in defs {
+                    self.flat_output(d);
+                }
+            }
+            StmtKind::FlatMap(defs) => {
+                for d in defs {
+                    self.flat_map(d);
+                }
+            }
         }
+    }
+
+    /// `flat z1 = x`: an output of the states, the controls and the time.
+    fn flat_output(&mut self, d: &Def) {
+        let Some(Decl { kind: Kind::Flat(_), .. }) = self.decls.get(&d.name.name).cloned() else { return };
+        let Some(expr) = self.lower(&d.value, Ctx::Flat) else { return };
+        let mut varying: Vec<Sym> = self.states.iter().map(|s| s.sym).collect();
+        varying.extend(self.controls.iter().map(|c| c.sym));
+        if !self.arena.depends_on(expr, &varying) {
+            let diag = Diagnostic::error(d.value.span, "a flat output must depend on the states or controls")
+                .with_label("constant along every trajectory")
+                .with_hint("flat outputs are usually states, e.g. `flat z1 = x, z2 = y`");
+            self.err(diag);
+            return;
+        }
+        let sym = self.arena.symbol(&d.name.name);
+        self.flat_outputs.push(FlatOutput { name: d.name.name.clone(), sym, expr, span: d.name.span });
+    }
+
+    /// `flatmap theta = …`: a state or control in the flat outputs and their derivatives.
+    fn flat_map(&mut self, d: &Def) {
+        let name = d.name.name.as_str();
+        let target = match self.decls.get(name).map(|d| d.kind) {
+            Some(Kind::State(k)) => MapTarget::State(k),
+            Some(Kind::Control(k)) => MapTarget::Control(k),
+            other => {
+                let what = match other {
+                    Some(kind) => format!("`{name}` is {}", kind.describe()),
+                    None => format!("`{name}` is not declared"),
+                };
+                let mut diag = Diagnostic::error(
+                    d.name.span,
+                    format!("a flatmap line gives a state or a control; {what}"),
+                )
+                .with_label("not a state or control");
+                let cands: Vec<&str> = self
+                    .states
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .chain(self.controls.iter().map(|c| c.name.as_str()))
+                    .collect();
+                if let Some(s) = did_you_mean(name, cands) {
+                    diag = diag.with_hint(format!("did you mean `{s}`?"));
+                }
+                self.err(diag);
+                return;
+            }
+        };
+        if let Some(prev) = self.flat_maps.iter().find(|m| m.target == target) {
+            let diag = Diagnostic::error(d.name.span, format!("`{name}` has two flatmap lines"))
+                .with_label("second map")
+                .with_secondary(prev.span, "first map");
+            self.err(diag);
+            return;
+        }
+        let Some(expr) = self.lower(&d.value, Ctx::FlatMap) else { return };
+        self.flat_maps.push(FlatMap { target, expr, span: d.name.span });
     }
 
     pub(super) fn feedback_law(&mut self, d: &Def) {
@@ -406,8 +474,26 @@ impl Checker<'_> {
             self.fixed_condition(k, at, value, eq.span);
             return;
         }
+        let control_value = |c: &Self, side: ExprId, other: ExprId| {
+            let s = c.arena.as_sym(side)?;
+            let (k, at) = *c.control_boundary_of.get(&s)?;
+            c.is_constant_expr(other).then_some((k, at, other))
+        };
+        if let Some((k, at, value)) = control_value(self, l, r).or_else(|| control_value(self, r, l)) {
+            self.control_condition(k, at, value, eq.span);
+            return;
+        }
         let psi = self.arena.sub(l, r);
         let fs = self.arena.free_syms(psi);
+        if let Some(&s) = fs.iter().find(|s| self.control_boundary_of.contains_key(s)) {
+            let name = self.arena.sym_name(s).to_string();
+            let d =
+                Diagnostic::error(eq.span, format!("a control boundary value is written `{name} = value`"))
+                    .with_label("a control in a general boundary condition")
+                    .with_hint("control boundary values fix a control at one end, for flatness planning");
+            self.err(d);
+            return;
+        }
         let at_t0 = fs.iter().any(|s| self.boundary_of.get(s).is_some_and(|b| b.1 == At::T0));
         let tf_sym = match &self.tf {
             Some(FinalTime::Free { sym, .. }) => Some(*sym),
@@ -436,6 +522,29 @@ impl Checker<'_> {
             return;
         }
         self.manifolds.push(Condition { value: psi, span: eq.span });
+    }
+
+    /// `V(0) = c`: a control's value at one end.
+    fn control_condition(&mut self, k: usize, at: At, value: ExprId, span: Span) {
+        let Some(v) = self.value_of(value, span) else { return };
+        let slot = match at {
+            At::T0 => &mut self.control_initial[k],
+            At::Tf => &mut self.control_final[k],
+        };
+        if let Some(prev) = slot.clone() {
+            let values = &self.values;
+            let pv = eval(self.arena, prev.value, &|s| values.get(&s).copied()).unwrap_or(f64::NAN);
+            let name = &self.controls[k].name;
+            let msg = if pv == v {
+                format!("repeated boundary value of control `{name}`")
+            } else {
+                format!("contradictory boundary values of control `{name}`: {pv} and {v}")
+            };
+            let d = Diagnostic::error(span, msg).with_secondary(prev.span, "earlier value");
+            self.err(d);
+            return;
+        }
+        *slot = Some(Condition { value, span });
     }
 
     pub(super) fn fixed_condition(&mut self, k: usize, at: At, value: ExprId, span: Span) {
