@@ -36,9 +36,38 @@ enum Command {
     Repl { file: Option<PathBuf> },
     /// Solve the problem and report the optimal trajectory.
     Solve(SolveArgs),
+    /// Plan a trajectory of a flat system from its flat outputs (`flat` lines): a basis,
+    /// the boundary values as conditions, the cost (or smoothness) minimised over the rest.
+    Plan(PlanArgs),
     /// Integrate a closed-loop system (every control given by `feedback`) from its initial
     /// conditions, and check its Lyapunov candidate.
     Simulate(SimulateArgs),
+}
+
+#[derive(clap::Args)]
+struct PlanArgs {
+    file: PathBuf,
+    /// The basis of each flat output: poly (monomials), bezier (Bernstein) or bspline.
+    #[arg(long, value_parser = ocp::numeric::basis::BasisKind::parse, default_value = "bezier")]
+    basis: ocp::numeric::basis::BasisKind,
+    /// Functions per flat output (default 2(q+1) + 4; B-splines 2(q+1) + 10).
+    #[arg(long)]
+    terms: Option<usize>,
+    /// B-spline degree (default q + 1, at least 3).
+    #[arg(long)]
+    degree: Option<usize>,
+    /// Points of the reported trajectory.
+    #[arg(long, default_value_t = 201)]
+    samples: usize,
+    /// Write the trajectory as CSV, or JSON for a .json file.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Plot the states and controls (.svg or .png).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print the summary as JSON on standard output.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -192,6 +221,19 @@ fn run(cli: Cli) -> ExitCode {
             shell::compile(&file, format)
         }
         Command::Simulate(args) => simulate(args),
+        Command::Plan(args) => {
+            if args.samples < 2 {
+                eprintln!("error: --samples must be at least 2");
+                return ExitCode::from(2);
+            }
+            let opts = ocp::solve::PlanOptions {
+                basis: args.basis,
+                terms: args.terms,
+                degree: args.degree,
+                samples: args.samples,
+            };
+            shell::plan::run(&args.file, &opts, args.out.as_ref(), args.plot.as_ref(), args.json)
+        }
         Command::Solve(args) => {
             let mut opts = match args.options() {
                 Ok(o) => o,

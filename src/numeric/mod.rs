@@ -1,6 +1,7 @@
 //! From symbolic expressions to fast numeric code: a flat tape (SSA instructions, shared
 //! subexpressions computed once, no allocation and no tree walking when evaluated).
 
+pub mod basis;
 mod bvp;
 pub(crate) mod dense;
 pub mod direct;

@@ -6,6 +6,7 @@
 pub mod flat;
 mod json;
 mod latex;
+pub mod plan;
 pub mod plot;
 pub mod simulation;
 pub mod solution;

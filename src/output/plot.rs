@@ -345,3 +345,72 @@ fn render(
         }
     }
 }
+
+/// A flatness plan: the x–y path when the states include `x` and `y`, then the states and
+/// the controls against time.
+pub fn plot_plan(p: &crate::solve::Plan, format: PlotFormat) -> Result<Vec<u8>, String> {
+    if p.t.len() < 2 {
+        return Err("the plan has fewer than two points to plot".into());
+    }
+    render(format, |a| draw_plan(a, p), |a| draw_plan(a, p))
+}
+
+fn draw_plan<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, p: &crate::solve::Plan) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let n = p.state_names.len();
+    let xy = (p.state_names.iter().position(|s| s == "x"), p.state_names.iter().position(|s| s == "y"));
+    let panels: Vec<(String, Vec<usize>)> = vec![
+        ("states".into(), (0..n).collect()),
+        ("controls".into(), (n..n + p.control_names.len()).collect()),
+    ];
+    let rows = if xy.0.is_some() && xy.1.is_some() { 3 } else { 2 };
+    let areas = root.split_evenly((rows, 1));
+    let mut next = 0;
+    if let (Some(ix), Some(iy)) = xy {
+        let pts: Vec<(f64, f64)> =
+            p.rows.iter().map(|r| (r[ix], r[iy])).filter(|q| q.0.is_finite() && q.1.is_finite()).collect();
+        let (mut x0, mut x1, mut y0, mut y1) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for &(x, y) in &pts {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+        let (px, py) = (0.05 * (x1 - x0).max(1e-9), 0.05 * (y1 - y0).max(1e-9));
+        let mut chart = chart(&areas[0], "path", ((x0 - px)..(x1 + px), (y0 - py)..(y1 + py)), ("x", "y"))?;
+        chart.draw_series(LineSeries::new(pts, COLORS[0].stroke_width(2))).map_err(|e| e.to_string())?;
+        next = 1;
+    }
+    let names: Vec<&String> = p.state_names.iter().chain(&p.control_names).collect();
+    let (t0, t1) = (p.t[0], p.t[p.t.len() - 1]);
+    for (k, (title, cols)) in panels.iter().enumerate() {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for r in &p.rows {
+            for &c in cols {
+                if r[c].is_finite() {
+                    (lo, hi) = (lo.min(r[c]), hi.max(r[c]));
+                }
+            }
+        }
+        if !lo.is_finite() {
+            (lo, hi) = (-1.0, 1.0);
+        }
+        let pad = 0.05 * (hi - lo).max(1e-9);
+        let mut chart = chart(&areas[next + k], title, (t0..t1, (lo - pad)..(hi + pad)), ("t", ""))?;
+        for (i, &c) in cols.iter().enumerate() {
+            let colour = COLORS[i % COLORS.len()];
+            let pts: Vec<(f64, f64)> =
+                p.t.iter().zip(&p.rows).map(|(&t, r)| (t, r[c])).filter(|q| q.1.is_finite()).collect();
+            chart
+                .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label(names[c].as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())
+}

@@ -1,5 +1,6 @@
 //! The commands' IO: reading the problem file, rendering diagnostics, exit statuses.
 
+pub mod plan;
 pub mod repl;
 pub mod simulate;
 pub mod solve;

@@ -11,6 +11,7 @@ mod init;
 mod integrate;
 mod minimum;
 mod options;
+mod plan;
 mod riccati;
 mod simulate;
 mod static_problem;
@@ -23,6 +24,7 @@ pub use indirect::{NlpRun, OcpSolution, PolishNote, SolverRun, hint};
 pub use init::Initial;
 pub use minimum::MinimumPrinciple;
 pub use options::{Method, OptionError, SolveOptions, parse_count, parse_method, parse_order, parse_tol};
+pub use plan::{Plan, PlanObjective, PlanOptions, PlanStatus, plan, plan_compiled};
 pub use simulate::{
     LyapunovCheck, Run, RunStatus, SimulateOptions, Simulation, SimulationStatus, parse_assignments,
     simulate, simulate_with,
@@ -135,6 +137,8 @@ pub enum SolveError {
     Option(String),
     /// A flat system without a cost: nothing to optimise (`ocp plan` plans it).
     FlatSystem,
+    /// A plan that cannot be set up (free horizon, too few terms, dependent conditions, …).
+    Plan(String),
 }
 
 impl fmt::Display for SolveError {
@@ -145,7 +149,7 @@ impl fmt::Display for SolveError {
                 write!(f, "the indirect method cannot treat this problem{first}")
             }
             SolveError::Evaluation(s) => write!(f, "cannot evaluate `{s}`"),
-            SolveError::Option(s) => f.write_str(s),
+            SolveError::Option(s) | SolveError::Plan(s) => f.write_str(s),
             SolveError::FlatSystem => write!(
                 f,
                 "this file declares flat outputs and no cost: there is nothing to optimise; `ocp plan` plans its trajectory (add a cost such as `minimize integral(u^2)` to solve it as an optimal control problem)"
