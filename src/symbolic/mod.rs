@@ -492,8 +492,19 @@ impl Arena {
                     if c != 1.0 && c != 0.0 {
                         let coeffs: Vec<f64> = ts.iter().map(|&t| self.split_coeff(t).0).collect();
                         if coeffs.iter().all(|&k| (k / c) * c == k) {
-                            let inv = self.num(1.0 / c);
-                            let scaled: Vec<ExprId> = ts.iter().map(|&t| self.mul2(inv, t)).collect();
+                            // Each coefficient divided exactly (k·(1/c) may differ from k/c in
+                            // the last bit, and then the printed form does not read back).
+                            let scaled: Vec<ExprId> = ts
+                                .iter()
+                                .map(|&t| {
+                                    let (k, mono) = self.split_coeff(t);
+                                    if self.as_num(mono) == Some(1.0) {
+                                        self.num(k / c)
+                                    } else {
+                                        self.scaled(k / c, mono)
+                                    }
+                                })
+                                .collect();
                             let s = self.add(&scaled);
                             let n = self.num(xv);
                             let cn = self.num(c);
