@@ -16,7 +16,7 @@ use crate::syntax::ast::StmtKind;
 use crate::syntax::parse_file;
 
 /// The commands, for `:help` and completion.
-pub const COMMANDS: [(&str, &str); 19] = [
+pub const COMMANDS: [(&str, &str); 20] = [
     (":help", "this list"),
     (":show", "the problem so far, as .ocp text"),
     (":check", "diagnostics of the problem so far"),
@@ -31,6 +31,10 @@ pub const COMMANDS: [(&str, &str); 19] = [
     (
         ":simulate",
         "simulate a closed loop, or track the solution (as `ocp simulate`: --until, --from, --random, --seed, --track, --q, --r, --qf, --plant, --noise, --noise-period, --runs, --method)",
+    ),
+    (
+        ":plan",
+        "plan from the flat outputs (as `ocp plan`: --basis poly|bezier|bspline, --terms N, --degree P)",
     ),
     (":save", ":save FILE — write the problem as a .ocp file"),
     (":load", ":load FILE — replace the problem by a file's"),
@@ -104,7 +108,7 @@ impl Session {
                     StmtKind::State(ds) | StmtKind::Control(ds) => {
                         out.extend(ds.into_iter().map(|d| d.name.name))
                     }
-                    StmtKind::Let(ds) => out.extend(ds.into_iter().map(|d| d.name.name)),
+                    StmtKind::Let(ds) | StmtKind::Flat(ds) => out.extend(ds.into_iter().map(|d| d.name.name)),
                     StmtKind::Constant(ds) => out.extend(ds.into_iter().map(|d| d.name.name)),
                     StmtKind::Time { var, .. } => out.push(var.name),
                     _ => {}
@@ -266,6 +270,7 @@ impl Session {
             "bc" => self.section(Section::Boundary),
             "solve" => self.solve(rest),
             "simulate" => self.simulate(rest),
+            "plan" => self.plan(rest),
             "plot" => self.plot(rest),
             "save" if rest.is_empty() => Reply::err(":save needs a file name"),
             "save" => Reply::effect(Effect::Write {
@@ -424,6 +429,44 @@ impl Session {
             Ok(s) => Reply {
                 text: output::simulation::summary_text(&s).trim_end().to_string(),
                 failed: !s.status.succeeded(),
+                ..Reply::default()
+            },
+            Err(e) => Reply::err(format!("error: {e}")),
+        }
+    }
+
+    fn plan(&mut self, rest: &str) -> Reply {
+        let usage = "usage: :plan [--basis poly|bezier|bspline] [--terms N] [--degree P]";
+        let mut opts = solve::PlanOptions::default();
+        let words: Vec<&str> = rest.split_whitespace().collect();
+        for pair in words.chunks(2) {
+            let [key, value] = pair else { return Reply::err(usage) };
+            let count =
+                || value.parse::<usize>().map_err(|_| Reply::err(format!("{key}: not a count: {value}")));
+            match *key {
+                "--basis" => match crate::numeric::basis::BasisKind::parse(value) {
+                    Ok(b) => opts.basis = b,
+                    Err(e) => return Reply::err(e),
+                },
+                "--terms" => match count() {
+                    Ok(n) => opts.terms = Some(n),
+                    Err(r) => return r,
+                },
+                "--degree" => match count() {
+                    Ok(n) => opts.degree = Some(n),
+                    Err(r) => return r,
+                },
+                _ => return Reply::err(usage),
+            }
+        }
+        let c = match self.compiled() {
+            Ok(c) => c,
+            Err(r) => return r,
+        };
+        match solve::plan_compiled(&c, &opts) {
+            Ok(p) => Reply {
+                text: output::plan::summary_text(&p).trim_end().to_string(),
+                failed: !p.succeeded(),
                 ..Reply::default()
             },
             Err(e) => Reply::err(format!("error: {e}")),
