@@ -32,6 +32,11 @@ impl BasisKind {
     }
 }
 
+/// The most functions per basis (stack scratch in the evaluation).
+pub const MAX_TERMS: usize = 256;
+/// The highest B-spline degree.
+pub const MAX_DEGREE: usize = 15;
+
 /// N functions of one family on [t0, t0 + T].
 #[derive(Clone, Debug)]
 pub struct Basis {
@@ -55,6 +60,8 @@ fn binomial(n: usize, k: usize) -> f64 {
 impl Basis {
     /// `terms` functions; B-splines of the given degree (needs terms > degree).
     pub fn new(kind: BasisKind, terms: usize, degree: usize, t0: f64, duration: f64) -> Self {
+        let terms = terms.clamp(1, MAX_TERMS);
+        let degree = degree.min(MAX_DEGREE);
         let degree = match kind {
             BasisKind::Poly | BasisKind::Bezier => terms.saturating_sub(1),
             BasisKind::BSpline => degree.min(terms.saturating_sub(1)),
@@ -107,35 +114,46 @@ impl Basis {
         }
     }
 
-    /// Bernstein: d^k/ds^k B_{j,n} = n!/(n−k)! Σ_i (−1)^(k−i) C(k, i) B_{j−i, n−k}.
+    /// Bernstein: d^k/ds^k B_{j,n} = n!/(n−k)! Σ_i (−1)^(k−i) C(k, i) B_{j−i, n−k}. The
+    /// degrees n − k come from one pass of the triangle recurrence (no allocation).
     fn bernstein(&self, s: f64, kmax: usize, out: &mut [f64]) {
         let n = self.terms;
         let deg = n - 1;
-        // tri[m] = B_{·, m}(s) for m = 0..=deg, by the stable triangle recurrence.
-        let mut tri: Vec<Vec<f64>> = vec![vec![1.0]];
-        for m in 1..=deg {
-            let prev = &tri[m - 1];
-            let mut row = vec![0.0; m + 1];
-            for (j, r) in row.iter_mut().enumerate() {
-                let a = if j < m { (1.0 - s) * prev[j] } else { 0.0 };
-                let b = if j > 0 { s * prev[j - 1] } else { 0.0 };
-                *r = a + b;
+        let kmax = kmax.min(deg);
+        let mut row = [0.0f64; MAX_TERMS];
+        row[0] = 1.0;
+        for m in 0..=deg {
+            if m > 0 {
+                for j in (0..=m).rev() {
+                    let a = if j < m { (1.0 - s) * row[j] } else { 0.0 };
+                    let b = if j > 0 { s * row[j - 1] } else { 0.0 };
+                    row[j] = a + b;
+                }
             }
-            tri.push(row);
+            if m + kmax >= deg {
+                let k = deg - m;
+                out[k * n..k * n + m + 1].copy_from_slice(&row[..=m]);
+            }
         }
-        for k in 0..=kmax.min(deg) {
+        for k in 1..=kmax {
             let m = deg - k;
             let factor: f64 = (m + 1..=deg).map(|v| v as f64).product();
-            for j in 0..n {
+            let r = &mut out[k * n..(k + 1) * n];
+            // In place from the right: entry j reads the degree-m values at j − i ≤ j.
+            for j in (0..n).rev() {
                 let mut acc = 0.0;
+                let mut c = 1.0;
                 for i in 0..=k {
-                    if i > j || j - i > m {
-                        continue;
+                    // C(k, i) incrementally; the sign of (−1)^(k−i).
+                    if i > 0 {
+                        c = c * (k - i + 1) as f64 / i as f64;
                     }
-                    let sign = if (k - i) % 2 == 0 { 1.0 } else { -1.0 };
-                    acc += sign * binomial(k, i) * tri[m][j - i];
+                    if i <= j && j - i <= m {
+                        let sign = if (k - i) % 2 == 0 { 1.0 } else { -1.0 };
+                        acc += sign * c * r[j - i];
+                    }
                 }
-                out[k * n + j] = factor * acc;
+                r[j] = factor * acc;
             }
         }
     }
@@ -144,9 +162,10 @@ impl Basis {
     fn bspline(&self, s: f64, kmax: usize, out: &mut [f64]) {
         let (n, p, u) = (self.terms, self.degree, &self.knots);
         let span = if s >= 1.0 { n - 1 } else { (p..n).rfind(|&i| u[i] <= s).unwrap_or(p) };
-        let mut ndu = vec![vec![0.0; p + 1]; p + 1];
-        let mut left = vec![0.0; p + 1];
-        let mut right = vec![0.0; p + 1];
+        const W: usize = MAX_DEGREE + 1;
+        let mut ndu = [[0.0f64; W]; W];
+        let mut left = [0.0f64; W];
+        let mut right = [0.0f64; W];
         ndu[0][0] = 1.0;
         for j in 1..=p {
             left[j] = s - u[span + 1 - j];
@@ -161,11 +180,11 @@ impl Basis {
             ndu[j][j] = saved;
         }
         let kk = kmax.min(p);
-        let mut ders = vec![vec![0.0; p + 1]; kk + 1];
-        for (j, d) in ders[0].iter_mut().enumerate() {
+        let mut ders = [[0.0f64; W]; W];
+        for (j, d) in ders[0].iter_mut().enumerate().take(p + 1) {
             *d = ndu[j][p];
         }
-        let mut a = vec![vec![0.0; p + 1]; 2];
+        let mut a = [[0.0f64; W]; 2];
         for r in 0..=p {
             let (mut s1, mut s2) = (0usize, 1usize);
             a[0][0] = 1.0;
@@ -193,14 +212,14 @@ impl Basis {
             }
         }
         let mut f = p as f64;
-        for (k, row) in ders.iter_mut().enumerate().skip(1) {
-            for v in row.iter_mut() {
+        for (k, row) in ders.iter_mut().enumerate().take(kk + 1).skip(1) {
+            for v in row.iter_mut().take(p + 1) {
                 *v *= f;
             }
             f *= (p - k) as f64;
         }
-        for (k, row) in ders.iter().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
+        for (k, row) in ders.iter().enumerate().take(kk + 1) {
+            for (j, &v) in row.iter().enumerate().take(p + 1) {
                 out[k * n + span - p + j] = v;
             }
         }

@@ -209,6 +209,9 @@ pub fn plan(arena: &Arena, p: &Ocp, fl: &Flatness, opts: &PlanOptions) -> Result
     if terms == 0 || terms > 200 {
         return Err(err("--terms must be between 1 and 200"));
     }
+    if opts.basis == BasisKind::BSpline && degree > crate::numeric::basis::MAX_DEGREE {
+        return Err(err(format!("--degree is at most {}", crate::numeric::basis::MAX_DEGREE)));
+    }
     if opts.basis == BasisKind::BSpline && degree < qmax + 1 {
         return Err(err(format!(
             "B-splines of degree {degree} have no continuous derivative of order {qmax}, which the maps use: use --degree {} or more",
@@ -679,15 +682,16 @@ fn minimise_quadratic(s: &[f64], z: &[f64], cp: &[f64], nc: usize, nz: usize) ->
     Some((-chol.solve(&g)).iter().copied().collect())
 }
 
-/// The jet of the outputs at t (every jet symbol, then t) from the coefficients.
+/// The jet of the outputs at t (every jet symbol, then t) from the coefficients, to the
+/// orders the maps use (the extra derivative the identities need is left 0).
 fn jet_at(b: &Basis, d: &FlatDerivation, c: &[Vec<f64>], t: f64, psi: &mut [f64], jet: &mut [f64]) {
     let n = b.terms;
-    let kmax = d.outputs.iter().map(|o| o.order + 1).max().unwrap_or(1);
+    let kmax = d.outputs.iter().map(|o| o.order).max().unwrap_or(0);
     b.eval(t, kmax, psi);
     let mut at = 0;
     for (i, o) in d.outputs.iter().enumerate() {
         for k in 0..o.jet.len() {
-            jet[at] = (0..n).map(|j| c[i][j] * psi[k * n + j]).sum();
+            jet[at] = if k <= o.order { (0..n).map(|j| c[i][j] * psi[k * n + j]).sum() } else { 0.0 };
             at += 1;
         }
     }
