@@ -50,13 +50,6 @@ pub struct Basis {
     knots: Vec<f64>,
 }
 
-fn binomial(n: usize, k: usize) -> f64 {
-    if k > n {
-        return 0.0;
-    }
-    (0..k).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64)
-}
-
 impl Basis {
     /// `terms` functions; B-splines of the given degree (needs terms > degree).
     pub fn new(kind: BasisKind, terms: usize, degree: usize, t0: f64, duration: f64) -> Self {
