@@ -3,10 +3,7 @@
 # in one run. Creates its own virtual environment (CasADi's pip wheel).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-venv=target/ipopt-venv
-if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet casadi
-fi
+source bench/venv.sh
+python=$(bench_python ipopt-venv casadi)
 cargo build --release --quiet
-"$venv/bin/python" bench/compare_casadi.py
+"$python" bench/compare_casadi.py

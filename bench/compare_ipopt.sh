@@ -3,9 +3,6 @@
 # Hock–Schittkowski set, in one run. Creates its own virtual environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-venv=target/ipopt-venv
-if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet casadi
-fi
-"$venv/bin/python" bench/compare_ipopt.py
+source bench/venv.sh
+python=$(bench_python ipopt-venv casadi)
+"$python" bench/compare_ipopt.py

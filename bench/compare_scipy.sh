@@ -3,10 +3,7 @@
 # Creates its own virtual environment with numpy and scipy from PyPI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-venv=target/bench-venv
-if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet numpy scipy
-fi
+source bench/venv.sh
+python=$(bench_python bench-venv numpy scipy)
 cargo build --release --quiet
-"$venv/bin/python" bench/compare_scipy.py target/release/ocp
+"$python" bench/compare_scipy.py target/release/ocp

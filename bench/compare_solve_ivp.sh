@@ -3,10 +3,7 @@
 # on the same initial conditions and tolerances, in one run. Own venv (numpy, scipy).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-venv=target/bench-venv
-if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet numpy scipy
-fi
+source bench/venv.sh
+python=$(bench_python bench-venv numpy scipy)
 cargo build --release --quiet
-"$venv/bin/python" bench/compare_solve_ivp.py target/release/ocp
+"$python" bench/compare_solve_ivp.py target/release/ocp
