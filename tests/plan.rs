@@ -127,13 +127,28 @@ fn boundary_values_on_another_branch_are_reported() {
     assert_eq!(p.status, PlanStatus::BoundaryMismatch, "{}", p.message);
 }
 
-/// Bounds are checked along the plan, not imposed: a tight speed bound is violated.
+/// A bound the boundary values leave no room for is violated; with free coefficients the
+/// NLP imposes it at the samples.
 #[test]
-fn violated_bounds_are_not_a_plan() {
+fn bounds_are_imposed_where_coefficients_are_free() {
     let src = source("unicycle_flat.ocp").replace("control V, om", "control V in [0.9, 2], om");
     let p = plan(&src, BasisKind::Poly, Some(4));
     assert_eq!(p.status, PlanStatus::ConstraintsViolated, "{}", p.message);
     assert!(p.message.contains('V'), "{}", p.message);
+    let p = plan(&src, BasisKind::Bezier, Some(10));
+    assert_eq!(p.status, PlanStatus::Planned, "{}", p.message);
+    let vmin = p.rows.iter().map(|r| r[3]).fold(f64::INFINITY, f64::min);
+    assert!(vmin >= 0.9 - 1e-6, "V dips to {vmin}");
+    assert!(p.message.contains("imposed"), "{}", p.message);
+    // A state constraint with a cost: x2 ≤ 1.2 on the double integrator costs more than 6.
+    let chain = source("integrator_chain.ocp")
+        .replace("minimize integral(0.5*u^2)", "minimize integral(0.5*u^2)\nsubject to x2 <= 1.2");
+    let p = plan(&chain, BasisKind::BSpline, Some(20));
+    assert_eq!(p.status, PlanStatus::Planned, "{}", p.message);
+    let vmax = p.rows.iter().map(|r| r[1]).fold(f64::NEG_INFINITY, f64::max);
+    assert!(vmax <= 1.2 + 1e-6, "x2 reaches {vmax}");
+    let j = p.cost.unwrap();
+    assert!(j > 6.5 && j < 8.0, "J = {j}");
 }
 
 #[test]

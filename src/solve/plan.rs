@@ -285,29 +285,35 @@ pub fn plan(arena: &Arena, p: &Ocp, fl: &Flatness, opts: &PlanOptions) -> Result
     if objective == PlanObjective::Cost && cost_fn.is_none() {
         objective = PlanObjective::Smoothness;
     }
-    let coefficients: Vec<Vec<f64>> = (0..no).map(|i| c[i * terms..(i + 1) * terms].to_vec()).collect();
-    // Evaluate along the plan.
     let tapes = tapes(&a, p, d)?;
     let samples = opts.samples.max(2);
     let n = p.states.len();
     let nu = p.controls.len();
-    let jet_syms = d.jet_syms();
-    let mut jet = vec![0.0; jet_syms.len() + 1];
-    let mut regs = vec![0.0; tapes.maps.n_registers().max(tapes.singular.n_registers())];
-    let mut out_rows = Vec::with_capacity(samples);
-    let mut ts = Vec::with_capacity(samples);
-    let mut sing = vec![0.0; tapes.singular.n_outputs()];
-    let mut sing_vals: Vec<Vec<f64>> = Vec::with_capacity(samples);
-    for s in 0..samples {
-        let t = t0 + (tf - t0) * s as f64 / (samples - 1) as f64;
-        jet_at(&basis, d, &coefficients, t, &mut psi, &mut jet);
-        let mut row = vec![0.0; n + nu];
-        tapes.maps.eval(&jet, &mut regs, &mut row);
-        tapes.singular.eval(&jet, &mut regs, &mut sing);
-        ts.push(t);
-        out_rows.push(row);
-        sing_vals.push(sing.clone());
+    let split =
+        |c: &[f64]| -> Vec<Vec<f64>> { (0..no).map(|i| c[i * terms..(i + 1) * terms].to_vec()).collect() };
+    let mut imposed = false;
+    // Bounds and path constraints: imposed at the samples by the NLP solver over the free
+    // coefficients when the plan so far violates them.
+    if status == PlanStatus::Planned && nz > 0 && (has_bounds(p) || !p.path.is_empty()) {
+        let (ts, rows, _) = sample(&basis, d, &tapes, &split(&c), (t0, tf), samples, n + nu);
+        if violation(&a, p, &tapes, &ts, &rows).is_some() {
+            imposed = true;
+            match constrained(&mut a, p, d, &basis, &qt, &qw, &smooth, cost_fn.as_ref(), &cp, &z, nz, &c, &ts)
+            {
+                Ok((cn, its)) => {
+                    c = cn;
+                    iterations = its;
+                }
+                Err(why) => {
+                    status = PlanStatus::NotConverged;
+                    message = why;
+                }
+            }
+        }
     }
+    let coefficients = split(&c);
+    // Evaluate along the plan.
+    let (ts, out_rows, sing_vals) = sample(&basis, d, &tapes, &coefficients, (t0, tf), samples, n + nu);
     // Singular points: a vanishing denominator or angle, anywhere on the plan.
     if status == PlanStatus::Planned
         && let Some(why) = singular_point(&a, d, &ts, &sing_vals, &out_rows)
@@ -360,6 +366,12 @@ pub fn plan(arena: &Arena, p: &Ocp, fl: &Flatness, opts: &PlanOptions) -> Result
                 if iterations == 1 { "" } else { "s" }
             ),
         };
+        if imposed {
+            message = format!(
+                "{} over {nz} free coefficients with the bounds and path constraints imposed at the {samples} samples (interior-point NLP, {iterations} iterations)",
+                if objective == PlanObjective::Cost { "the cost minimised" } else { "the smoothest plan" }
+            );
+        }
     }
     Ok(Plan {
         status,
@@ -928,6 +940,338 @@ fn tapes(a: &Arena, p: &Ocp, d: &FlatDerivation) -> Result<Tapes, SolveError> {
     Ok(Tapes { maps, dynamics, singular, path })
 }
 
+fn has_bounds(p: &Ocp) -> bool {
+    p.states.iter().any(|s| s.bounds.is_some()) || p.controls.iter().any(|c| c.bounds.is_some())
+}
+
+/// The plan at `samples` uniform times: the times, states and controls, and the singular
+/// set's values.
+fn sample(
+    basis: &Basis,
+    d: &FlatDerivation,
+    tapes: &Tapes,
+    c: &[Vec<f64>],
+    (t0, tf): (f64, f64),
+    samples: usize,
+    width: usize,
+) -> (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let kcols = d.outputs.iter().map(|o| o.order + 2).max().unwrap_or(2);
+    let mut psi = vec![0.0; kcols * basis.terms];
+    let mut jet = vec![0.0; d.jet_syms().len() + 1];
+    let mut regs = vec![0.0; tapes.maps.n_registers().max(tapes.singular.n_registers())];
+    let mut sing = vec![0.0; tapes.singular.n_outputs()];
+    let (mut ts, mut rows, mut vals) = (Vec::new(), Vec::new(), Vec::new());
+    for s in 0..samples {
+        let t = t0 + (tf - t0) * s as f64 / (samples - 1) as f64;
+        jet_at(basis, d, c, t, &mut psi, &mut jet);
+        let mut row = vec![0.0; width];
+        tapes.maps.eval(&jet, &mut regs, &mut row);
+        tapes.singular.eval(&jet, &mut regs, &mut sing);
+        ts.push(t);
+        rows.push(row);
+        vals.push(sing.clone());
+    }
+    (ts, rows, vals)
+}
+
+/// The plan as an NLP over the null-space coordinates ξ (c = cp + Zξ): the cost (or the
+/// smoothness) subject to the bounds and path constraints at the given times.
+struct PlanNlp<'a> {
+    basis: &'a Basis,
+    d: &'a FlatDerivation,
+    qt: &'a [f64],
+    qw: &'a [f64],
+    smooth: &'a [f64],
+    cost: Option<&'a CostFn>,
+    cp: &'a [f64],
+    z: &'a [f64],
+    nz: usize,
+    /// Inputs: the used jet entries, t. Per constraint: value, gradient, Hessian.
+    g: Tape,
+    entries: Vec<(usize, usize)>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    times: Vec<f64>,
+    /// ψ at each time, (q+1)·N.
+    psi: Vec<Vec<f64>>,
+}
+
+impl PlanNlp<'_> {
+    fn coefficients(&self, xi: &[f64]) -> Vec<f64> {
+        let mut c = self.cp.to_vec();
+        add_null(&mut c, self.z, xi, self.nz);
+        c
+    }
+
+    fn nc(&self) -> usize {
+        self.cp.len()
+    }
+
+    /// Per time, per constraint: value, ∂/∂c (dense, nc) and, with `y`, Σ y ∇²g in c-space.
+    fn eval_g(
+        &self,
+        c: &[f64],
+        values: &mut [f64],
+        jac_c: Option<&mut [f64]>,
+        hess: Option<(&[f64], &mut [f64])>,
+    ) {
+        let n = self.basis.terms;
+        let nc = self.nc();
+        let ne = self.entries.len();
+        let ng = self.lo.len() / self.times.len().max(1);
+        let mut input = vec![0.0; ne + 1];
+        let mut regs = vec![0.0; self.g.n_registers()];
+        let mut out = vec![0.0; self.g.n_outputs()];
+        let mut jac_c = jac_c;
+        let mut hess = hess;
+        for (k, (&t, psi)) in self.times.iter().zip(&self.psi).enumerate() {
+            for (e, &(i, kk)) in self.entries.iter().enumerate() {
+                input[e] = (0..n).map(|l| c[i * n + l] * psi[kk * n + l]).sum();
+            }
+            input[ne] = t;
+            self.g.eval(&input, &mut regs, &mut out);
+            for j in 0..ng {
+                let row = k * ng + j;
+                let base = j * (1 + ne + ne * ne);
+                values[row] = out[base];
+                if let Some(jc) = jac_c.as_deref_mut() {
+                    let r = &mut jc[row * nc..(row + 1) * nc];
+                    r.fill(0.0);
+                    for (e, &(i, kk)) in self.entries.iter().enumerate() {
+                        let ge = out[base + 1 + e];
+                        for l in 0..n {
+                            r[i * n + l] += ge * psi[kk * n + l];
+                        }
+                    }
+                }
+                if let Some((y, h)) = hess.as_mut() {
+                    let yj = y[row];
+                    if yj == 0.0 {
+                        continue;
+                    }
+                    for (e, &(i, kk)) in self.entries.iter().enumerate() {
+                        for (f, &(i2, k2)) in self.entries.iter().enumerate() {
+                            let hef = yj * out[base + 1 + ne + e * ne + f];
+                            if hef == 0.0 {
+                                continue;
+                            }
+                            for l in 0..n {
+                                let pl = hef * psi[kk * n + l];
+                                for l2 in 0..n {
+                                    h[(i * n + l) * nc + i2 * n + l2] += pl * psi[k2 * n + l2];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// J, ∂J/∂c, ∂²J/∂c².
+    fn objective_c(&self, c: &[f64]) -> Option<(f64, Vec<f64>, Vec<f64>)> {
+        match self.cost {
+            Some(cf) => cf.eval(self.basis, self.d, self.qt, self.qw, c),
+            None => {
+                let nc = self.nc();
+                let g: Vec<f64> = (0..nc)
+                    .map(|i| 2.0 * (0..nc).map(|j| self.smooth[i * nc + j] * c[j]).sum::<f64>())
+                    .collect();
+                let h: Vec<f64> = self.smooth.iter().map(|v| 2.0 * v).collect();
+                Some((quad_form(self.smooth, c, nc), g, h))
+            }
+        }
+    }
+
+    /// Zᵀ v for a c-space vector.
+    fn project(&self, v: &[f64]) -> Vec<f64> {
+        let nc = self.nc();
+        (0..self.nz).map(|k| (0..nc).map(|i| self.z[i * self.nz + k] * v[i]).sum()).collect()
+    }
+}
+
+impl crate::solver::nlp::Problem for PlanNlp<'_> {
+    fn dimensions(&self) -> (usize, usize) {
+        (self.nz, self.lo.len())
+    }
+
+    fn bounds(&self, x_l: &mut [f64], x_u: &mut [f64], g_l: &mut [f64], g_u: &mut [f64]) {
+        x_l.fill(-crate::solver::nlp::INFINITY);
+        x_u.fill(crate::solver::nlp::INFINITY);
+        g_l.copy_from_slice(&self.lo);
+        g_u.copy_from_slice(&self.hi);
+    }
+
+    fn objective(&mut self, x: &[f64]) -> f64 {
+        let c = self.coefficients(x);
+        self.objective_c(&c).map_or(f64::NAN, |r| r.0)
+    }
+
+    fn gradient(&mut self, x: &[f64], out: &mut [f64]) {
+        let c = self.coefficients(x);
+        match self.objective_c(&c) {
+            Some((_, g, _)) => out.copy_from_slice(&self.project(&g)),
+            None => out.fill(f64::NAN),
+        }
+    }
+
+    fn constraints(&mut self, x: &[f64], out: &mut [f64]) {
+        let c = self.coefficients(x);
+        self.eval_g(&c, out, None, None);
+    }
+
+    fn jacobian_pattern(&self) -> Vec<(usize, usize)> {
+        (0..self.lo.len()).flat_map(|r| (0..self.nz).map(move |k| (r, k))).collect()
+    }
+
+    fn jacobian(&mut self, x: &[f64], out: &mut [f64]) {
+        let c = self.coefficients(x);
+        let (m, nc) = (self.lo.len(), self.nc());
+        let mut vals = vec![0.0; m];
+        let mut jc = vec![0.0; m * nc];
+        self.eval_g(&c, &mut vals, Some(&mut jc), None);
+        for r in 0..m {
+            let row = self.project(&jc[r * nc..(r + 1) * nc]);
+            out[r * self.nz..(r + 1) * self.nz].copy_from_slice(&row);
+        }
+    }
+
+    fn hessian_pattern(&self) -> Vec<(usize, usize)> {
+        (0..self.nz).flat_map(|r| (0..=r).map(move |k| (r, k))).collect()
+    }
+
+    fn hessian(&mut self, x: &[f64], sigma: f64, y: &[f64], out: &mut [f64]) {
+        let c = self.coefficients(x);
+        let nc = self.nc();
+        let mut h = match self.objective_c(&c) {
+            Some((_, _, h)) => h.iter().map(|v| sigma * v).collect::<Vec<f64>>(),
+            None => vec![f64::NAN; nc * nc],
+        };
+        let mut vals = vec![0.0; self.lo.len()];
+        self.eval_g(&c, &mut vals, None, Some((y, &mut h)));
+        // Zᵀ H Z, lower triangle.
+        let nz = self.nz;
+        let mut hz = vec![0.0; nc * nz];
+        for i in 0..nc {
+            for k in 0..nz {
+                hz[i * nz + k] = (0..nc).map(|j| h[i * nc + j] * self.z[j * nz + k]).sum();
+            }
+        }
+        let mut at = 0;
+        for r in 0..nz {
+            for k in 0..=r {
+                out[at] = (0..nc).map(|i| self.z[i * nz + r] * hz[i * nz + k]).sum();
+                at += 1;
+            }
+        }
+    }
+}
+
+/// The plan with its bounds and path constraints imposed at `times`: the NLP over the free
+/// coefficients from `start`.
+#[allow(clippy::too_many_arguments)]
+fn constrained(
+    a: &mut Arena,
+    p: &Ocp,
+    d: &FlatDerivation,
+    basis: &Basis,
+    qt: &[f64],
+    qw: &[f64],
+    smooth: &[f64],
+    cost: Option<&CostFn>,
+    cp: &[f64],
+    z: &[f64],
+    nz: usize,
+    start: &[f64],
+    times: &[f64],
+) -> Result<(Vec<f64>, usize), String> {
+    let mut by: FxHashMap<Sym, ExprId> = FxHashMap::default();
+    for m in &d.maps {
+        let sym = match m.target {
+            MapTarget::State(j) => p.states[j].sym,
+            MapTarget::Control(l) => p.controls[l].sym,
+        };
+        by.insert(sym, m.expr);
+    }
+    // Every bound and path constraint as an expression in the jet.
+    let mut items: Vec<(ExprId, f64, f64)> = Vec::new();
+    for m in &d.maps {
+        let bounds = match m.target {
+            MapTarget::State(j) => p.states[j].bounds.as_ref(),
+            MapTarget::Control(l) => p.controls[l].bounds.as_ref(),
+        };
+        if let Some(b) = bounds {
+            items.push((m.expr, b.lo_value, b.hi_value));
+        }
+    }
+    for c in &p.path {
+        let e = a.subs(c.expr, &by);
+        items.push((e, c.lo, c.hi));
+    }
+    let mut entries = Vec::new();
+    let mut syms = Vec::new();
+    for (i, o) in d.outputs.iter().enumerate() {
+        for k in 0..=o.order {
+            entries.push((i, k));
+            syms.push(o.jet[k]);
+        }
+    }
+    let mut outs = Vec::new();
+    for &(e, _, _) in &items {
+        outs.push(e);
+        let grads: Vec<ExprId> = syms.iter().map(|&s| a.diff(e, s)).collect();
+        outs.extend(grads.iter().copied());
+        for &g in &grads {
+            for &s in &syms {
+                outs.push(a.diff(g, s));
+            }
+        }
+    }
+    let mut inputs = syms.clone();
+    inputs.push(p.time);
+    let g = Tape::compile(a, &inputs, &d.constants, &outs)
+        .map_err(|e| format!("cannot evaluate `{}`", e.symbol))?;
+    let big = |v: f64| if v.is_finite() { v } else { v.signum() * crate::solver::nlp::INFINITY };
+    let mut lo = Vec::new();
+    let mut hi = Vec::new();
+    for _ in times {
+        for &(_, l, h) in &items {
+            lo.push(big(l));
+            hi.push(big(h));
+        }
+    }
+    let kmax = d.outputs.iter().map(|o| o.order).max().unwrap_or(0);
+    let psi: Vec<Vec<f64>> = times
+        .iter()
+        .map(|&t| {
+            let mut v = vec![0.0; (kmax + 1) * basis.terms];
+            basis.eval(t, kmax, &mut v);
+            v
+        })
+        .collect();
+    let mut nlp =
+        PlanNlp { basis, d, qt, qw, smooth, cost, cp, z, nz, g, entries, lo, hi, times: times.to_vec(), psi };
+    let diff: Vec<f64> = start.iter().zip(cp).map(|(s, c)| s - c).collect();
+    let xi0 = nlp.project(&diff);
+    let report = crate::solver::nlp::solve(
+        &mut nlp,
+        &crate::solver::nlp::Start { x: xi0, multipliers: None },
+        &crate::solver::nlp::Options::default(),
+        &mut (),
+    )
+    .map_err(|e| format!("the constrained plan could not be set up: {e:?}"))?;
+    match report.status {
+        crate::solver::nlp::Status::Optimal | crate::solver::nlp::Status::Acceptable => {
+            Ok((nlp.coefficients(&report.x), report.iterations))
+        }
+        s => Err(format!(
+            "imposing the bounds and path constraints on the free coefficients ended `{}` after {} iterations of the interior-point solver; more --terms may give the plan room",
+            s.name(),
+            report.iterations
+        )),
+    }
+}
+
 /// The first sample where a map's denominator, angle or root argument vanishes (or a map
 /// is not finite).
 fn singular_point(
@@ -1049,7 +1393,7 @@ fn violation(a: &Arena, p: &Ocp, tapes: &Tapes, ts: &[f64], rows: &[Vec<f64>]) -
         }
     }
     worst.map(|(_, text)| {
-        format!("{text}: `ocp plan` checks bounds and path constraints along the plan but does not impose them yet; try other --terms, or `ocp solve` (the direct method imposes them)")
+        format!("{text}: the boundary values leave no coefficient free to satisfy it (or the solver could not); try more --terms, or `ocp solve` (the direct method)")
     })
 }
 
