@@ -412,7 +412,7 @@ fn not_derived(
             let list: Vec<String> = u.iter().map(|s| format!("`{s}`")).collect();
             Diagnostic::error(span, "these flat outputs are not flat: they do not determine every state and control")
                 .with_label(format!("{} not determined by the outputs and their derivatives", list.join(", ")))
-                .with_hint("the Jacobian of the outputs' derivatives with respect to the states and controls is rank deficient in those directions; choose other outputs (for a unicycle, the position x, y)")
+                .with_hint("the Jacobian of the outputs' derivatives with respect to the states and controls is rank deficient in those directions; choose other outputs (e.g. for a unicycle, its position x, y)")
         }
         _ => Diagnostic::error(span, format!("could not derive the flat maps of {}", names.join(", ")))
             .with_label("from these flat outputs")

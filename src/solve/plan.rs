@@ -260,7 +260,10 @@ pub fn plan(arena: &Arena, p: &Ocp, fl: &Flatness, opts: &PlanOptions) -> Result
     let mut c = cp.clone();
     if nz > 0 {
         let xi = minimise_quadratic(&smooth, &z, &cp, nc, nz).ok_or_else(|| {
-            err("the smoothness form is singular on the free coefficients (a basis function with no derivative of order q + 1)")
+            err(format!(
+                "the smoothness form ∫‖z^(q+1)‖² is numerically singular on the free coefficients with {terms} {} terms (too ill-conditioned): use fewer --terms, or --basis bspline",
+                opts.basis.name()
+            ))
         })?;
         add_null(&mut c, &z, &xi, nz);
     }
