@@ -349,3 +349,55 @@ fn simulate_command() {
     assert!(stderr(&o).contains("static problem"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn plan_command_json_files_and_exit_codes() {
+    let dir = std::env::temp_dir().join(format!("ocp-plan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("plan.csv");
+    let png = dir.join("plan.png");
+    let o = ocp(&[
+        "plan",
+        "examples/unicycle_flat.ocp",
+        "--basis",
+        "poly",
+        "--terms",
+        "4",
+        "--json",
+        "--out",
+        csv.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    for key in
+        ["status", "basis", "terms", "coefficients", "free_derivatives", "cost", "trajectory", "verification"]
+    {
+        assert!(v.get(key).is_some(), "no `{key}` in {v}");
+    }
+    assert_eq!(v["status"], "planned");
+    assert!(v["verification"]["reintegration_miss"].as_f64().unwrap() < 1e-8);
+    assert_eq!(v["verification"]["map_check"]["samples"], 1000);
+    assert!(std::fs::read_to_string(&csv).unwrap().starts_with("t,x,y,theta,V,om"));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    // A plan that fails its checks exits 1, one that cannot be set up too, a bad option 2.
+    let rest = dir.join("rest.ocp");
+    let src = std::fs::read_to_string("examples/unicycle_flat.ocp")
+        .unwrap()
+        .replace("V(0) = 1, V(2) = 1", "V(0) = 0, V(2) = 0");
+    std::fs::write(&rest, src).unwrap();
+    let o = ocp(&["plan", rest.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stdout(&o).contains("singular"), "{}", stdout(&o));
+    let o = ocp(&["plan", "examples/unicycle_flat.ocp", "--basis", "poly", "--terms", "3"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--terms 4"), "{}", stderr(&o));
+    let o = ocp(&["plan", "examples/unicycle_flat.ocp", "--basis", "chebyshev"]);
+    assert_eq!(o.status.code(), Some(2));
+    // A flat system without a cost is not solved.
+    let o = ocp(&["solve", "examples/unicycle_flat.ocp"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("ocp plan"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}

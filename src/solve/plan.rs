@@ -1460,7 +1460,7 @@ fn resimulate(
     };
     let scale = rows.iter().flat_map(|r| r[..n].iter()).fold(1.0f64, |m, v| m.max(v.abs()));
     let never = |_: &[f64]| false;
-    let settings = Settings { rtol: 1e-11, atol: 1e-13 * scale, max_steps: 200_000, goal: &never };
+    let settings = Settings { rtol: 1e-10, atol: 1e-12 * scale, max_steps: 200_000, goal: &never };
     let steps = integrate(&mut r, x0, &basis.breakpoints(), &settings);
     let last = rows.last().expect("samples");
     let (Some(&tl), Some(xl)) = (steps.t.last(), steps.x.last()) else { return f64::INFINITY };
