@@ -167,3 +167,30 @@ fn plans_that_cannot_be_set_up_say_why() {
     let e = plan_compiled(&not_flat, &opts(6)).unwrap_err().to_string();
     assert!(e.contains("no flat outputs"), "{e}");
 }
+
+/// python-control's examples/kincar-flatsys.py (wheelbase 3, 10 m/s, a 4 m lane change over
+/// 100 m in 10 s, poly basis of 6 terms): the published plan is x = 10t and the quintic
+/// y = −2 + 4(10s³ − 15s⁴ + 6s⁵), s = t/10.
+#[test]
+fn python_control_lane_change_is_reproduced() {
+    let src = "constant L = 3
+time t in [0, 10]
+state x, y, theta
+control v, phi
+x' = v*cos(theta)
+y' = v*sin(theta)
+theta' = v/L*tan(phi)
+flat z1 = x, z2 = y
+x(0) = 0, y(0) = -2, theta(0) = 0, v(0) = 10, phi(0) = 0
+x(10) = 100, y(10) = 2, theta(10) = 0, v(10) = 10, phi(10) = 0
+";
+    let p = plan(src, BasisKind::Poly, Some(6));
+    assert_eq!(p.status, PlanStatus::Planned, "{}", p.message);
+    for (t, row) in p.t.iter().zip(&p.rows) {
+        let s = t / 10.0;
+        let y = -2.0 + 4.0 * (10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5));
+        assert!((row[0] - 10.0 * t).abs() < 1e-9, "x({t}) = {}", row[0]);
+        assert!((row[1] - y).abs() < 1e-9, "y({t}) = {} vs {y}", row[1]);
+    }
+    assert!(p.reintegration_miss < 1e-7, "miss {}", p.reintegration_miss);
+}
