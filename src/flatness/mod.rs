@@ -85,14 +85,6 @@ pub struct Singularity {
     pub expr: ExprId,
 }
 
-/// A control derivative that appears in the outputs' derivatives: `V'` (control, order).
-#[derive(Clone, Debug)]
-pub struct InputDerivative {
-    pub control: usize,
-    pub order: usize,
-    pub sym: Sym,
-}
-
 #[derive(Clone, Debug)]
 pub struct FlatDerivation {
     pub outputs: Vec<FlatOutputInfo>,
@@ -100,7 +92,6 @@ pub struct FlatDerivation {
     pub maps: Vec<FlatMapInfo>,
     pub residuals: Vec<Residual>,
     pub singular: Vec<Singularity>,
-    pub input_derivatives: Vec<InputDerivative>,
     pub constants: FxHashMap<Sym, f64>,
 }
 
@@ -112,6 +103,15 @@ impl FlatDerivation {
 
     pub fn map_of(&self, t: MapTarget) -> Option<&FlatMapInfo> {
         self.maps.iter().find(|m| m.target == t)
+    }
+
+    /// The jet entries the maps use, (output, order) with their symbols: z_i^(k), k ≤ q_i.
+    pub fn used_jet(&self) -> (Vec<(usize, usize)>, Vec<Sym>) {
+        self.outputs
+            .iter()
+            .enumerate()
+            .flat_map(|(i, o)| (0..=o.order).map(move |k| ((i, k), o.jet[k])))
+            .unzip()
     }
 }
 
@@ -173,7 +173,6 @@ pub fn derive_flatness(p: &Ocp, arena: &mut Arena) -> Result<FlatDerivation, Vec
     };
     let mut constants: FxHashMap<Sym, f64> = p.constants.iter().map(|c| (c.sym, c.value)).collect();
     constants.insert(arena.symbol("pi"), std::f64::consts::PI);
-    let (n, m) = (p.states.len(), p.controls.len());
     let mut cx = Ctx { p, arena, inputs: p.controls.iter().map(|c| vec![c.sym]).collect() };
     let targets: Vec<(MapTarget, Sym, String)> = p
         .states
@@ -184,11 +183,7 @@ pub fn derive_flatness(p: &Ocp, arena: &mut Arena) -> Result<FlatDerivation, Vec
         .collect();
     let mut resolved: FxHashMap<Sym, ExprId> = FxHashMap::default();
     for fm in &flat.maps {
-        let sym = match fm.target {
-            MapTarget::State(j) => p.states[j].sym,
-            MapTarget::Control(l) => p.controls[l].sym,
-        };
-        resolved.insert(sym, fm.expr);
+        resolved.insert(p.target_sym(fm.target), fm.expr);
     }
     // The derivatives of every output, as far as the derivation needed them.
     let mut lie: Vec<Vec<ExprId>> = flat.outputs.iter().map(|o| vec![o.expr]).collect();
@@ -196,8 +191,6 @@ pub fn derive_flatness(p: &Ocp, arena: &mut Arena) -> Result<FlatDerivation, Vec
     if !all_given {
         derive_maps(&mut cx, flat, &targets, &mut lie, &mut resolved, &constants)?;
     }
-    let Ctx { arena, inputs, .. } = cx;
-    let _ = (n, m);
     let mut maps = Vec::new();
     for (target, sym, name) in &targets {
         let given = flat.maps.iter().find(|f| f.target == *target).map(|f| f.span);
@@ -206,20 +199,19 @@ pub fn derive_flatness(p: &Ocp, arena: &mut Arena) -> Result<FlatDerivation, Vec
     }
     // Orders: the highest derivative of each output that a map uses.
     let mut outputs = Vec::new();
-    let all_syms: FxHashSet<Sym> = maps.iter().flat_map(|mp| arena.free_syms(mp.expr)).collect();
+    let all_syms: FxHashSet<Sym> = maps.iter().flat_map(|mp| cx.arena.free_syms(mp.expr)).collect();
     for o in &flat.outputs {
         let mut order = 0;
         for k in 1..=64 {
-            let Some(s) = arena.lookup_symbol(&derivative_name(&o.name, k)) else { break };
+            let Some(s) = cx.arena.lookup_symbol(&derivative_name(&o.name, k)) else { break };
             if all_syms.contains(&s) {
                 order = k;
             }
         }
-        let jet: Vec<Sym> = (0..=order + 1).map(|k| arena.symbol(&derivative_name(&o.name, k))).collect();
+        let jet: Vec<Sym> = (0..=order + 1).map(|k| cx.arena.symbol(&derivative_name(&o.name, k))).collect();
         outputs.push(FlatOutputInfo { name: o.name.clone(), order, jet, lie: Vec::new() });
     }
     // The outputs' derivatives up to their orders, for display and for boundary values.
-    let mut cx = Ctx { p, arena, inputs };
     for (i, o) in outputs.iter_mut().enumerate() {
         while lie[i].len() <= o.order {
             let last = *lie[i].last().expect("the output itself");
@@ -228,17 +220,15 @@ pub fn derive_flatness(p: &Ocp, arena: &mut Arena) -> Result<FlatDerivation, Vec
         }
         o.lie = lie[i][..=o.order].to_vec();
     }
-    let Ctx { arena, inputs, .. } = cx;
+    let arena = cx.arena;
     let residuals = identities(p, arena, &outputs, &maps);
     let singular = maps.iter().flat_map(|mp| singular_set(arena, mp.target, mp.expr)).collect();
-    let input_derivatives = inputs
-        .iter()
-        .enumerate()
-        .flat_map(|(l, v)| {
-            v.iter().enumerate().skip(1).map(move |(k, &sym)| InputDerivative { control: l, order: k, sym })
-        })
-        .collect();
-    Ok(FlatDerivation { outputs, maps, residuals, singular, input_derivatives, constants })
+    Ok(FlatDerivation { outputs, maps, residuals, singular, constants })
+}
+
+/// Every state and control symbol → its map.
+pub fn substitution(p: &Ocp, maps: &[FlatMapInfo]) -> FxHashMap<Sym, ExprId> {
+    maps.iter().map(|m| (p.target_sym(m.target), m.expr)).collect()
 }
 
 /// `lhs − rhs` is identically zero as far as simplification shows.
@@ -256,14 +246,7 @@ fn is_identically_zero(arena: &mut Arena, lhs: ExprId, rhs: ExprId) -> bool {
 
 /// The identities the maps must satisfy.
 fn identities(p: &Ocp, arena: &mut Arena, outputs: &[FlatOutputInfo], maps: &[FlatMapInfo]) -> Vec<Residual> {
-    let mut by: FxHashMap<Sym, ExprId> = FxHashMap::default();
-    for mp in maps {
-        let sym = match mp.target {
-            MapTarget::State(j) => p.states[j].sym,
-            MapTarget::Control(l) => p.controls[l].sym,
-        };
-        by.insert(sym, mp.expr);
-    }
+    let by = substitution(p, maps);
     let mut out = Vec::new();
     for (j, mp) in maps.iter().enumerate().filter(|(_, mp)| matches!(mp.target, MapTarget::State(_))) {
         // d/dt β along the jet: z^(k) → z^(k+1).

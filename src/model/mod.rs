@@ -246,6 +246,14 @@ pub struct Tracking {
 }
 
 impl Ocp {
+    /// The symbol of a state or control a flat map gives.
+    pub fn target_sym(&self, t: MapTarget) -> Sym {
+        match t {
+            MapTarget::State(j) => self.states[j].sym,
+            MapTarget::Control(l) => self.controls[l].sym,
+        }
+    }
+
     /// Whether anything beyond control bounds constrains the path (only the direct method
     /// treats it).
     pub fn has_path_constraints(&self) -> bool {

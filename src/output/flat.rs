@@ -25,8 +25,7 @@ pub fn condition(a: &Arena, s: &Singularity) -> String {
     }
 }
 
-fn target_name(p: &Ocp, d: &FlatDerivation, s: &Singularity) -> String {
-    let _ = p;
+fn target_name(d: &FlatDerivation, s: &Singularity) -> String {
     d.map_of(s.target).map_or(String::new(), |m| m.name.clone())
 }
 
@@ -73,7 +72,7 @@ pub fn text(a: &Arena, p: &Ocp, f: &Flatness) -> String {
                 "  {}   ({} in the map of {})",
                 condition(a, s),
                 kind_text(s.kind),
-                target_name(p, d, s)
+                target_name(d, s)
             );
         }
     }
@@ -155,7 +154,7 @@ pub fn json(a: &Arena, p: &Ocp, f: &Flatness) -> Value {
     let singular: Vec<Value> = d
         .singular
         .iter()
-        .map(|s| json!({ "map": target_name(p, d, s), "condition": condition(a, s) }))
+        .map(|s| json!({ "map": target_name(d, s), "condition": condition(a, s) }))
         .collect();
     let identities: Vec<Value> = d
         .residuals

@@ -113,6 +113,23 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &OcpSolution) -> Re
     root.present().map_err(|e| e.to_string())
 }
 
+/// The ranges of the finite points, each widened by 5% (a unit box when there are none).
+fn padded(pts: &mut dyn Iterator<Item = (f64, f64)>) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let (mut x0, mut x1, mut y0, mut y1) =
+        (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in pts {
+        if x.is_finite() && y.is_finite() {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, -1.0, 1.0);
+    }
+    let px = 0.05 * (x1 - x0).max(1e-9);
+    let py = 0.05 * (y1 - y0).max(1e-9);
+    ((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))
+}
+
 /// The image formats of `--plot`.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum PlotFormat {
@@ -241,21 +258,7 @@ fn draw_simulation<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Simulat
     let areas = root.split_evenly((panels, 1));
     let runs: Vec<&crate::solve::Run> = s.runs.iter().filter(|r| r.t.len() >= 2).take(PLOTTED_RUNS).collect();
     let style = |k: usize| COLORS[k % COLORS.len()].stroke_width(if runs.len() > 8 { 1 } else { 2 });
-    let bounds = |pts: &mut dyn Iterator<Item = (f64, f64)>| {
-        let (mut x0, mut x1, mut y0, mut y1) =
-            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for (x, y) in pts {
-            if x.is_finite() && y.is_finite() {
-                (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
-            }
-        }
-        if !x0.is_finite() {
-            (x0, x1, y0, y1) = (0.0, 1.0, -1.0, 1.0);
-        }
-        let px = 0.05 * (x1 - x0).max(1e-9);
-        let py = 0.05 * (y1 - y0).max(1e-9);
-        ((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))
-    };
+    let bounds = padded;
     // States against time: every state of every run (a colour per state).
     {
         let (xr, yr) = bounds(&mut runs.iter().flat_map(|r| {
@@ -369,32 +372,16 @@ fn draw_plan<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, p: &crate::solve:
     if let (Some(ix), Some(iy)) = xy {
         let pts: Vec<(f64, f64)> =
             p.rows.iter().map(|r| (r[ix], r[iy])).filter(|q| q.0.is_finite() && q.1.is_finite()).collect();
-        let (mut x0, mut x1, mut y0, mut y1) =
-            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for &(x, y) in &pts {
-            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
-        }
-        let (px, py) = (0.05 * (x1 - x0).max(1e-9), 0.05 * (y1 - y0).max(1e-9));
-        let mut chart = chart(&areas[0], "path", ((x0 - px)..(x1 + px), (y0 - py)..(y1 + py)), ("x", "y"))?;
+        let (xr, yr) = padded(&mut pts.iter().copied());
+        let mut chart = chart(&areas[0], "path", (xr, yr), ("x", "y"))?;
         chart.draw_series(LineSeries::new(pts, COLORS[0].stroke_width(2))).map_err(|e| e.to_string())?;
         next = 1;
     }
     let names: Vec<&String> = p.state_names.iter().chain(&p.control_names).collect();
-    let (t0, t1) = (p.t[0], p.t[p.t.len() - 1]);
     for (k, (title, cols)) in panels.iter().enumerate() {
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for r in &p.rows {
-            for &c in cols {
-                if r[c].is_finite() {
-                    (lo, hi) = (lo.min(r[c]), hi.max(r[c]));
-                }
-            }
-        }
-        if !lo.is_finite() {
-            (lo, hi) = (-1.0, 1.0);
-        }
-        let pad = 0.05 * (hi - lo).max(1e-9);
-        let mut chart = chart(&areas[next + k], title, (t0..t1, (lo - pad)..(hi + pad)), ("t", ""))?;
+        let (xr, yr) =
+            padded(&mut p.t.iter().zip(&p.rows).flat_map(|(&t, r)| cols.iter().map(move |&c| (t, r[c]))));
+        let mut chart = chart(&areas[next + k], title, (xr, yr), ("t", ""))?;
         for (i, &c) in cols.iter().enumerate() {
             let colour = COLORS[i % COLORS.len()];
             let pts: Vec<(f64, f64)> =

@@ -13,7 +13,7 @@
 
 use super::SolveError;
 use super::integrate::{Rhs, Settings, integrate};
-use crate::flatness::{FlatDerivation, SingularKind};
+use crate::flatness::{FlatDerivation, SingularKind, substitution};
 use crate::model::{MapTarget, Ocp};
 use crate::numeric::basis::{Basis, BasisKind, gauss_legendre};
 use crate::numeric::dense::null_space;
@@ -196,8 +196,7 @@ pub fn plan(arena: &Arena, p: &Ocp, fl: &Flatness, opts: &PlanOptions) -> Result
     let no = d.outputs.len();
     let q: Vec<usize> = d.outputs.iter().map(|o| o.order).collect();
     let qmax = q.iter().copied().max().unwrap_or(0);
-    let rows = boundary_rows(&mut a, p, d, t0, tf)?;
-    let free_derivatives = free_derivative_names(&mut a, p, d, t0, tf);
+    let (rows, free_derivatives) = boundary_rows(&mut a, p, d, t0, tf)?;
     let default_terms = 2 * (qmax + 1) + if opts.basis == BasisKind::BSpline { 10 } else { 4 };
     let terms = opts.terms.unwrap_or(default_terms);
     let degree = opts.degree.unwrap_or((qmax + 1).max(3));
@@ -463,15 +462,17 @@ fn end_label(p: &Ocp, initial: bool) -> String {
     if initial { p.t0_label.clone() } else { p.tf.label().to_string() }
 }
 
-/// The conditions on the outputs' derivatives at both ends.
+/// The conditions on the outputs' derivatives at both ends, and the derivatives the
+/// boundary values leave free (`z1''(0)`).
 fn boundary_rows(
     a: &mut Arena,
     p: &Ocp,
     d: &FlatDerivation,
     t0: f64,
     tf: f64,
-) -> Result<Vec<Row>, SolveError> {
+) -> Result<(Vec<Row>, Vec<String>), SolveError> {
     let mut rows = Vec::new();
+    let mut free_names = Vec::new();
     for (initial, t) in [(true, t0), (false, tf)] {
         let label = end_label(p, initial);
         let (entries, free) = flags_at(a, p, d, initial, t);
@@ -533,6 +534,7 @@ fn boundary_rows(
                 });
             } else {
                 dependent.push(r);
+                free_names.push(entry_name(d, i, k, &label));
             }
         }
         // The combinations of the others that the free values cannot change.
@@ -567,22 +569,7 @@ fn boundary_rows(
             }
         }
     }
-    Ok(rows)
-}
-
-/// The outputs' derivatives at the ends that depend on a value the file does not give.
-fn free_derivative_names(a: &mut Arena, p: &Ocp, d: &FlatDerivation, t0: f64, tf: f64) -> Vec<String> {
-    let mut out = Vec::new();
-    for (initial, t) in [(true, t0), (false, tf)] {
-        let label = end_label(p, initial);
-        let (entries, free) = flags_at(a, p, d, initial, t);
-        for (i, k, e) in entries {
-            if a.depends_on(e, &free) {
-                out.push(entry_name(d, i, k, &label));
-            }
-        }
-    }
-    out
+    Ok((rows, free_names))
 }
 
 fn fmt(v: f64) -> String {
@@ -725,17 +712,12 @@ struct CostFn {
 
 impl CostFn {
     fn new(a: &mut Arena, p: &Ocp, d: &FlatDerivation) -> Result<Self, SolveError> {
-        let mut by: FxHashMap<Sym, ExprId> = FxHashMap::default();
+        let by = substitution(p, &d.maps);
         let mut at_tf: FxHashMap<Sym, ExprId> = FxHashMap::default();
         for m in &d.maps {
-            let sym = match m.target {
-                MapTarget::State(j) => {
-                    at_tf.insert(p.states[j].at_tf, m.expr);
-                    p.states[j].sym
-                }
-                MapTarget::Control(l) => p.controls[l].sym,
-            };
-            by.insert(sym, m.expr);
+            if let MapTarget::State(j) = m.target {
+                at_tf.insert(p.states[j].at_tf, m.expr);
+            }
         }
         let env = |s: Sym| d.constants.get(&s).copied();
         for (st, c) in p.states.iter().zip(&p.initial) {
@@ -755,29 +737,11 @@ impl CostFn {
         }
         let l = a.subs(p.running, &by);
         let h = a.subs(p.terminal, &at_tf);
-        let mut entries = Vec::new();
-        let mut syms = Vec::new();
-        for (i, o) in d.outputs.iter().enumerate() {
-            for k in 0..=o.order {
-                entries.push((i, k));
-                syms.push(o.jet[k]);
-            }
-        }
-        let outputs = |a: &mut Arena, e: ExprId| -> Vec<ExprId> {
-            let mut outs = vec![e];
-            let grads: Vec<ExprId> = syms.iter().map(|&s| a.diff(e, s)).collect();
-            outs.extend(grads.iter().copied());
-            for &g in &grads {
-                for &s in &syms {
-                    outs.push(a.diff(g, s));
-                }
-            }
-            outs
-        };
+        let (entries, syms) = d.used_jet();
         let mut inputs = syms.clone();
         inputs.push(p.time);
-        let lo = outputs(a, l);
-        let ho = outputs(a, h);
+        let lo = with_derivatives(a, l, &syms);
+        let ho = with_derivatives(a, h, &syms);
         let mut consts = d.constants.clone();
         if let crate::model::FinalTime::Fixed { value, .. } = p.tf {
             consts.insert(p.time, value);
@@ -819,25 +783,8 @@ impl CostFn {
                 return None;
             }
             j += w * out[0];
-            // Chain rule through the jet: ∂z_i^(k)/∂c_(i,l) = ψ_l^(k).
-            for (e, &(i, k)) in self.entries.iter().enumerate() {
-                let ge = w * out[1 + e];
-                for l in 0..n {
-                    g[i * n + l] += ge * psi[k * n + l];
-                }
-                for (f, &(i2, k2)) in self.entries.iter().enumerate() {
-                    let hef = w * out[1 + ne + e * ne + f];
-                    if hef == 0.0 {
-                        continue;
-                    }
-                    for l in 0..n {
-                        let pl = hef * psi[k * n + l];
-                        for l2 in 0..n {
-                            h[(i * n + l) * nc + i2 * n + l2] += pl * psi[k2 * n + l2];
-                        }
-                    }
-                }
-            }
+            chain_gradient(&self.entries, &psi, n, w, &out[1..1 + ne], &mut g);
+            chain_hessian(&self.entries, &psi, n, w, &out[1 + ne..], &mut h, nc);
         }
         Some((j, g, h))
     }
@@ -846,6 +793,56 @@ impl CostFn {
         let flat: Vec<f64> = c.iter().flatten().copied().collect();
         self.eval(b, d, qt, qw, &flat).map(|r| r.0)
     }
+}
+
+/// The chain rule through the jet, ∂z_i^(k)/∂c_(i,l) = ψ_l^(k): `g += w·Σ_e ∂f/∂z_e ψ_e`.
+fn chain_gradient(entries: &[(usize, usize)], psi: &[f64], n: usize, w: f64, grad: &[f64], g: &mut [f64]) {
+    for (e, &(i, k)) in entries.iter().enumerate() {
+        let ge = w * grad[e];
+        for l in 0..n {
+            g[i * n + l] += ge * psi[k * n + l];
+        }
+    }
+}
+
+/// `h += w·Σ_ef ∂²f/∂z_e∂z_f ψ_e ψ_fᵀ` (c-space, row-major).
+fn chain_hessian(
+    entries: &[(usize, usize)],
+    psi: &[f64],
+    n: usize,
+    w: f64,
+    hess: &[f64],
+    h: &mut [f64],
+    nc: usize,
+) {
+    let ne = entries.len();
+    for (e, &(i, k)) in entries.iter().enumerate() {
+        for (f, &(i2, k2)) in entries.iter().enumerate() {
+            let hef = w * hess[e * ne + f];
+            if hef == 0.0 {
+                continue;
+            }
+            for l in 0..n {
+                let pl = hef * psi[k * n + l];
+                for l2 in 0..n {
+                    h[(i * n + l) * nc + i2 * n + l2] += pl * psi[k2 * n + l2];
+                }
+            }
+        }
+    }
+}
+
+/// `e`, its gradient in `syms` and its Hessian (row-major): one tape block.
+fn with_derivatives(a: &mut Arena, e: ExprId, syms: &[Sym]) -> Vec<ExprId> {
+    let grads: Vec<ExprId> = syms.iter().map(|&s| a.diff(e, s)).collect();
+    let mut outs = vec![e];
+    outs.extend(grads.iter().copied());
+    for &g in &grads {
+        for &s in syms {
+            outs.push(a.diff(g, s));
+        }
+    }
+    outs
 }
 
 fn tape_err(e: TapeError) -> SolveError {
@@ -894,8 +891,13 @@ fn newton(
             }
         };
         let slope = gv.dot(&step);
+        // Stationary; a minimum only where the Hessian needed no more than a roundoff shift.
+        let minimum = shift <= 1e-8 * scale;
+        let saddle = || {
+            (c.clone(), it, "the cost is stationary where its Hessian is not positive semidefinite (a saddle or a maximum over the free coefficients), not at a minimum".to_string())
+        };
         if slope.abs() <= 1e-15 * (1.0 + j.abs()) {
-            return Ok((c, it));
+            return if minimum { Ok((c, it)) } else { Err(saddle()) };
         }
         let mut alpha = 1.0;
         let mut accepted = None;
@@ -918,6 +920,9 @@ fn newton(
             return Err((c, it, "the line search found no decrease of the cost".into()));
         };
         let done = (j - r.0).abs() <= 1e-15 * (1.0 + j.abs()) && alpha == 1.0;
+        if done && !minimum {
+            return Err(saddle());
+        }
         c = trial;
         cur = r;
         if done {
@@ -1040,32 +1045,13 @@ impl PlanNlp<'_> {
                 if let Some(jc) = jac_c.as_deref_mut() {
                     let r = &mut jc[row * nc..(row + 1) * nc];
                     r.fill(0.0);
-                    for (e, &(i, kk)) in self.entries.iter().enumerate() {
-                        let ge = out[base + 1 + e];
-                        for l in 0..n {
-                            r[i * n + l] += ge * psi[kk * n + l];
-                        }
-                    }
+                    chain_gradient(&self.entries, psi, n, 1.0, &out[base + 1..base + 1 + ne], r);
                 }
-                if let Some((y, h)) = hess.as_mut() {
-                    let yj = y[row];
-                    if yj == 0.0 {
-                        continue;
-                    }
-                    for (e, &(i, kk)) in self.entries.iter().enumerate() {
-                        for (f, &(i2, k2)) in self.entries.iter().enumerate() {
-                            let hef = yj * out[base + 1 + ne + e * ne + f];
-                            if hef == 0.0 {
-                                continue;
-                            }
-                            for l in 0..n {
-                                let pl = hef * psi[kk * n + l];
-                                for l2 in 0..n {
-                                    h[(i * n + l) * nc + i2 * n + l2] += pl * psi[k2 * n + l2];
-                                }
-                            }
-                        }
-                    }
+                if let Some((y, h)) = hess.as_mut()
+                    && y[row] != 0.0
+                {
+                    let block = &out[base + 1 + ne..base + 1 + ne + ne * ne];
+                    chain_hessian(&self.entries, psi, n, y[row], block, h, nc);
                 }
             }
         }
@@ -1188,14 +1174,7 @@ fn constrained(
     start: &[f64],
     times: &[f64],
 ) -> Result<(Vec<f64>, usize), String> {
-    let mut by: FxHashMap<Sym, ExprId> = FxHashMap::default();
-    for m in &d.maps {
-        let sym = match m.target {
-            MapTarget::State(j) => p.states[j].sym,
-            MapTarget::Control(l) => p.controls[l].sym,
-        };
-        by.insert(sym, m.expr);
-    }
+    let by = substitution(p, &d.maps);
     // Every bound and path constraint as an expression in the jet.
     let mut items: Vec<(ExprId, f64, f64)> = Vec::new();
     for m in &d.maps {
@@ -1211,25 +1190,8 @@ fn constrained(
         let e = a.subs(c.expr, &by);
         items.push((e, c.lo, c.hi));
     }
-    let mut entries = Vec::new();
-    let mut syms = Vec::new();
-    for (i, o) in d.outputs.iter().enumerate() {
-        for k in 0..=o.order {
-            entries.push((i, k));
-            syms.push(o.jet[k]);
-        }
-    }
-    let mut outs = Vec::new();
-    for &(e, _, _) in &items {
-        outs.push(e);
-        let grads: Vec<ExprId> = syms.iter().map(|&s| a.diff(e, s)).collect();
-        outs.extend(grads.iter().copied());
-        for &g in &grads {
-            for &s in &syms {
-                outs.push(a.diff(g, s));
-            }
-        }
-    }
+    let (entries, syms) = d.used_jet();
+    let outs: Vec<ExprId> = items.iter().flat_map(|&(e, _, _)| with_derivatives(a, e, &syms)).collect();
     let mut inputs = syms.clone();
     inputs.push(p.time);
     let g = Tape::compile(a, &inputs, &d.constants, &outs)
@@ -1450,7 +1412,7 @@ fn resimulate(
         basis,
         d,
         c,
-        names: (0..n).map(|i| format!("x{i}")).collect(),
+        names: d.maps.iter().take(n).map(|m| m.name.clone()).collect(),
         psi: vec![0.0; (kmax + 1) * basis.terms],
         jet: vec![0.0; d.jet_syms().len() + 1],
         maps: vec![0.0; n + nu],
