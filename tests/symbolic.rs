@@ -3,7 +3,7 @@
 
 use ocp::model::lower_free;
 use ocp::symbolic::{Arena, ExprId, eval};
-use ocp::syntax::ast::{BinOp, Expr, ExprKind};
+use ocp::syntax::ast::{Expr, ExprKind};
 use ocp::syntax::parse_expr;
 use proptest::prelude::*;
 
@@ -98,16 +98,11 @@ fn eval_ast(e: &Expr, env: &dyn Fn(&str) -> f64) -> f64 {
         ExprKind::Name(n) => env(n),
         ExprKind::Derivative(n, k) => env(&format!("{}{}", n.name, "'".repeat(*k))),
         ExprKind::Neg(x) => -eval_ast(x, env),
-        ExprKind::Binary(op, a, b) => {
-            let (x, y) = (eval_ast(a, env), eval_ast(b, env));
-            match op {
-                BinOp::Add => x + y,
-                BinOp::Sub => x - y,
-                BinOp::Mul => x * y,
-                BinOp::Div => x / y,
-                BinOp::Pow => x.powf(y),
-            }
+        ExprKind::Sum(ts) => ts.iter().map(|(minus, t)| if *minus { -eval_ast(t, env) } else { eval_ast(t, env) }).sum(),
+        ExprKind::Product(fs) => {
+            fs.iter().map(|(div, f)| if *div { 1.0 / eval_ast(f, env) } else { eval_ast(f, env) }).product()
         }
+        ExprKind::Pow(a, b) => eval_ast(a, env).powf(eval_ast(b, env)),
         ExprKind::Call(f, args) => {
             let v: Vec<f64> = args.iter().map(|a| eval_ast(a, env)).collect();
             match f.name.as_str() {

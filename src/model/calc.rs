@@ -4,7 +4,7 @@
 use super::names::did_you_mean;
 use crate::diagnostic::Diagnostic;
 use crate::symbolic::{Arena, ExprId, Func};
-use crate::syntax::ast::{BinOp, Expr, ExprKind};
+use crate::syntax::ast::{Expr, ExprKind};
 use crate::syntax::{KEYWORDS, parse_expr};
 
 /// Parses and lowers `src`; names become symbols of the arena (created in order of use).
@@ -31,7 +31,7 @@ fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
             let x = lower(x, arena)?;
             arena.neg(x)
         }
-        ExprKind::Binary(BinOp::Mul | BinOp::Div, _, _) => {
+        ExprKind::Product(_) => {
             let (negated, chain) = e.product_chain();
             let mut factors = if negated { vec![arena.num(-1.0)] } else { Vec::new() };
             for (f, inv) in chain {
@@ -43,16 +43,17 @@ fn lower(e: &Expr, arena: &mut Arena) -> Result<ExprId, Diagnostic> {
             }
             arena.mul(&factors)
         }
-        ExprKind::Binary(op, a, b) => {
-            let (x, y) = (lower(a, arena)?, lower(b, arena)?);
-            match op {
-                BinOp::Add => arena.add2(x, y),
-                BinOp::Sub => arena.sub(x, y),
-                BinOp::Mul => arena.mul2(x, y),
-                BinOp::Div if arena.is_zero(y) => return Err(Diagnostic::error(b.span, "division by zero")),
-                BinOp::Div => arena.div(x, y),
-                BinOp::Pow => arena.pow(x, y),
+        ExprKind::Sum(terms) => {
+            let mut xs = Vec::with_capacity(terms.len());
+            for (minus, t) in terms {
+                let x = lower(t, arena)?;
+                xs.push(if *minus { arena.neg(x) } else { x });
             }
+            arena.add(&xs)
+        }
+        ExprKind::Pow(a, b) => {
+            let (x, y) = (lower(a, arena)?, lower(b, arena)?);
+            arena.pow(x, y)
         }
         ExprKind::Call(f, args) => {
             let func = Func::from_name(&f.name);

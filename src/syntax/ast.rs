@@ -8,15 +8,6 @@ pub struct Ident {
     pub span: Span,
 }
 
-#[derive(Copy, Clone, Debug, PartialEq, Eq)]
-pub enum BinOp {
-    Add,
-    Sub,
-    Mul,
-    Div,
-    Pow,
-}
-
 #[derive(Clone, Debug, PartialEq)]
 pub enum ExprKind {
     Num(f64),
@@ -26,7 +17,12 @@ pub enum ExprKind {
     /// `z1''`: the k-th derivative of a name (flat outputs in `flatmap` lines).
     Derivative(Ident, usize),
     Neg(Box<Expr>),
-    Binary(BinOp, Box<Expr>, Box<Expr>),
+    /// `a + b - c`: the terms in order, each with whether it is subtracted. A chain of `+`
+    /// and `-` is one node, so a long sum does not make the tree deep.
+    Sum(Vec<(bool, Expr)>),
+    /// `a * b / c`: the factors in order, each with whether it divides.
+    Product(Vec<(bool, Expr)>),
+    Pow(Box<Expr>, Box<Expr>),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -36,22 +32,18 @@ pub struct Expr {
 }
 
 impl Expr {
-    /// The factors of a chain of `*` and `/`, each with whether it divides, and whether the
-    /// product is negated (by unary minus on a factor). Lowering the chain as one product
-    /// keeps `4*(x + y)/z` and `-(x + y)/z` from distributing the number over the sum early.
+    /// The factors of a product, each with whether it divides, and whether the product is
+    /// negated (by unary minus on a factor); products inside undivided factors are merged.
+    /// Lowering the chain as one product keeps `4*(x + y)/z` and `-(x + y)/z` from
+    /// distributing the number over the sum early.
     pub fn product_chain(&self) -> (bool, Vec<(&Expr, bool)>) {
         let mut out = Vec::new();
         let mut negated = false;
         let mut stack = vec![(self, false)];
         while let Some((e, inv)) = stack.pop() {
             match &e.kind {
-                ExprKind::Binary(BinOp::Mul, a, b) if !inv => {
-                    stack.push((b, false));
-                    stack.push((a, false));
-                }
-                ExprKind::Binary(BinOp::Div, a, b) if !inv => {
-                    stack.push((b, true));
-                    stack.push((a, false));
+                ExprKind::Product(fs) if !inv => {
+                    stack.extend(fs.iter().rev().map(|(d, f)| (f, *d)));
                 }
                 ExprKind::Neg(x) => {
                     negated = !negated;

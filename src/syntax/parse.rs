@@ -19,7 +19,8 @@ pub const KEYWORDS: [&str; 19] = [
 
 /// Brackets may nest this deep; deeper input is rejected before parsing.
 pub const MAX_NESTING: usize = 64;
-/// Expression trees may be this deep (long chains of operators count too).
+/// Calls and brackets may nest this deep in the syntax tree (a safety net behind
+/// `precheck`, which bounds brackets, signs and towers of powers).
 const MAX_DEPTH: usize = 2000;
 const MAX_SOURCE: usize = 1 << 20;
 
@@ -49,35 +50,54 @@ fn span_of(p: &Pair<Rule>) -> Span {
     Span::new(start, start + text.len())
 }
 
-/// Rejects input that would make the parser recurse too deeply, and oversized input.
+/// Rejects input that would make the parser recurse too deeply, and oversized input. Only
+/// real nesting recurses: brackets, runs of signs (`- - x`) and towers of powers
+/// (`a^b^c`, right-associative); sums and products of any length do not.
 fn precheck(src: &str) -> Result<(), Diagnostic> {
     if src.len() > MAX_SOURCE {
         return Err(Diagnostic::error(Span::new(0, 0), "the file is too large (more than 1 MiB)"));
     }
-    let mut depth = 0usize;
     let mut sign_run = 0usize;
-    let mut powers = 0usize;
+    // The height of the power tower open at each bracket level; a tower continues inside
+    // brackets (`a^(b^c)`), so the whole stack counts.
+    let mut towers = vec![0usize];
+    let mut height = 0usize;
+    let mut prev = '\n';
     let mut in_comment = false;
     for (i, c) in src.char_indices() {
         if in_comment {
             in_comment = c != '\n';
-            continue;
+            if in_comment {
+                continue;
+            }
         }
         match c {
             '#' => in_comment = true,
             '(' | '[' => {
-                depth += 1;
-                if depth > MAX_NESTING {
+                towers.push(0);
+                if towers.len() > MAX_NESTING + 1 {
                     return Err(Diagnostic::error(Span::new(i, i + 1), "brackets are nested too deeply")
                         .with_label(format!("more than {MAX_NESTING} levels of brackets"))
                         .with_hint("split the expression with a `constant` or simplify it"));
                 }
             }
-            ')' | ']' => depth = depth.saturating_sub(1),
+            ')' | ']' if towers.len() > 1 => height -= towers.pop().unwrap_or(0),
+            '^' => {
+                height += 1;
+                if let Some(t) = towers.last_mut() {
+                    *t += 1;
+                }
+                if height > MAX_NESTING {
+                    return Err(too_deep(i, "powers in one tower"));
+                }
+            }
+            // A binary operator ends the tower at this level; a sign after an operator is
+            // unary (`x^-y^-z` is one tower).
+            '+' | '-' if "^+-*/([,=<>≤≥".contains(prev) => {}
+            '+' | '-' | '*' | '/' | ',' | '=' | '<' | '>' | '≤' | '≥' => end_tower(&mut towers, &mut height),
+            '\n' if towers.len() == 1 && !"^+-*/".contains(prev) => end_tower(&mut towers, &mut height),
             _ => {}
         }
-        // Runs of signs (`- - - x`) and chains of powers (`a^b^c^…`) recurse in the Pratt
-        // parser too; sums and products do not.
         match c {
             '-' | '+' => {
                 sign_run += 1;
@@ -85,21 +105,22 @@ fn precheck(src: &str) -> Result<(), Diagnostic> {
                     return Err(too_deep(i, "signs in a row"));
                 }
             }
-            '^' => {
-                powers += 1;
-                if powers > MAX_NESTING {
-                    return Err(too_deep(i, "powers in one line"));
-                }
-            }
-            '\n' => {
-                sign_run = 0;
-                powers = 0;
-            }
+            '\n' => sign_run = 0,
             c if c.is_whitespace() => {}
             _ => sign_run = 0,
         }
+        if !c.is_whitespace() && !in_comment {
+            prev = c;
+        }
     }
     Ok(())
+}
+
+fn end_tower(towers: &mut [usize], height: &mut usize) {
+    if let Some(t) = towers.last_mut() {
+        *height -= *t;
+        *t = 0;
+    }
 }
 
 fn too_deep(at: usize, what: &str) -> Diagnostic {
@@ -263,7 +284,6 @@ impl Builder {
     }
 
     fn pratt(&mut self, p: Pair<Rule>) -> Result<Expr, Diagnostic> {
-        let depth = std::cell::Cell::new(self.depth);
         let this = std::cell::RefCell::new(self);
         PRATT
             .map_primary(|q| this.borrow_mut().primary(q))
@@ -277,20 +297,29 @@ impl Builder {
             })
             .map_infix(|lhs, op, rhs| {
                 let (lhs, rhs) = (lhs?, rhs?);
-                let d = depth.get() + 1;
-                depth.set(d);
-                if d > MAX_DEPTH {
-                    return Err(Diagnostic::error(span_of(&op), "expression is nested too deeply"));
-                }
-                let bin = match op.as_rule() {
-                    Rule::add => BinOp::Add,
-                    Rule::sub => BinOp::Sub,
-                    Rule::mul => BinOp::Mul,
-                    Rule::div => BinOp::Div,
-                    _ => BinOp::Pow,
-                };
                 let span = lhs.span.to(rhs.span);
-                Ok(Expr { kind: ExprKind::Binary(bin, Box::new(lhs), Box::new(rhs)), span })
+                // Left-associative chains extend the node on their left: `a + b + c` is one
+                // sum (and `(a + b) + c` too, which means the same).
+                let kind = match op.as_rule() {
+                    Rule::pow => ExprKind::Pow(Box::new(lhs), Box::new(rhs)),
+                    r @ (Rule::add | Rule::sub) => {
+                        let mut terms = match lhs.kind {
+                            ExprKind::Sum(terms) => terms,
+                            _ => vec![(false, lhs)],
+                        };
+                        terms.push((r == Rule::sub, rhs));
+                        ExprKind::Sum(terms)
+                    }
+                    r => {
+                        let mut factors = match lhs.kind {
+                            ExprKind::Product(factors) => factors,
+                            _ => vec![(false, lhs)],
+                        };
+                        factors.push((r == Rule::div, rhs));
+                        ExprKind::Product(factors)
+                    }
+                };
+                Ok(Expr { kind, span })
             })
             .parse(p.into_inner())
     }
@@ -545,15 +574,22 @@ mod tests {
                 format!("({} {})", f.name, a.iter().map(sexpr).collect::<Vec<_>>().join(" "))
             }
             ExprKind::Neg(x) => format!("(neg {})", sexpr(x)),
-            ExprKind::Binary(op, a, b) => format!("({op:?} {} {})", sexpr(a), sexpr(b)),
+            ExprKind::Pow(a, b) => format!("(Pow {} {})", sexpr(a), sexpr(b)),
+            ExprKind::Sum(ts) => chain("Sum", ts, ["+", "-"]),
+            ExprKind::Product(fs) => chain("Product", fs, ["*", "/"]),
             ExprKind::Derivative(n, k) => format!("(d{k} {})", n.name),
         }
+    }
+
+    fn chain(head: &str, items: &[(bool, Expr)], ops: [&str; 2]) -> String {
+        let items: Vec<String> = items.iter().map(|(inv, e)| format!("{}{}", ops[*inv as usize], sexpr(e))).collect();
+        format!("({head} {})", items.join(" "))
     }
 
     #[test]
     fn derivatives_of_names() {
         let e = parse_expr("atan2(z2', z1'') - z^2").unwrap();
-        assert_eq!(sexpr(&e), "(Sub (atan2 (d1 z2) (d2 z1)) (Pow z 2))");
+        assert_eq!(sexpr(&e), "(Sum +(atan2 (d1 z2) (d2 z1)) -(Pow z 2))");
         let stmts = parse_file("flat z1 = x, z2 = y\nflatmap V = sqrt(z1'^2 + z2'^2)\nx' = V").unwrap();
         assert!(matches!(&stmts[0].kind, StmtKind::Flat(d) if d.len() == 2));
         assert!(matches!(&stmts[1].kind, StmtKind::FlatMap(d) if d.len() == 1));
@@ -568,9 +604,12 @@ mod tests {
     fn precedence() {
         check("-x^2", "(neg (Pow x 2))");
         check("a^b^c", "(Pow a (Pow b c))");
-        check("a - b - c", "(Sub (Sub a b) c)");
-        check("a + b*c/d", "(Add a (Div (Mul b c) d))");
-        check("-a*b", "(Mul (neg a) b)");
+        check("a - b - c", "(Sum +a -b -c)");
+        check("a - (b - c)", "(Sum +a -(Sum +b -c))");
+        check("a + b*c/d", "(Sum +a +(Product *b *c /d))");
+        check("a/(b*c)", "(Product *a /(Product *b *c))");
+        check("-a*b", "(Product *(neg a) *b)");
+        check("x^-y^-z", "(Pow x (neg (Pow y (neg z))))");
         check("atan2(y, x)", "(atan2 y x)");
         check(".5e1", "5");
     }
@@ -589,8 +628,25 @@ mod tests {
         assert!(parse_expr(&deep).unwrap_err().message.contains("nested too deeply"));
         let minus = format!("{}x", "-".repeat(100_000));
         assert!(parse_expr(&minus).is_err());
-        let long = vec!["x"; 50_000].join(" + ");
-        assert!(parse_expr(&long).is_err());
+        let tower = vec!["x"; 100].join("^-");
+        assert!(parse_expr(&tower).unwrap_err().message.contains("nested too deeply"));
+        let tower = format!("x^({})", vec!["x"; 65].join("^"));
+        assert!(parse_expr(&tower).is_err());
+    }
+
+    #[test]
+    fn only_real_nesting_is_bounded() {
+        // A 1 MiB-sized sum and product, and many squares on one line, are not nesting.
+        let long = vec!["x"; 100_000].join(" + ");
+        assert!(matches!(parse_expr(&long).unwrap().kind, ExprKind::Sum(ref t) if t.len() == 100_000));
+        let long = vec!["x"; 100_000].join("*");
+        assert!(matches!(parse_expr(&long).unwrap().kind, ExprKind::Product(ref f) if f.len() == 100_000));
+        let squares = (0..1000).map(|i| format!("(x - {i})^2")).collect::<Vec<_>>().join(" + ");
+        assert!(parse_expr(&squares).is_ok());
+        let powers = (0..1000).map(|i| format!("x^{i}")).collect::<Vec<_>>().join("*");
+        assert!(parse_expr(&powers).is_ok());
+        let tower = format!("x^({})", vec!["x"; 63].join("^"));
+        assert!(parse_expr(&tower).is_ok());
     }
 
     #[test]

@@ -64,7 +64,7 @@ impl Checker<'_> {
                 let x = self.lower(x, ctx)?;
                 self.arena.neg(x)
             }
-            ExprKind::Binary(BinOp::Mul | BinOp::Div, _, _) => {
+            ExprKind::Product(_) => {
                 let (negated, chain) = e.product_chain();
                 let mut factors = if negated { vec![self.arena.num(-1.0)] } else { Vec::new() };
                 let mut failed = false;
@@ -85,24 +85,24 @@ impl Checker<'_> {
                 }
                 self.arena.mul(&factors)
             }
-            ExprKind::Binary(op, a, b) => {
-                let (x, y) = (self.lower(a, ctx), self.lower(b, ctx));
-                let (x, y) = (x?, y?);
-                match op {
-                    BinOp::Add => self.arena.add2(x, y),
-                    BinOp::Sub => self.arena.sub(x, y),
-                    BinOp::Mul => self.arena.mul2(x, y),
-                    BinOp::Div => {
-                        if self.arena.is_zero(y) {
-                            self.err(
-                                Diagnostic::error(b.span, "division by zero").with_label("this is zero"),
-                            );
-                            return None;
-                        }
-                        self.arena.div(x, y)
+            ExprKind::Sum(terms) => {
+                let mut xs = Vec::with_capacity(terms.len());
+                let mut failed = false;
+                for (minus, t) in terms {
+                    match self.lower(t, ctx) {
+                        Some(x) if *minus => xs.push(self.arena.neg(x)),
+                        Some(x) => xs.push(x),
+                        None => failed = true,
                     }
-                    BinOp::Pow => self.arena.pow(x, y),
                 }
+                if failed {
+                    return None;
+                }
+                self.arena.add(&xs)
+            }
+            ExprKind::Pow(a, b) => {
+                let (x, y) = (self.lower(a, ctx), self.lower(b, ctx));
+                self.arena.pow(x?, y?)
             }
             ExprKind::Call(f, args) => self.call(f, args, e.span, ctx)?,
             ExprKind::Derivative(id, k) => self.derivative(id, *k, ctx)?,
