@@ -139,16 +139,7 @@ pub fn compile(src: &str) -> (Option<Compiled>, Vec<Diagnostic>) {
                 },
                 None => None,
             };
-            // What the indirect method cannot treat is no error of the file: the direct
-            // method takes every optimal control problem.
-            let indirect = derive::derive_ocp(&problem, &mut arena).map_err(|ds| {
-                ds.into_iter()
-                    .map(|mut d| {
-                        d.severity = crate::diagnostic::Severity::Warning;
-                        d
-                    })
-                    .collect()
-            });
+            let indirect = derive::derive_ocp(&problem, &mut arena).map_err(as_warnings);
             Compiled::Ocp(CompiledOcp { arena, problem, indirect, flatness })
         }
         Problem::Static(problem) => {
@@ -243,11 +234,36 @@ fn map_failure(p: &Ocp, arena: &Arena, d: &FlatDerivation, f: &MapFailure) -> Di
     diag
 }
 
-/// Every diagnostic of a source text: the front end's and the derivations'.
+/// What the indirect method cannot treat is no error of the file: the direct method takes
+/// every optimal control problem.
+fn as_warnings(ds: Vec<Diagnostic>) -> Vec<Diagnostic> {
+    ds.into_iter()
+        .map(|mut d| {
+            d.severity = crate::diagnostic::Severity::Warning;
+            d
+        })
+        .collect()
+}
+
+/// Every diagnostic of a source text: the front end's and the derivations' (`ocp check`).
+/// An optimal control problem's derivation is run without the BVP's Jacobians, which no
+/// diagnostic needs.
 pub fn diagnostics(src: &str) -> Vec<Diagnostic> {
-    let (compiled, mut diags) = compile(src);
-    if let Some(c) = compiled {
-        diags.extend(c.derivation_diagnostics().iter().cloned());
+    let (checked, mut diags) = check(src);
+    match checked {
+        Some((mut arena, Problem::Ocp(problem))) => {
+            if problem.flat.is_none() || flatness(&problem, &mut arena, &mut diags).is_some() {
+                diags.extend(as_warnings(derive::indirect_diagnostics(&problem, &mut arena)));
+            }
+            diags
+        }
+        Some(_) => {
+            let (compiled, mut diags) = compile(src);
+            if let Some(c) = compiled {
+                diags.extend(c.derivation_diagnostics().iter().cloned());
+            }
+            diags
+        }
+        None => diags,
     }
-    diags
 }

@@ -6,20 +6,63 @@ use crate::model::{FinalTime, Ocp};
 use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 
-/// Exact derivatives of the BVP functions (dense; zeros show the sparsity).
+/// A matrix of expressions kept by its non-zero entries, row by row: a chain of 5,000
+/// states has 10⁸ Jacobian entries and 10⁴ non-zeros.
+#[derive(Clone, Debug)]
+pub struct SparseJacobian {
+    pub cols: usize,
+    /// Per row, the non-zero entries as (column, expression), ascending by column.
+    pub rows: Vec<Vec<(usize, ExprId)>>,
+    zero: ExprId,
+}
+
+impl SparseJacobian {
+    /// `d f_i / d v_j`, differentiating each function only by the variables it contains.
+    pub fn of(arena: &mut Arena, fs: &[ExprId], vars: &[Sym]) -> Self {
+        let index: FxHashMap<Sym, usize> = vars.iter().enumerate().map(|(j, &v)| (v, j)).collect();
+        let rows = fs.iter().map(|&f| arena.gradient(f, &index)).collect();
+        SparseJacobian { cols: vars.len(), rows, zero: arena.zero() }
+    }
+
+    /// All entries, row-major, zeros included (for a dense tape).
+    pub fn dense(&self) -> Vec<ExprId> {
+        let mut out = vec![self.zero; self.rows.len() * self.cols];
+        for (i, row) in self.rows.iter().enumerate() {
+            for &(j, e) in row {
+                out[i * self.cols + j] = e;
+            }
+        }
+        out
+    }
+
+    pub fn get(&self, i: usize, j: usize) -> ExprId {
+        let row = &self.rows[i];
+        row.binary_search_by_key(&j, |e| e.0).map_or(self.zero, |k| row[k].1)
+    }
+
+    pub fn row_is_zero(&self, i: usize) -> bool {
+        self.rows[i].is_empty()
+    }
+
+    pub fn non_zeros(&self) -> usize {
+        self.rows.iter().map(Vec::len).sum()
+    }
+}
+
+/// Exact derivatives of the BVP functions.
 #[derive(Clone, Debug)]
 pub struct BvpJacobians {
     /// `d rhs_i / d z_j` (rows: differential unknowns; columns: all unknowns).
-    pub rhs_z: Vec<Vec<ExprId>>,
+    pub rhs_z: SparseJacobian,
     /// `d rhs_i / d q_k`.
-    pub rhs_q: Vec<Vec<ExprId>>,
+    pub rhs_q: SparseJacobian,
     /// `d g_i / d z_j` for the algebraic equations.
-    pub alg_z: Vec<Vec<ExprId>>,
-    pub alg_q: Vec<Vec<ExprId>>,
+    pub alg_z: SparseJacobian,
+    pub alg_q: SparseJacobian,
     /// `d r_i / d z_j(a)`, `d r_i / d z_j(b)`, `d r_i / d q_k` for the boundary residuals.
-    pub bc_za: Vec<Vec<ExprId>>,
-    pub bc_zb: Vec<Vec<ExprId>>,
-    pub bc_q: Vec<Vec<ExprId>>,
+    pub bc_za: SparseJacobian,
+    pub bc_zb: SparseJacobian,
+    pub bc_q: SparseJacobian,
 }
 
 /// `z' = F(s, z, q)` for the differential unknowns and `0 = g(s, z, q)` for the algebraic
@@ -54,8 +97,8 @@ pub struct Bvp {
     pub param_lower: Vec<Option<f64>>,
 }
 
-fn jacobian(arena: &mut Arena, fs: &[ExprId], vars: &[Sym]) -> Vec<Vec<ExprId>> {
-    fs.iter().map(|&f| vars.iter().map(|&v| arena.diff(f, v)).collect()).collect()
+fn jacobian(arena: &mut Arena, fs: &[ExprId], vars: &[Sym]) -> SparseJacobian {
+    SparseJacobian::of(arena, fs, vars)
 }
 
 /// The necessary conditions the BVP is built from.
@@ -71,6 +114,7 @@ pub(crate) fn build(
     p: &Ocp,
     c: &Conditions<'_>,
     values: &FxHashMap<Sym, f64>,
+    jacobians: bool,
     arena: &mut Arena,
 ) -> Result<Bvp, Vec<Diagnostic>> {
     let Conditions { hamiltonian, costate_equations, controls, multipliers: nus, boundary_conditions: bcs } =
@@ -108,8 +152,11 @@ pub(crate) fn build(
         );
         return Err(vec![d]);
     }
-    let jacobians =
-        BvpJacobians::of(arena, &rhs, &algebraic, &residuals, &unknowns, &params, (&left, &right));
+    let jacobians = if jacobians {
+        BvpJacobians::of(arena, &rhs, &algebraic, &residuals, &unknowns, &params, (&left, &right))
+    } else {
+        BvpJacobians::of(arena, &[], &[], &[], &[], &[], (&[], &[]))
+    };
     let dummy = match &p.tf {
         FinalTime::Free { sym, .. } => {
             let r_name = arena.fresh_name("r");
@@ -120,7 +167,7 @@ pub(crate) fn build(
         }
         FinalTime::Fixed { .. } => None,
     };
-    let nonsmooth = rhs.iter().chain(&algebraic).any(|&f| arena.is_nonsmooth(f));
+    let nonsmooth = arena.any_nonsmooth(&[rhs.as_slice(), algebraic.as_slice()].concat());
     let mut constants: Vec<(Sym, f64)> = values.iter().map(|(s, v)| (*s, *v)).collect();
     constants.sort_by_key(|(s, _)| *s);
     let param_lower = (0..params.len()).map(|i| (i == 0 && rescaled).then_some(p.t0_value)).collect();

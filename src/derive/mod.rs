@@ -9,7 +9,7 @@ mod bvp;
 mod control;
 pub mod linear;
 
-pub use bvp::{Bvp, BvpJacobians};
+pub use bvp::{Bvp, BvpJacobians, SparseJacobian};
 pub use control::{ControlInfo, LawKind};
 
 use crate::diagnostic::Diagnostic;
@@ -121,6 +121,17 @@ fn constant_values(p: &Ocp, arena: &mut Arena) -> FxHashMap<Sym, f64> {
 }
 
 pub fn derive_ocp(p: &Ocp, arena: &mut Arena) -> Result<Derivation, Vec<Diagnostic>> {
+    derive(p, arena, true)
+}
+
+/// What [`derive_ocp`] would report, without the BVP's Jacobians (`ocp check`: they are the
+/// largest part of the derivation, n² entries when a control law couples all costates, and
+/// carry no diagnostics).
+pub fn indirect_diagnostics(p: &Ocp, arena: &mut Arena) -> Vec<Diagnostic> {
+    derive(p, arena, false).err().unwrap_or_default()
+}
+
+fn derive(p: &Ocp, arena: &mut Arena, jacobians: bool) -> Result<Derivation, Vec<Diagnostic>> {
     if p.has_path_constraints() {
         return Err(path_refusals(p));
     }
@@ -131,14 +142,8 @@ pub fn derive_ocp(p: &Ocp, arena: &mut Arena) -> Result<Derivation, Vec<Diagnost
         terms.push(arena.mul2(ps, f));
     }
     let hamiltonian = arena.add(&terms);
-    let costate_equations: Vec<ExprId> = p
-        .states
-        .iter()
-        .map(|st| {
-            let d = arena.diff(hamiltonian, st.sym);
-            arena.neg(d)
-        })
-        .collect();
+    let dh_dx = partials(arena, hamiltonian, &p.states.iter().map(|s| s.sym).collect::<Vec<_>>());
+    let costate_equations: Vec<ExprId> = dh_dx.into_iter().map(|d| arena.neg(d)).collect();
     let values = constant_values(p, arena);
     let controls = control::control_laws(p, hamiltonian, &values, arena)?;
 
@@ -175,6 +180,7 @@ pub fn derive_ocp(p: &Ocp, arena: &mut Arena) -> Result<Derivation, Vec<Diagnost
             boundary_conditions: &boundary_conditions,
         },
         &values,
+        jacobians,
         arena,
     )?;
     Ok(Derivation { hamiltonian, costate_equations, controls, case, multipliers, boundary_conditions, bvp })
@@ -254,6 +260,8 @@ fn boundary_conditions(
         phi_terms.push(arena.mul2(v, m.value));
     }
     let phi = arena.add(&phi_terms);
+    let dterminal_dx0 = partials(arena, p.terminal, &p.states.iter().map(|s| s.at_t0).collect::<Vec<_>>());
+    let dphi_dxf = partials(arena, phi, &p.states.iter().map(|s| s.at_tf).collect::<Vec<_>>());
     for (k, st) in p.states.iter().enumerate() {
         match &p.initial[k] {
             Some(cond) => {
@@ -262,8 +270,7 @@ fn boundary_conditions(
             }
             None => {
                 let p0 = arena.var(st.costate_at_t0);
-                let dh = arena.diff(p.terminal, st.at_t0);
-                let rhs = arena.neg(dh);
+                let rhs = arena.neg(dterminal_dx0[k]);
                 c.derived(arena, BcKind::InitialFree(k), p0, rhs);
             }
         }
@@ -276,8 +283,7 @@ fn boundary_conditions(
             }
             None => {
                 let pf = arena.var(st.costate_at_tf);
-                let rhs = arena.diff(phi, st.at_tf);
-                c.derived(arena, BcKind::Transversality(k), pf, rhs);
+                c.derived(arena, BcKind::Transversality(k), pf, dphi_dxf[k]);
             }
         }
     }
@@ -300,6 +306,16 @@ fn boundary_conditions(
         c.derived(arena, BcKind::FreeTime, lhs, zero);
     }
     c.out
+}
+
+/// `∂e/∂s` for each of `syms` (distinct), zeros included, in one pass over `e`'s terms.
+fn partials(arena: &mut Arena, e: ExprId, syms: &[Sym]) -> Vec<ExprId> {
+    let index: FxHashMap<Sym, usize> = syms.iter().enumerate().map(|(k, &s)| (s, k)).collect();
+    let mut out = vec![arena.zero(); syms.len()];
+    for (k, d) in arena.gradient(e, &index) {
+        out[k] = d;
+    }
+    out
 }
 
 pub fn derive_static(p: &StaticProblem, arena: &mut Arena) -> StaticDerivation {

@@ -8,7 +8,7 @@ use super::dense;
 use super::{Tape, TapeError};
 use crate::derive::Bvp;
 use crate::solver::Functions;
-use crate::symbolic::{Arena, ExprId, Sym};
+use crate::symbolic::{Arena, Sym};
 use rustc_hash::FxHashMap;
 
 pub struct CompiledBvp {
@@ -37,10 +37,6 @@ pub struct CompiledBvp {
     alg_names: Vec<String>,
 }
 
-fn flat(rows: &[Vec<ExprId>]) -> Vec<ExprId> {
-    rows.iter().flatten().copied().collect()
-}
-
 impl CompiledBvp {
     pub fn new(arena: &Arena, bvp: &Bvp) -> Result<Self, TapeError> {
         let consts: FxHashMap<Sym, f64> = bvp.constants.iter().copied().collect();
@@ -52,14 +48,14 @@ impl CompiledBvp {
         inputs.extend(&bvp.params);
         let j = &bvp.jacobians;
         let mut outs = bvp.rhs.clone();
-        outs.extend(flat(&j.rhs_z));
-        outs.extend(flat(&j.rhs_q));
+        outs.extend(j.rhs_z.dense());
+        outs.extend(j.rhs_q.dense());
         let rhs = Tape::compile(arena, &inputs, &consts, &outs)?;
         let rhs_value = Tape::compile(arena, &inputs, &consts, &bvp.rhs)?;
         let alg = if m > 0 {
             let mut outs = bvp.algebraic.clone();
-            outs.extend(flat(&j.alg_z));
-            outs.extend(flat(&j.alg_q));
+            outs.extend(j.alg_z.dense());
+            outs.extend(j.alg_q.dense());
             outs.push(bvp.hamiltonian);
             Some(Tape::compile(arena, &inputs, &consts, &outs)?)
         } else {
@@ -69,20 +65,16 @@ impl CompiledBvp {
         bc_inputs.extend(&bvp.right);
         bc_inputs.extend(&bvp.params);
         let mut outs = bvp.residuals.clone();
-        outs.extend(flat(&j.bc_za));
-        outs.extend(flat(&j.bc_zb));
-        outs.extend(flat(&j.bc_q));
+        outs.extend(j.bc_za.dense());
+        outs.extend(j.bc_zb.dense());
+        outs.extend(j.bc_q.dense());
         let bc = Tape::compile(arena, &bc_inputs, &consts, &outs)?;
         let regs =
             vec![0.0; rhs.n_registers().max(bc.n_registers()).max(alg.as_ref().map_or(0, Tape::n_registers))];
         let out = vec![0.0; rhs.n_outputs().max(bc.n_outputs()).max(alg.as_ref().map_or(0, Tape::n_outputs))];
         let ends = (bvp.interval_values.0, bvp.interval_values.1.unwrap_or(1.0));
-        let zero_row = |row: &Vec<ExprId>| row.iter().all(|&e| arena.is_zero(e));
-        let sides: Option<Vec<bool>> = j
-            .bc_za
-            .iter()
-            .zip(&j.bc_zb)
-            .map(|(a, b)| match (zero_row(a), zero_row(b)) {
+        let sides: Option<Vec<bool>> = (0..j.bc_za.rows.len())
+            .map(|i| match (j.bc_za.row_is_zero(i), j.bc_zb.row_is_zero(i)) {
                 (false, true) => Some(true),
                 (true, false) => Some(false),
                 (true, true) => Some(true),

@@ -180,11 +180,11 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
             "right": syms(a, &b.right),
             "residuals": exprs(a, &b.residuals),
             "jacobians": {
-                "rhs_z": b.jacobians.rhs_z.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
-                "rhs_q": b.jacobians.rhs_q.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
-                "bc_za": b.jacobians.bc_za.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
-                "bc_zb": b.jacobians.bc_zb.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
-                "bc_q": b.jacobians.bc_q.iter().map(|r| exprs(a, r)).collect::<Vec<_>>(),
+                "rhs_z": sparse(a, &b.jacobians.rhs_z),
+                "rhs_q": sparse(a, &b.jacobians.rhs_q),
+                "bc_za": sparse(a, &b.jacobians.bc_za),
+                "bc_zb": sparse(a, &b.jacobians.bc_zb),
+                "bc_q": sparse(a, &b.jacobians.bc_q),
             },
             "nonsmooth": b.nonsmooth,
         },
@@ -193,6 +193,17 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
         all.extend(more);
     }
     v
+}
+
+/// A Jacobian by its non-zero entries: `{"rows", "cols", "entries": [[i, j, "expr"], …]}`.
+fn sparse(a: &Arena, m: &crate::derive::SparseJacobian) -> Value {
+    let entries: Vec<Value> = m
+        .rows
+        .iter()
+        .enumerate()
+        .flat_map(|(i, row)| row.iter().map(move |&(j, e)| json!([i, j, a.text(e)])))
+        .collect();
+    json!({ "rows": m.rows.len(), "cols": m.cols, "entries": entries })
 }
 
 fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> Value {

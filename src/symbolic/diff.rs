@@ -1,6 +1,7 @@
 //! Exact symbolic differentiation (forward mode, memoised per expression and variable).
 
 use super::{Arena, ExprId, Func, Node, Sym};
+use rustc_hash::FxHashMap;
 
 impl Arena {
     /// `∂e/∂s`, in canonical form.
@@ -11,6 +12,35 @@ impl Arena {
         let d = self.diff_uncached(e, s);
         self.diff_memo.insert((e, s), d);
         d
+    }
+
+    /// The non-zero partial derivatives of `e` by the symbols of `index` (symbol → its
+    /// position), ascending by position. A sum's terms are differentiated only by the
+    /// symbols they contain: the work grows with the expression's size and sparsity, not
+    /// with its size times the number of symbols. Equal to `diff` entry by entry.
+    pub fn gradient(&mut self, e: ExprId, index: &FxHashMap<Sym, usize>) -> Vec<(usize, ExprId)> {
+        let terms = match self.node(e) {
+            Node::Add(ts) => ts.to_vec(),
+            _ => vec![e],
+        };
+        let mut parts: std::collections::BTreeMap<usize, Vec<ExprId>> = Default::default();
+        for t in terms {
+            for s in self.free_syms(t) {
+                if let Some(&i) = index.get(&s) {
+                    let d = self.diff(t, s);
+                    if !self.is_zero(d) {
+                        parts.entry(i).or_default().push(d);
+                    }
+                }
+            }
+        }
+        parts
+            .into_iter()
+            .filter_map(|(i, ds)| {
+                let d = self.add(&ds);
+                (!self.is_zero(d)).then_some((i, d))
+            })
+            .collect()
     }
 
     fn diff_uncached(&mut self, e: ExprId, s: Sym) -> ExprId {

@@ -613,19 +613,25 @@ impl Arena {
 
     /// Whether a nonsmooth function (abs, min, max, sign) occurs in the expression.
     pub fn is_nonsmooth(&self, e: ExprId) -> bool {
-        self.find_call(e, &|f, _| f.is_nonsmooth()).is_some()
+        self.any_nonsmooth(&[e])
+    }
+
+    /// Whether a nonsmooth function occurs in any of the expressions (shared nodes visited
+    /// once over all of them).
+    pub fn any_nonsmooth(&self, roots: &[ExprId]) -> bool {
+        self.find_call(roots, &|f, _| f.is_nonsmooth()).is_some()
     }
 
     /// The first call of a nonsmooth function (abs, min, max, sign) whose arguments depend on
     /// one of `syms`.
     pub fn nonsmooth_in(&self, e: ExprId, syms: &[Sym]) -> Option<ExprId> {
-        self.find_call(e, &|f, args| f.is_nonsmooth() && args.iter().any(|&a| self.depends_on(a, syms)))
+        self.find_call(&[e], &|f, args| f.is_nonsmooth() && args.iter().any(|&a| self.depends_on(a, syms)))
     }
 
-    /// The first function call in `e` (each shared node once) that `pred` accepts.
-    fn find_call(&self, e: ExprId, pred: &dyn Fn(Func, &[ExprId]) -> bool) -> Option<ExprId> {
+    /// The first function call in `roots` (each shared node once) that `pred` accepts.
+    fn find_call(&self, roots: &[ExprId], pred: &dyn Fn(Func, &[ExprId]) -> bool) -> Option<ExprId> {
         let mut seen = rustc_hash::FxHashSet::default();
-        let mut stack = vec![e];
+        let mut stack = roots.to_vec();
         while let Some(x) = stack.pop() {
             if !seen.insert(x) {
                 continue;

@@ -420,24 +420,24 @@ impl Style for Latex<'_> {
             numer.push(fmt_num(fr.num_coeff));
         }
         let single = fr.numer.len() == 1 && numer.is_empty() && fr.denom.is_empty();
+        // Each factor is printed once: printing it again to learn its precedence made the
+        // time exponential in the nesting depth.
+        let mut single_prec = PROD;
         for &f in &fr.numer {
             let (s, p) = self.show(f);
+            single_prec = p;
             numer.push(if p < PROD && !single { Self::paren(&s) } else { s });
         }
         let mut denom: Vec<String> = Vec::new();
         if fr.den_coeff != 1.0 {
             denom.push(fmt_num(fr.den_coeff));
         }
-        let many_den = denom.len() + fr.denom.len() > 1;
         for &(b, v) in &fr.denom {
-            let s = self.latex_power(b, &fmt_num(v), v);
-            let needs = v == 1.0 && self.show(b).1 < PROD && many_den;
-            denom.push(if needs { Self::paren(&self.expr(b)) } else { s });
+            denom.push(self.latex_power(b, &fmt_num(v), v));
         }
         let numer_s = if numer.is_empty() { "1".to_string() } else { join(&numer) };
         let (mut s, mut prec) = if denom.is_empty() {
-            let p = if single { self.show(fr.numer[0]).1 } else { PROD };
-            (numer_s, p)
+            (numer_s, if single { single_prec } else { PROD })
         } else {
             (format!("\\frac{{{numer_s}}}{{{}}}", join(&denom)), ATOM)
         };
