@@ -47,35 +47,49 @@ def compile_bvp(path):
         return eval(src, env)
 
     rhs = lam(list(b["rhs"].values()), ["_T", "_Y", "_P"])
-    jz = [lam(row, ["_T", "_Y", "_P"]) for row in b["jacobians"]["rhs_z"]]
-    jq = [lam(row, ["_T", "_Y", "_P"]) for row in b["jacobians"]["rhs_q"]]
     bc = lam(b["residuals"], ["_L", "_R", "_P"])
-    ja = [lam(row, ["_L", "_R", "_P"]) for row in b["jacobians"]["bc_za"]]
-    jb = [lam(row, ["_L", "_R", "_P"]) for row in b["jacobians"]["bc_zb"]]
-    jbq = [lam(row, ["_L", "_R", "_P"]) for row in b["jacobians"]["bc_q"]]
     k = len(b["parameters"])
+
+    def sparse(jac, args):
+        # One expression per non-zero entry; zero entries are never evaluated.
+        entries = jac["entries"]
+        f = lam([e for _, _, e in entries], args)
+        return jac["rows"], jac["cols"], [(i, j) for i, j, _ in entries], f
+
+    jz = sparse(b["jacobians"]["rhs_z"], ["_T", "_Y", "_P"])
+    jq = sparse(b["jacobians"]["rhs_q"], ["_T", "_Y", "_P"])
+    ja = sparse(b["jacobians"]["bc_za"], ["_L", "_R", "_P"])
+    jb = sparse(b["jacobians"]["bc_zb"], ["_L", "_R", "_P"])
+    jbq = sparse(b["jacobians"]["bc_q"], ["_L", "_R", "_P"])
 
     def full(v, shape):
         return np.broadcast_to(np.asarray(v, dtype=float), shape)
+
+    def fill(jac, args, extra=()):
+        rows, cols, where, f = jac
+        out = np.zeros((rows, cols) + extra)
+        for (i, j), v in zip(where, f(*args)):
+            out[i, j] = v
+        return out
 
     def fun(t, y, p=()):
         return np.array([full(v, t.shape) for v in rhs(t, y, p)])
 
     def fun_jac(t, y, p=()):
-        dy = np.array([[full(v, t.shape) for v in f(t, y, p)] for f in jz])
+        dy = fill(jz, (t, y, p), t.shape)
         if k == 0:
             return dy
-        return dy, np.array([[full(v, t.shape) for v in f(t, y, p)] for f in jq])
+        return dy, fill(jq, (t, y, p), t.shape)
 
     def bcf(ya, yb, p=()):
         return np.array(bc(ya, yb, p), dtype=float)
 
     def bc_jac(ya, yb, p=()):
-        a = np.array([f(ya, yb, p) for f in ja], dtype=float)
-        bb = np.array([f(ya, yb, p) for f in jb], dtype=float)
+        a = fill(ja, (ya, yb, p))
+        bb = fill(jb, (ya, yb, p))
         if k == 0:
             return a, bb
-        return a, bb, np.array([f(ya, yb, p) for f in jbq], dtype=float)
+        return a, bb, fill(jbq, (ya, yb, p))
 
     return fun, fun_jac, bcf, bc_jac, k
 
