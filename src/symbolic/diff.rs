@@ -3,6 +3,10 @@
 use super::{Arena, ExprId, Func, Node, Sym};
 use rustc_hash::FxHashMap;
 
+/// Up to this many factors depending on the variable, a product is differentiated by the
+/// flat product rule; beyond, by halves.
+const PRODUCT_RULE_FACTORS: usize = 4;
+
 impl Arena {
     /// `∂e/∂s`, in canonical form.
     pub fn diff(&mut self, e: ExprId, s: Sym) -> ExprId {
@@ -52,17 +56,18 @@ impl Arena {
                 self.add(&ds)
             }
             Node::Mul(fs) => {
-                let mut terms = Vec::new();
-                for i in 0..fs.len() {
-                    let di = self.diff(fs[i], s);
-                    if self.is_zero(di) {
-                        continue;
-                    }
-                    let mut prod: Vec<ExprId> = fs.to_vec();
-                    prod[i] = di;
-                    terms.push(self.mul(&prod));
+                let dependent = fs.iter().filter(|&&f| !self.is_zero_diff(f, s)).count();
+                if dependent <= PRODUCT_RULE_FACTORS {
+                    return self.product_rule(&fs, s);
                 }
-                self.add(&terms)
+                // Many factors depend on s: the product rule on halves, d(LR) = dL R + L dR,
+                // is O(n log n) in size where the flat rule is O(n²).
+                let (constant, varying): (Vec<ExprId>, Vec<ExprId>) =
+                    fs.iter().partition(|&&f| self.is_zero_diff(f, s));
+                let d = self.split_product_rule(&varying, s);
+                let mut factors = constant;
+                factors.push(d);
+                self.mul(&factors)
             }
             Node::Pow(b, x) => {
                 let db = self.diff(b, s);
@@ -85,6 +90,41 @@ impl Arena {
             }
             Node::Call(f, args) => self.diff_call(f, &args, s),
         }
+    }
+
+    fn is_zero_diff(&mut self, e: ExprId, s: Sym) -> bool {
+        let d = self.diff(e, s);
+        self.is_zero(d)
+    }
+
+    /// `Σ_i f_1 … f_i' … f_n`.
+    fn product_rule(&mut self, fs: &[ExprId], s: Sym) -> ExprId {
+        let mut terms = Vec::new();
+        for i in 0..fs.len() {
+            let di = self.diff(fs[i], s);
+            if self.is_zero(di) {
+                continue;
+            }
+            let mut prod: Vec<ExprId> = fs.to_vec();
+            prod[i] = di;
+            terms.push(self.mul(&prod));
+        }
+        self.add(&terms)
+    }
+
+    /// The derivative of the product of `fs` (all depending on s) by halves.
+    fn split_product_rule(&mut self, fs: &[ExprId], s: Sym) -> ExprId {
+        if fs.len() <= PRODUCT_RULE_FACTORS {
+            return self.product_rule(fs, s);
+        }
+        let (l, r) = fs.split_at(fs.len() / 2);
+        let (dl, dr) = (self.split_product_rule(l, s), self.split_product_rule(r, s));
+        let mut left_dr = l.to_vec();
+        left_dr.push(dr);
+        let mut dl_right = r.to_vec();
+        dl_right.push(dl);
+        let (a, b) = (self.mul(&left_dr), self.mul(&dl_right));
+        self.add(&[a, b])
     }
 
     /// The chain rule for each function: `d f(a) = f'(a) * da`.
@@ -152,5 +192,69 @@ impl Arena {
                 self.add(&[mean, jump])
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::symbolic::eval::eval;
+
+    #[test]
+    fn a_long_product_by_halves_equals_the_flat_product_rule_and_stays_small() {
+        let mut a = Arena::new();
+        let x = a.symbol("x");
+        let xv = a.var(x);
+        let factors: Vec<ExprId> = (0..64)
+            .map(|i| {
+                let c = a.num(i as f64 / 10.0);
+                let arg = a.add2(xv, c);
+                a.call1(Func::Sin, arg)
+            })
+            .collect();
+        let p = a.mul(&factors);
+        let halves = a.diff(p, x);
+        let flat = a.product_rule(&factors, x);
+        for v in [0.3, 1.1, 2.5] {
+            let env = |s: Sym| (s == x).then_some(v);
+            let (h, f) = (eval(&a, halves, &env).unwrap(), eval(&a, flat, &env).unwrap());
+            assert!((h - f).abs() <= 1e-12 * f.abs().max(1e-300), "{h} vs {f}");
+        }
+        // O(n log n) operands against the flat rule's n².
+        let (small, large) = (operands(&a, halves), operands(&a, flat));
+        assert!(small * 4 < large, "{small} vs {large}");
+    }
+
+    /// Operands over the distinct nodes of `e`: the work of evaluating it.
+    fn operands(a: &Arena, e: ExprId) -> usize {
+        let mut seen = rustc_hash::FxHashSet::default();
+        let mut stack = vec![e];
+        let mut n = 0;
+        while let Some(x) = stack.pop() {
+            if seen.insert(x) {
+                let children: Vec<ExprId> = match a.node(x) {
+                    Node::Add(v) | Node::Mul(v) | Node::Call(_, v) => v.to_vec(),
+                    Node::Pow(b, p) => vec![*b, *p],
+                    _ => vec![],
+                };
+                n += children.len();
+                stack.extend(children);
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn gradient_equals_diff_entry_by_entry() {
+        let mut a = Arena::new();
+        let syms: Vec<Sym> = (0..6).map(|i| a.symbol(&format!("x{i}"))).collect();
+        let vars: Vec<ExprId> = syms.iter().map(|&s| a.var(s)).collect();
+        let terms = [a.mul2(vars[0], vars[1]), a.call1(Func::Sin, vars[2]), a.powi(vars[3], 3), a.num(2.0)];
+        let e = a.add(&terms);
+        let index: FxHashMap<Sym, usize> = syms.iter().enumerate().map(|(i, &s)| (s, i)).collect();
+        let g = a.gradient(e, &index);
+        let all: Vec<(usize, ExprId)> = syms.iter().enumerate().map(|(i, &s)| (i, a.diff(e, s))).collect();
+        let expect: Vec<(usize, ExprId)> = all.into_iter().filter(|&(_, d)| !a.is_zero(d)).collect();
+        assert_eq!(g, expect);
     }
 }
