@@ -42,9 +42,27 @@ def compile_bvp(path):
     def py(expr):
         return pattern.sub(lambda m: names[m.group(0)], expr.replace("^", "**"))
 
+    # Shared subexpressions, named once by ocp (`definitions`): each function computes the
+    # ones its expressions need, in the table's order.
+    defs = {d["name"]: d["expr"] for d in j.get("definitions", [])}
+    def_names = re.compile(r"\b(" + "|".join(map(re.escape, defs)) + r")\b") if defs else None
+
+    def needed(exprs):
+        seen, stack = set(), list(exprs)
+        while stack and def_names:
+            for name in def_names.findall(stack.pop()):
+                if name not in seen:
+                    seen.add(name)
+                    stack.append(defs[name])
+        return [n for n in defs if n in seen]
+
     def lam(exprs, args):
-        src = "lambda " + ", ".join(args) + ": [" + ", ".join(py(e) for e in exprs) + "]"
-        return eval(src, env)
+        body = "".join(f"    {n} = {py(defs[n])}\n" for n in needed(exprs))
+        src = (f"def _f({', '.join(args)}):\n{body}"
+               f"    return [{', '.join(py(e) for e in exprs)}]\n")
+        scope = dict(env)
+        exec(src, scope)
+        return scope["_f"]
 
     rhs = lam(list(b["rhs"].values()), ["_T", "_Y", "_P"])
     bc = lam(b["residuals"], ["_L", "_R", "_P"])

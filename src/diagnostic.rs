@@ -177,7 +177,8 @@ impl<'a> View<'a> {
         let spans: Vec<Span> = std::iter::once(d.span).chain(d.secondary.iter().map(|l| l.span)).collect();
         let ends: Vec<usize> =
             spans.iter().flat_map(|s| [clamp(source, *s).start, clamp(source, *s).end]).collect();
-        let long = |start: usize, end: usize| end - start > MAX_LINE && ends.iter().any(|&p| p >= start && p <= end);
+        let long =
+            |start: usize, end: usize| end - start > MAX_LINE && ends.iter().any(|&p| p >= start && p <= end);
         let lines = line_ranges(source);
         let text = if lines.iter().any(|r| long(r.start, r.end)) {
             let mut text = String::with_capacity(source.len());
@@ -231,7 +232,12 @@ impl<'a> View<'a> {
         View::finish(name, source, text, vec![(0, 0)])
     }
 
-    fn finish(name: &'a str, original: &'a str, text: std::borrow::Cow<'a, str>, pieces: Vec<(usize, usize)>) -> Self {
+    fn finish(
+        name: &'a str,
+        original: &'a str,
+        text: std::borrow::Cow<'a, str>,
+        pieces: Vec<(usize, usize)>,
+    ) -> Self {
         let line_starts = codespan_reporting::files::line_starts(&text).collect();
         View { name, original, text, line_starts, pieces }
     }
@@ -288,16 +294,26 @@ impl<'f> codespan_reporting::files::Files<'f> for View<'_> {
         Ok(self.line_starts.partition_point(|&s| s <= byte_index).saturating_sub(1))
     }
 
-    fn line_range(&'f self, (): (), line_index: usize) -> Result<std::ops::Range<usize>, codespan_reporting::files::Error> {
-        let start = *self.line_starts.get(line_index).ok_or(codespan_reporting::files::Error::LineTooLarge {
-            given: line_index,
-            max: self.line_starts.len() - 1,
-        })?;
+    fn line_range(
+        &'f self,
+        (): (),
+        line_index: usize,
+    ) -> Result<std::ops::Range<usize>, codespan_reporting::files::Error> {
+        let start =
+            *self.line_starts.get(line_index).ok_or(codespan_reporting::files::Error::LineTooLarge {
+                given: line_index,
+                max: self.line_starts.len() - 1,
+            })?;
         let end = self.line_starts.get(line_index + 1).copied().unwrap_or(self.text.len());
         Ok(start..end)
     }
 
-    fn column_number(&'f self, (): (), _line: usize, byte_index: usize) -> Result<usize, codespan_reporting::files::Error> {
+    fn column_number(
+        &'f self,
+        (): (),
+        _line: usize,
+        byte_index: usize,
+    ) -> Result<usize, codespan_reporting::files::Error> {
         Ok(line_col(self.original, self.to_original(byte_index)).1)
     }
 }

@@ -319,6 +319,13 @@ fn simulate(args: SimulateArgs) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    // `ocp compile big.ocp | head` ends quietly, as command-line tools do, instead of
+    // failing on the closed pipe (Rust ignores SIGPIPE by default).
+    #[cfg(unix)]
+    // SAFETY: restoring the default action of one signal before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     // A large stack as a backstop for deeply nested input; the parser limits nesting itself.
     let worker = std::thread::Builder::new().stack_size(256 << 20).spawn(move || run(cli));

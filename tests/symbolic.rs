@@ -98,7 +98,9 @@ fn eval_ast(e: &Expr, env: &dyn Fn(&str) -> f64) -> f64 {
         ExprKind::Name(n) => env(n),
         ExprKind::Derivative(n, k) => env(&format!("{}{}", n.name, "'".repeat(*k))),
         ExprKind::Neg(x) => -eval_ast(x, env),
-        ExprKind::Sum(ts) => ts.iter().map(|(minus, t)| if *minus { -eval_ast(t, env) } else { eval_ast(t, env) }).sum(),
+        ExprKind::Sum(ts) => {
+            ts.iter().map(|(minus, t)| if *minus { -eval_ast(t, env) } else { eval_ast(t, env) }).sum()
+        }
         ExprKind::Product(fs) => {
             fs.iter().map(|(div, f)| if *div { 1.0 / eval_ast(f, env) } else { eval_ast(f, env) }).product()
         }

@@ -130,7 +130,7 @@ pub fn latex(a: &Arena, p: &Ocp, f: &Flatness) -> String {
     o
 }
 
-pub fn json(a: &Arena, p: &Ocp, f: &Flatness) -> Value {
+pub fn json(a: &super::definitions::Texts, p: &Ocp, f: &Flatness) -> Value {
     let d = &f.derivation;
     let flat = p.flat.as_ref().expect("flat outputs");
     let outputs: Vec<Value> = flat

@@ -1,46 +1,58 @@
 //! The derivation as one JSON object; expressions are strings in `.ocp` syntax.
 
+use super::definitions::Texts;
 use crate::derive::{BcKind, Derivation, StaticDerivation};
 use crate::model::{FinalTime, Ocp, StaticProblem};
 use crate::pipeline::{Compiled, CompiledOcp};
-use crate::symbolic::{Arena, ExprId, Sym};
+use crate::symbolic::{ExprId, Sym};
 use serde_json::{Map, Value, json};
 
+/// The derivation as JSON; subexpressions used more than once are named in `definitions`
+/// (see [`super::definitions`]).
 pub fn json(c: &Compiled) -> String {
-    let v = match c {
-        Compiled::Ocp(CompiledOcp { arena, problem, indirect, flatness }) => {
+    let arena = match c {
+        Compiled::Ocp(c) => &c.arena,
+        Compiled::Flat(c) => &c.arena,
+        Compiled::Static(c) => &c.arena,
+        Compiled::ClosedLoop(c) => &c.arena,
+    };
+    let texts = Texts::new(arena);
+    let a = &texts;
+    let mut v = match c {
+        Compiled::Ocp(CompiledOcp { problem, indirect, flatness, .. }) => {
             let mut v = match indirect {
-                Ok(d) => ocp(arena, problem, d),
+                Ok(d) => ocp(a, problem, d),
                 Err(why) => {
-                    let mut v = problem_fields(arena, problem);
+                    let mut v = problem_fields(a, problem);
                     let reasons: Vec<Value> = why.iter().map(|d| Value::String(d.message.clone())).collect();
                     v["indirect_unavailable"] = Value::Array(reasons);
                     v
                 }
             };
-            v["flatness"] = flatness.as_ref().map_or(Value::Null, |f| super::flat::json(arena, problem, f));
+            v["flatness"] = flatness.as_ref().map_or(Value::Null, |f| super::flat::json(a, problem, f));
             v
         }
         Compiled::Flat(c) => {
-            let mut v = problem_fields(&c.arena, &c.problem);
+            let mut v = problem_fields(a, &c.problem);
             v["kind"] = json!("flat_system");
             if let Some(o) = v.as_object_mut() {
                 for k in ["cost", "costates", "tracking"] {
                     o.remove(k);
                 }
             }
-            v["flatness"] = super::flat::json(&c.arena, &c.problem, &c.flatness);
+            v["flatness"] = super::flat::json(a, &c.problem, &c.flatness);
             v
         }
-        Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
-        Compiled::ClosedLoop(c) => closed_loop(c),
+        Compiled::Static(c) => static_problem(a, &c.problem, &c.derivation),
+        Compiled::ClosedLoop(c) => closed_loop(a, c),
     };
+    v["definitions"] = texts.finish(&mut v);
     serde_json::to_string_pretty(&v).unwrap_or_default()
 }
 
-fn closed_loop(c: &crate::pipeline::CompiledClosedLoop) -> Value {
+fn closed_loop(a: &Texts, c: &crate::pipeline::CompiledClosedLoop) -> Value {
     use crate::closed_loop::Proof;
-    let (a, p, d) = (&c.arena, &c.problem, &c.derivation);
+    let (p, d) = (&c.problem, &c.derivation);
     let lyapunov = d.lyapunov.as_ref().map(|l| {
         let (proved, terms) = match &l.proof {
             Proof::Proved { terms } => (true, terms),
@@ -72,19 +84,19 @@ fn map(pairs: impl IntoIterator<Item = (String, Value)>) -> Value {
     Value::Object(pairs.into_iter().collect::<Map<_, _>>())
 }
 
-fn constants(a: &Arena, cs: &[crate::model::Constant]) -> Value {
+fn constants(a: &Texts, cs: &[crate::model::Constant]) -> Value {
     map(cs.iter().map(|c| (c.name.clone(), json!({ "value": c.value, "expr": a.text(c.expr) }))))
 }
 
-fn syms(a: &Arena, s: &[Sym]) -> Value {
+fn syms(a: &Texts, s: &[Sym]) -> Value {
     Value::Array(s.iter().map(|&s| Value::String(a.sym_name(s).to_string())).collect())
 }
 
-fn exprs(a: &Arena, e: &[ExprId]) -> Value {
+fn exprs(a: &Texts, e: &[ExprId]) -> Value {
     Value::Array(e.iter().map(|&e| Value::String(a.text(e))).collect())
 }
 
-fn problem_fields(a: &Arena, p: &Ocp) -> Value {
+fn problem_fields(a: &Texts, p: &Ocp) -> Value {
     let final_time = match &p.tf {
         FinalTime::Free { name, .. } => json!({ "free": true, "name": name, "value": null }),
         FinalTime::Fixed { value, label, .. } => {
@@ -124,7 +136,7 @@ fn problem_fields(a: &Arena, p: &Ocp) -> Value {
     })
 }
 
-fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
+fn ocp(a: &Texts, p: &Ocp, d: &Derivation) -> Value {
     let law = map(d
         .controls
         .iter()
@@ -196,7 +208,7 @@ fn ocp(a: &Arena, p: &Ocp, d: &Derivation) -> Value {
 }
 
 /// A Jacobian by its non-zero entries: `{"rows", "cols", "entries": [[i, j, "expr"], …]}`.
-fn sparse(a: &Arena, m: &crate::derive::SparseJacobian) -> Value {
+fn sparse(a: &Texts, m: &crate::derive::SparseJacobian) -> Value {
     let entries: Vec<Value> = m
         .rows
         .iter()
@@ -206,7 +218,7 @@ fn sparse(a: &Arena, m: &crate::derive::SparseJacobian) -> Value {
     json!({ "rows": m.rows.len(), "cols": m.cols, "entries": entries })
 }
 
-fn static_problem(a: &Arena, p: &StaticProblem, d: &StaticDerivation) -> Value {
+fn static_problem(a: &Texts, p: &StaticProblem, d: &StaticDerivation) -> Value {
     let conditions = map(d
         .unknowns
         .iter()

@@ -3,6 +3,7 @@
 //!
 //! Architecture invariant: output only reads a [`Compiled`]; it derives nothing itself.
 
+mod definitions;
 pub mod flat;
 mod json;
 mod latex;

@@ -164,6 +164,11 @@ impl Arena {
         self.nodes.len()
     }
 
+    /// Distinct (expression, symbol) pairs differentiated so far: the work of derivation.
+    pub fn derivatives_taken(&self) -> usize {
+        self.diff_memo.len()
+    }
+
     pub fn is_empty(&self) -> bool {
         self.nodes.is_empty()
     }

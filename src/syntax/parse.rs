@@ -94,7 +94,9 @@ fn precheck(src: &str) -> Result<(), Diagnostic> {
             // A binary operator ends the tower at this level; a sign after an operator is
             // unary (`x^-y^-z` is one tower).
             '+' | '-' if "^+-*/([,=<>≤≥".contains(prev) => {}
-            '+' | '-' | '*' | '/' | ',' | '=' | '<' | '>' | '≤' | '≥' => end_tower(&mut towers, &mut height),
+            '+' | '-' | '*' | '/' | ',' | '=' | '<' | '>' | '≤' | '≥' => {
+                end_tower(&mut towers, &mut height)
+            }
             '\n' if towers.len() == 1 && !"^+-*/".contains(prev) => end_tower(&mut towers, &mut height),
             _ => {}
         }
@@ -582,7 +584,8 @@ mod tests {
     }
 
     fn chain(head: &str, items: &[(bool, Expr)], ops: [&str; 2]) -> String {
-        let items: Vec<String> = items.iter().map(|(inv, e)| format!("{}{}", ops[*inv as usize], sexpr(e))).collect();
+        let items: Vec<String> =
+            items.iter().map(|(inv, e)| format!("{}{}", ops[*inv as usize], sexpr(e))).collect();
         format!("({head} {})", items.join(" "))
     }
 
