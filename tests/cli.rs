@@ -114,6 +114,8 @@ fn latex_output_compiles_with_amsmath() {
     let mut files: Vec<_> =
         std::fs::read_dir(root.join("examples")).unwrap().map(|e| e.unwrap().path()).collect();
     files.push(root.join("tests/data/unicode.ocp"));
+    // With shared subexpressions named (`\paragraph{Shared subexpressions}`).
+    files.push(root.join("tests/data/let_chain.ocp"));
     for path in files {
         let o = ocp(&["compile", path.to_str().unwrap(), "--emit", "latex"]);
         assert!(o.status.success());

@@ -78,7 +78,8 @@ fn emitted(src: &str, format: Format) -> usize {
     let c = c.expect("compiles");
     match format {
         Format::Latex => output::latex(&c).len(),
-        _ => output::json(&c).len(),
+        Format::Json => output::json(&c).len(),
+        Format::Text => output::text(&c).len(),
     }
 }
 
@@ -96,6 +97,13 @@ fn json_names_shared_subexpressions_once() {
     let (a, b) = (emitted(&inputs::lets(8), Format::Json), emitted(&inputs::lets(16), Format::Json));
     assert_linear("JSON bytes", a, b, 2.0, 1.2);
     assert!(b < 40_000, "{b} bytes");
+    // The text and LaTeX forms name only what would repeat long expressions.
+    for f in [Format::Text, Format::Latex] {
+        let (a, b) = (emitted(&inputs::lets(8), f), emitted(&inputs::lets(16), f));
+        assert_linear("text or LaTeX bytes", a, b, 2.0, 1.2);
+    }
+    let (c, _) = pipeline::compile(&inputs::lets(8));
+    assert!(output::text(&c.expect("compiles")).contains("Shared subexpressions"));
 }
 
 #[test]

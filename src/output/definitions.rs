@@ -1,4 +1,5 @@
-//! Shared subexpressions named once: the JSON's `definitions` table.
+//! Shared subexpressions named once: the JSON's `definitions` table, and the "where"
+//! lines of the text and LaTeX forms.
 //!
 //! A derivation is a DAG; printed as trees its Jacobians can be exponentially larger (every
 //! entry repeats the subexpressions it shares with the others). The JSON builder asks
@@ -13,15 +14,18 @@ use rustc_hash::FxHashMap;
 use serde_json::{Value, json};
 use std::cell::RefCell;
 
-/// A subexpression used more than once is named when its tree has at least this many
-/// nodes; smaller ones (`cos(theta)`, `2*x`) are clearer written out, and repeating them
-/// costs at most this factor.
+/// In JSON a subexpression used more than once is named when its tree has at least this
+/// many nodes; smaller ones (`cos(theta)`, `2*x`) are clearer written out, and repeating
+/// them costs at most this factor.
 pub const MIN_NAMED_SIZE: u64 = 12;
+/// The same for the text and LaTeX forms, which people read: only what would otherwise
+/// repeat long expressions is named (none of the bundled examples).
+pub const MIN_NAMED_SIZE_READ: u64 = 200;
 
 const OPEN: char = '\u{1}';
 const CLOSE: char = '\u{2}';
 
-/// Expression texts for one JSON document; dereferences to the arena for everything else.
+/// Expression texts for one document; dereferences to the arena for everything else.
 pub struct Texts<'a> {
     arena: &'a Arena,
     roots: RefCell<Vec<ExprId>>,
@@ -34,22 +38,76 @@ impl std::ops::Deref for Texts<'_> {
     }
 }
 
+/// How the names and expressions of a document are written.
+#[derive(Copy, Clone)]
+pub enum Style {
+    Json,
+    Text,
+    Latex,
+}
+
+impl Style {
+    fn min_size(self) -> u64 {
+        match self {
+            Style::Json => MIN_NAMED_SIZE,
+            _ => MIN_NAMED_SIZE_READ,
+        }
+    }
+
+    fn prefix(self) -> &'static str {
+        match self {
+            Style::Latex => "S",
+            _ => "_s",
+        }
+    }
+
+    fn print(self, a: &Arena, e: ExprId) -> String {
+        match self {
+            Style::Latex => a.latex(e),
+            _ => a.text(e),
+        }
+    }
+}
+
+/// A named subexpression: its name as the style writes it, and its expression.
+pub struct Definition {
+    pub name: String,
+    pub expr: String,
+}
+
 impl<'a> Texts<'a> {
     pub fn new(arena: &'a Arena) -> Self {
         Texts { arena, roots: RefCell::new(Vec::new()) }
     }
 
-    /// A placeholder for `e`, filled in by [`Texts::finish`] (it may stand inside a longer
-    /// string).
+    /// A placeholder for `e`, filled in by `finish` (it may stand inside a longer string).
     pub fn text(&self, e: ExprId) -> String {
         let mut roots = self.roots.borrow_mut();
         roots.push(e);
         format!("{OPEN}{}{CLOSE}", roots.len() - 1)
     }
 
+    /// The same placeholder: the style given to `finish` decides the form.
+    pub fn latex(&self, e: ExprId) -> String {
+        self.text(e)
+    }
+
     /// Fills the placeholders in `v` and returns the definitions they refer to, as
     /// `[{"name", "expr"}]` in evaluation order.
     pub fn finish(self, v: &mut Value) -> Value {
+        let (texts, definitions) = self.resolve(Style::Json);
+        fill(v, &texts);
+        Value::Array(definitions.into_iter().map(|d| json!({ "name": d.name, "expr": d.expr })).collect())
+    }
+
+    /// Fills the placeholders in `s` and returns the definitions they refer to.
+    pub fn finish_str(self, s: &str, style: Style) -> (String, Vec<Definition>) {
+        let (texts, definitions) = self.resolve(style);
+        (fill_str(s, &texts), definitions)
+    }
+
+    /// The text of every placeholder, and the definitions in evaluation order.
+    fn resolve(self, style: Style) -> (Vec<String>, Vec<Definition>) {
         let roots = self.roots.into_inner();
         let (order, refs, size) = census(self.arena, &roots);
         let mut arena = self.arena.clone();
@@ -65,13 +123,15 @@ impl<'a> Texts<'a> {
                     arena.build(node)
                 }
             };
-            let named = refs.get(&e).is_some_and(|&n| n >= 2) && size[&e] >= MIN_NAMED_SIZE;
+            let named = refs.get(&e).is_some_and(|&n| n >= 2) && size[&e] >= style.min_size();
             let id = if named {
-                let name = arena.fresh_name(&format!("_s{}", definitions.len() + 1));
-                definitions.push(json!({ "name": name, "expr": arena.text(rebuilt) }));
-                full.insert(e, rebuilt);
+                let name = arena.fresh_name(&format!("{}{}", style.prefix(), definitions.len() + 1));
                 let s = arena.symbol(&name);
-                arena.var(s)
+                let v = arena.var(s);
+                definitions
+                    .push(Definition { name: style.print(&arena, v), expr: style.print(&arena, rebuilt) });
+                full.insert(e, rebuilt);
+                v
             } else {
                 rebuilt
             };
@@ -79,9 +139,8 @@ impl<'a> Texts<'a> {
         }
         // A top-level expression is written out itself (`control_law.u` reads as the law),
         // with its shared parts named.
-        let texts: Vec<String> = roots.iter().map(|r| arena.text(*full.get(r).unwrap_or(&new[r]))).collect();
-        fill(v, &texts);
-        Value::Array(definitions)
+        let texts = roots.iter().map(|r| style.print(&arena, *full.get(r).unwrap_or(&new[r]))).collect();
+        (texts, definitions)
     }
 }
 
@@ -124,24 +183,26 @@ fn children(a: &Arena, e: ExprId) -> Vec<ExprId> {
 /// Replaces every placeholder in the strings of `v` by its text.
 fn fill(v: &mut Value, texts: &[String]) {
     match v {
-        Value::String(s) if s.contains(OPEN) => {
-            let mut out = String::with_capacity(s.len());
-            let mut rest = s.as_str();
-            while let Some(i) = rest.find(OPEN) {
-                out.push_str(&rest[..i]);
-                let after = &rest[i + OPEN.len_utf8()..];
-                let j = after.find(CLOSE).unwrap_or(after.len());
-                match after[..j].parse::<usize>().ok().and_then(|k| texts.get(k)) {
-                    Some(t) => out.push_str(t),
-                    None => out.push_str(&after[..j]),
-                }
-                rest = after.get(j + CLOSE.len_utf8()..).unwrap_or("");
-            }
-            out.push_str(rest);
-            *s = out;
-        }
+        Value::String(s) if s.contains(OPEN) => *s = fill_str(s, texts),
         Value::Array(xs) => xs.iter_mut().for_each(|x| fill(x, texts)),
         Value::Object(m) => m.values_mut().for_each(|x| fill(x, texts)),
         _ => {}
     }
+}
+
+fn fill_str(s: &str, texts: &[String]) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut rest = s;
+    while let Some(i) = rest.find(OPEN) {
+        out.push_str(&rest[..i]);
+        let after = &rest[i + OPEN.len_utf8()..];
+        let j = after.find(CLOSE).unwrap_or(after.len());
+        match after[..j].parse::<usize>().ok().and_then(|k| texts.get(k)) {
+            Some(t) => out.push_str(t),
+            None => out.push_str(&after[..j]),
+        }
+        rest = after.get(j + CLOSE.len_utf8()..).unwrap_or("");
+    }
+    out.push_str(rest);
+    out
 }

@@ -1,5 +1,6 @@
 //! The derivation as a LaTeX fragment (needs only amsmath).
 
+use super::definitions::{Style, Texts};
 use crate::derive::{BcKind, Derivation, LawKind, StaticDerivation};
 use crate::model::{FinalTime, Ocp, StaticProblem};
 use crate::pipeline::{Compiled, CompiledOcp};
@@ -9,14 +10,17 @@ use std::fmt::Write;
 pub fn latex(c: &Compiled) -> String {
     match c {
         Compiled::Flat(c) => {
-            let mut o = problem_paragraph(&c.arena, &c.problem);
+            let texts = Texts::new(&c.arena);
+            let o = problem_paragraph(&texts, &c.problem);
+            let mut o = finish(texts, &o);
             o.push_str(&super::flat::latex(&c.arena, &c.problem, &c.flatness));
             o
         }
         Compiled::Ocp(CompiledOcp { arena, problem, indirect, flatness }) => {
-            let mut o = problem_paragraph(arena, problem);
+            let texts = Texts::new(arena);
+            let mut o = problem_paragraph(&texts, problem);
             match indirect {
-                Ok(d) => derivation(&mut o, arena, problem, d),
+                Ok(d) => derivation(&mut o, &texts, problem, d),
                 Err(why) => {
                     let _ = writeln!(o, "\n\\paragraph{{Indirect method}} Unavailable:");
                     let _ = writeln!(o, "\\begin{{itemize}}");
@@ -26,6 +30,7 @@ pub fn latex(c: &Compiled) -> String {
                     let _ = writeln!(o, "\\end{{itemize}}");
                 }
             }
+            let mut o = finish(texts, &o);
             if let Some(f) = flatness {
                 o.push_str(&super::flat::latex(arena, problem, f));
             }
@@ -91,6 +96,18 @@ fn escape(s: &str) -> String {
     o
 }
 
+/// The placeholders filled in, and the shared subexpressions (if any were named) after the
+/// derivation.
+fn finish(texts: Texts, s: &str) -> String {
+    let (mut out, definitions) = texts.finish_str(s, Style::Latex);
+    if !definitions.is_empty() {
+        let _ = writeln!(out, "\n\\paragraph{{Shared subexpressions}} Each written once:");
+        let lines: Vec<String> = definitions.iter().map(|d| format!("{} &= {}", d.name, d.expr)).collect();
+        align(&mut out, &lines);
+    }
+    out
+}
+
 fn align(o: &mut String, lines: &[String]) {
     let _ = writeln!(o, "\\begin{{align*}}\n  {}\n\\end{{align*}}", lines.join(" \\\\\n  "));
 }
@@ -99,7 +116,7 @@ fn partial(of: &str, by: &str) -> String {
     format!("\\frac{{\\partial {of}}}{{\\partial {by}}}")
 }
 
-fn problem_paragraph(a: &Arena, p: &Ocp) -> String {
+fn problem_paragraph(a: &Texts, p: &Ocp) -> String {
     let mut o = String::new();
     let t0 = latex_name(&p.t0_label);
     let tf = match &p.tf {
@@ -161,7 +178,7 @@ fn problem_paragraph(a: &Arena, p: &Ocp) -> String {
     o
 }
 
-fn derivation(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation) {
+fn derivation(o: &mut String, a: &Texts, p: &Ocp, d: &Derivation) {
     let t0 = latex_name(&p.t0_label);
     let tf = match &p.tf {
         FinalTime::Free { name, .. } => latex_name(name),
@@ -191,7 +208,7 @@ fn derivation(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation) {
     bvp(o, a, p, d, (&t, &t0, &tf));
 }
 
-fn control_law(o: &mut String, a: &Arena, d: &Derivation) {
+fn control_law(o: &mut String, a: &Texts, d: &Derivation) {
     if !d.controls.is_empty() {
         let _ = writeln!(o, "\n\\paragraph{{Optimality condition and control law}}");
         let mut lines = Vec::new();
@@ -219,7 +236,7 @@ fn control_law(o: &mut String, a: &Arena, d: &Derivation) {
     }
 }
 
-fn boundary(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation, tf: &str) {
+fn boundary(o: &mut String, a: &Texts, p: &Ocp, d: &Derivation, tf: &str) {
     let _ = writeln!(o, "\n\\paragraph{{Boundary conditions}}");
     let manifold = !d.multipliers.is_empty();
     let phi = if manifold { "\\Phi" } else { "h" };
@@ -246,7 +263,7 @@ fn boundary(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation, tf: &str) {
 }
 
 /// `names`: the time, t0 and tf in LaTeX.
-fn bvp(o: &mut String, a: &Arena, p: &Ocp, d: &Derivation, (t, t0, tf): (&str, &str, &str)) {
+fn bvp(o: &mut String, a: &Texts, p: &Ocp, d: &Derivation, (t, t0, tf): (&str, &str, &str)) {
     let b = &d.bvp;
     let _ = writeln!(o, "\n\\paragraph{{Boundary value problem}}");
     if b.rescaled {

@@ -1,5 +1,6 @@
 //! The derivation as plain text, in the textbook's sections.
 
+use super::definitions::{Style, Texts};
 use super::{bc_origin, cost_text, time_text};
 use crate::derive::{BcKind, Derivation, LawKind, StaticDerivation};
 use crate::diagnostic::Diagnostic;
@@ -35,9 +36,10 @@ impl Section {
 pub fn text(c: &Compiled) -> String {
     match c {
         Compiled::Ocp(c) => {
+            let texts = Texts::new(&c.arena);
             let mut parts: Vec<String> = Vec::new();
             for s in Section::ALL {
-                match section(c, s) {
+                match section_in(&texts, c, s) {
                     Ok(t) if !t.is_empty() => parts.push(t),
                     Ok(_) => {}
                     Err(why) => {
@@ -46,10 +48,12 @@ pub fn text(c: &Compiled) -> String {
                     }
                 }
             }
+            let mut out = finish(texts, &parts.join("\n"));
             if let Some(f) = &c.flatness {
-                parts.push(super::flat::text(&c.arena, &c.problem, f));
+                out.push('\n');
+                out.push_str(&super::flat::text(&c.arena, &c.problem, f));
             }
-            parts.join("\n")
+            out
         }
         Compiled::Flat(c) => super::flat::flat_system_text(&c.arena, &c.problem, &c.flatness),
         Compiled::Static(c) => static_problem(&c.arena, &c.problem, &c.derivation),
@@ -112,7 +116,26 @@ pub fn closed_loop(c: &crate::pipeline::CompiledClosedLoop) -> String {
 /// show, as the control section of a problem without controls); the reasons when it needs
 /// the indirect derivation and that is unavailable.
 pub fn section(c: &CompiledOcp, s: Section) -> Result<String, &[Diagnostic]> {
-    let (a, p) = (&c.arena, &c.problem);
+    let texts = Texts::new(&c.arena);
+    let out = section_in(&texts, c, s)?;
+    Ok(finish(texts, &out))
+}
+
+/// The placeholders filled in, and the shared subexpressions (if any were named) listed
+/// after the derivation.
+fn finish(texts: Texts, s: &str) -> String {
+    let (mut out, definitions) = texts.finish_str(s, Style::Text);
+    if !definitions.is_empty() {
+        out.push_str("\nShared subexpressions (named in the lines above, each written once here)\n");
+        for d in definitions {
+            let _ = writeln!(out, "  {} = {}", d.name, d.expr);
+        }
+    }
+    out
+}
+
+fn section_in<'c>(a: &Texts, c: &'c CompiledOcp, s: Section) -> Result<String, &'c [Diagnostic]> {
+    let p = &c.problem;
     if s == Section::Problem {
         return Ok(problem(a, p));
     }
@@ -144,7 +167,7 @@ fn constants(a: &Arena, cs: &[crate::model::Constant]) -> String {
     names(cs, |c| format!("{} = {}", c.name, a.text(c.expr)))
 }
 
-fn problem(a: &Arena, p: &Ocp) -> String {
+fn problem(a: &Texts, p: &Ocp) -> String {
     let mut o = String::new();
     let _ = writeln!(o, "Problem{}", p.name.as_ref().map_or(String::new(), |n| format!(" {n}")));
     let sense = if p.maximize { "maximize (as minimize of -J)" } else { "minimize" };
@@ -184,7 +207,7 @@ fn problem(a: &Arena, p: &Ocp) -> String {
     o
 }
 
-fn costates(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+fn costates(a: &Texts, p: &Ocp, d: &Derivation) -> String {
     let mut o = String::from("Costate equations\n");
     for (st, &e) in p.states.iter().zip(&d.costate_equations) {
         let _ = writeln!(o, "  p_{}' = -dH/d{} = {}", st.name, st.name, a.text(e));
@@ -192,7 +215,7 @@ fn costates(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     o
 }
 
-fn control(a: &Arena, d: &Derivation) -> String {
+fn control(a: &Texts, d: &Derivation) -> String {
     let mut o = String::new();
     if !d.controls.is_empty() {
         let _ = writeln!(o, "Optimality condition and control law");
@@ -227,7 +250,7 @@ fn control(a: &Arena, d: &Derivation) -> String {
     o
 }
 
-fn boundary(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+fn boundary(a: &Texts, p: &Ocp, d: &Derivation) -> String {
     let mut o = String::from("Boundary conditions\n");
     for (j, bc) in d.boundary_conditions.iter().enumerate() {
         let line = match &bc.kind {
@@ -250,7 +273,7 @@ fn boundary(a: &Arena, p: &Ocp, d: &Derivation) -> String {
     o
 }
 
-fn bvp(a: &Arena, p: &Ocp, d: &Derivation) -> String {
+fn bvp(a: &Texts, p: &Ocp, d: &Derivation) -> String {
     let mut o = String::new();
     let tf = p.tf.label();
     let b = &d.bvp;
