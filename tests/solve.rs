@@ -356,6 +356,10 @@ fn a_tolerance_below_roundoff_is_reported_not_chased() {
         s.report.collocation().unwrap().solution.nodes()
     );
     assert!(!s.succeeded());
+    // On the pendulum Newton itself stops at |F| ≈ 1e-12 in the first pass: roundoff too,
+    // not "Newton did not converge from this guess".
+    let s = solve_ocp(&ocp_problem("pendulum"), &options(1e-15)).unwrap();
+    assert_eq!(s.status, SolveStatus::Failed(Status::Roundoff), "{:?}", s.report.log());
 }
 
 /// A smoothed bang-bang solution is reported as such, with the control that produced its

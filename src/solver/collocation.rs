@@ -18,6 +18,10 @@ fn scaled_norm2(step: &[f64], x: &[f64]) -> f64 {
     step.iter().zip(x).map(|(d, v)| (d / (1.0 + v.abs())).powi(2)).sum()
 }
 
+/// A collocation residual below this that Newton cannot lower further is roundoff (the
+/// mesh passes use the same level).
+pub(super) const ROUNDOFF_RESIDUAL: f64 = 1e-11;
+
 /// Whether a Newton correction no longer changes `x` beyond roundoff.
 fn settled(step: &[f64], x: &[f64]) -> bool {
     step.iter().zip(x).all(|(d, v)| d.abs() <= 1e-12 * (1.0 + v.abs()))
@@ -786,6 +790,13 @@ impl System {
                 if at_limit { " (the limit)" } else { "" },
                 if at_limit && falling { ", still falling: raise --max-newton" } else { "" }
             ));
+            // Newton got as far as double precision goes: the tolerance asked for more.
+            if norm < ROUNDOFF_RESIDUAL && !at_limit {
+                report.log.push(format!(
+                    "|F| = {norm:.2e} is at roundoff: the tolerance (--tol) asks for more than double precision gives"
+                ));
+                return Err(Status::Roundoff);
+            }
         }
         if done { Ok(()) } else { Err(Status::NewtonFailed) }
     }

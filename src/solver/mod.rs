@@ -256,7 +256,7 @@ pub fn solve(
 fn at_roundoff(history: &[f64]) -> bool {
     let [.., a, b, c] = history else { return false };
     let (lo, hi) = (a.min(*b).min(*c), a.max(*b).max(*c));
-    hi < 1e-11 && hi <= 2.0 * lo
+    hi < collocation::ROUNDOFF_RESIDUAL && hi <= 2.0 * lo
 }
 
 /// The mesh-pass loop; returns the final status, `sol` holding the last iterate.
