@@ -35,11 +35,6 @@ impl SparseJacobian {
         out
     }
 
-    pub fn get(&self, i: usize, j: usize) -> ExprId {
-        let row = &self.rows[i];
-        row.binary_search_by_key(&j, |e| e.0).map_or(self.zero, |k| row[k].1)
-    }
-
     pub fn row_is_zero(&self, i: usize) -> bool {
         self.rows[i].is_empty()
     }
@@ -95,10 +90,6 @@ pub struct Bvp {
     pub hamiltonian: ExprId,
     /// A strict lower bound per parameter, if any: a free tf must stay after t0.
     pub param_lower: Vec<Option<f64>>,
-}
-
-fn jacobian(arena: &mut Arena, fs: &[ExprId], vars: &[Sym]) -> SparseJacobian {
-    SparseJacobian::of(arena, fs, vars)
 }
 
 /// The necessary conditions the BVP is built from.
@@ -279,13 +270,13 @@ impl BvpJacobians {
         (left, right): (&[Sym], &[Sym]),
     ) -> Self {
         BvpJacobians {
-            rhs_z: jacobian(arena, rhs, unknowns),
-            rhs_q: jacobian(arena, rhs, params),
-            alg_z: jacobian(arena, algebraic, unknowns),
-            alg_q: jacobian(arena, algebraic, params),
-            bc_za: jacobian(arena, residuals, left),
-            bc_zb: jacobian(arena, residuals, right),
-            bc_q: jacobian(arena, residuals, params),
+            rhs_z: SparseJacobian::of(arena, rhs, unknowns),
+            rhs_q: SparseJacobian::of(arena, rhs, params),
+            alg_z: SparseJacobian::of(arena, algebraic, unknowns),
+            alg_q: SparseJacobian::of(arena, algebraic, params),
+            bc_za: SparseJacobian::of(arena, residuals, left),
+            bc_zb: SparseJacobian::of(arena, residuals, right),
+            bc_q: SparseJacobian::of(arena, residuals, params),
         }
     }
 }
