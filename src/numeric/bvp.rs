@@ -6,9 +6,9 @@
 
 use super::dense;
 use super::{Tape, TapeError};
-use crate::derive::Bvp;
-use crate::solver::Functions;
-use crate::symbolic::{Arena, Sym};
+use crate::derive::{Bvp, SparseJacobian};
+use crate::solver::{Functions, Pattern, Sparsity};
+use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 
 pub struct CompiledBvp {
@@ -35,6 +35,88 @@ pub struct CompiledBvp {
     bc_texts: Vec<String>,
     /// Names of the algebraic controls.
     alg_names: Vec<String>,
+    sparsity: Sparsity,
+    /// The columns of y that the algebraic controls depend on.
+    through: Vec<usize>,
+    elim_rhs: Eliminated,
+    elim_a: Eliminated,
+    elim_b: Eliminated,
+    /// Scratch for the dense `rhs` and `bc`: their Jacobians' non-zeros.
+    jz_vals: Vec<f64>,
+    ja_vals: Vec<f64>,
+    jb_vals: Vec<f64>,
+}
+
+/// How the tape's non-zeros of `dF/d(y, u)` give those of `dF/dy` once the algebraic
+/// controls `u(y)` are eliminated: `dF/dy + dF/du · du/dy`, with `du/dy` non-zero only in
+/// the columns the controls depend on.
+struct Eliminated {
+    pattern: Pattern,
+    /// (tape non-zero, position in `pattern`) of the entries by y.
+    direct: Vec<(usize, usize)>,
+    /// (tape non-zero, control, row) of the entries by u.
+    via_u: Vec<(usize, usize, usize)>,
+    /// Per row with entries by u: the positions of its entries in the `through` columns.
+    through_pos: Vec<Vec<usize>>,
+}
+
+impl Eliminated {
+    fn new(jac: &SparseJacobian, nd: usize, through: &[usize]) -> Self {
+        let by_u = |row: &[(usize, ExprId)]| row.iter().any(|&(c, _)| c >= nd);
+        let pattern = Pattern::from_rows(
+            nd,
+            jac.rows.iter().map(|row| {
+                let mut cols: Vec<usize> = row.iter().map(|&(c, _)| c).filter(|&c| c < nd).collect();
+                if by_u(row) {
+                    cols.extend(through);
+                }
+                cols
+            }),
+        );
+        let (mut direct, mut via_u, mut through_pos) = (Vec::new(), Vec::new(), vec![Vec::new(); jac.rows.len()]);
+        let mut e = 0;
+        for (i, row) in jac.rows.iter().enumerate() {
+            let pos = |c: usize| pattern.range(i).start + pattern.row(i).binary_search(&c).unwrap_or(0);
+            for &(c, _) in row {
+                if c < nd {
+                    direct.push((e, pos(c)));
+                } else {
+                    via_u.push((e, c - nd, i));
+                }
+                e += 1;
+            }
+            if by_u(row) {
+                through_pos[i] = through.iter().map(|&c| pos(c)).collect();
+            }
+        }
+        Eliminated { pattern, direct, via_u, through_pos }
+    }
+
+    /// `dF/dy` on `pattern` from the tape's non-zeros `nz` and `du/dy` (m×nd).
+    fn values(&self, nz: &[f64], du_dz: Option<&[f64]>, through: &[usize], nd: usize, vals: &mut [f64]) {
+        vals.fill(0.0);
+        for &(e, p) in &self.direct {
+            vals[p] += nz[e];
+        }
+        if let Some(du) = du_dz {
+            for &(e, a, i) in &self.via_u {
+                for (&p, &c) in self.through_pos[i].iter().zip(through) {
+                    vals[p] += nz[e] * du[a * nd + c];
+                }
+            }
+        }
+    }
+
+    /// Adds `dF/du · du/dq` (m×k) to `jq` (rows×k).
+    fn add_q(&self, nz: &[f64], du_dq: Option<&[f64]>, k: usize, jq: &mut [f64]) {
+        if let Some(du) = du_dq {
+            for &(e, a, i) in &self.via_u {
+                for c in 0..k {
+                    jq[i * k + c] += nz[e] * du[a * k + c];
+                }
+            }
+        }
+    }
 }
 
 impl CompiledBvp {
@@ -47,8 +129,12 @@ impl CompiledBvp {
         inputs.extend(&bvp.unknowns);
         inputs.extend(&bvp.params);
         let j = &bvp.jacobians;
+        // Jacobians by their non-zeros only: a chain of many lags has a few per row.
+        let nonzeros = |jac: &SparseJacobian| -> Vec<ExprId> {
+            jac.rows.iter().flat_map(|r| r.iter().map(|&(_, e)| e)).collect()
+        };
         let mut outs = bvp.rhs.clone();
-        outs.extend(j.rhs_z.dense());
+        outs.extend(nonzeros(&j.rhs_z));
         outs.extend(j.rhs_q.dense());
         let rhs = Tape::compile(arena, &inputs, &consts, &outs)?;
         let rhs_value = Tape::compile(arena, &inputs, &consts, &bvp.rhs)?;
@@ -65,10 +151,23 @@ impl CompiledBvp {
         bc_inputs.extend(&bvp.right);
         bc_inputs.extend(&bvp.params);
         let mut outs = bvp.residuals.clone();
-        outs.extend(j.bc_za.dense());
-        outs.extend(j.bc_zb.dense());
+        outs.extend(nonzeros(&j.bc_za));
+        outs.extend(nonzeros(&j.bc_zb));
         outs.extend(j.bc_q.dense());
         let bc = Tape::compile(arena, &bc_inputs, &consts, &outs)?;
+        // The columns of y that the algebraic controls depend on: du/dy is zero elsewhere.
+        let mut through: Vec<usize> =
+            j.alg_z.rows.iter().flat_map(|r| r.iter().map(|&(c, _)| c)).filter(|&c| c < nd).collect();
+        through.sort_unstable();
+        through.dedup();
+        let elim_rhs = Eliminated::new(&j.rhs_z, nd, &through);
+        let elim_a = Eliminated::new(&j.bc_za, nd, &through);
+        let elim_b = Eliminated::new(&j.bc_zb, nd, &through);
+        let sparsity = Sparsity {
+            rhs: elim_rhs.pattern.clone(),
+            bc_a: elim_a.pattern.clone(),
+            bc_b: elim_b.pattern.clone(),
+        };
         let regs =
             vec![0.0; rhs.n_registers().max(bc.n_registers()).max(alg.as_ref().map_or(0, Tape::n_registers))];
         let out = vec![0.0; rhs.n_outputs().max(bc.n_outputs()).max(alg.as_ref().map_or(0, Tape::n_outputs))];
@@ -103,6 +202,14 @@ impl CompiledBvp {
                 .collect(),
             bc_texts: bvp.residuals.iter().map(|&r| arena.text(r)).collect(),
             alg_names: bvp.unknowns[nd..].iter().map(|&s| arena.sym_name(s).to_string()).collect(),
+            jz_vals: vec![0.0; sparsity.rhs.nnz()],
+            ja_vals: vec![0.0; sparsity.bc_a.nnz()],
+            jb_vals: vec![0.0; sparsity.bc_b.nnz()],
+            through,
+            elim_rhs,
+            elim_a,
+            elim_b,
+            sparsity,
         })
     }
 
@@ -281,51 +388,37 @@ impl Functions for CompiledBvp {
     }
 
     fn rhs(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jac: Option<(&mut [f64], &mut [f64])>) {
-        let (nd, m, k) = (self.nd, self.m, self.k);
-        let w = nd + m;
-        let elim = if m > 0 {
-            match self.algebraic(s, y, q) {
-                Some(e) => Some(e),
-                None => {
-                    f.fill(f64::NAN);
-                    return;
+        match jac {
+            Some((jz, jq)) => {
+                let mut vals = std::mem::take(&mut self.jz_vals);
+                self.rhs_sparse(s, y, q, f, &mut vals, jq);
+                self.sparsity.rhs.scatter(&vals, jz);
+                self.jz_vals = vals;
+            }
+            None => {
+                if self.eliminate(s, y, q, f).is_some() {
+                    self.rhs_value.eval(&self.input, &mut self.regs, &mut self.out);
+                    f.copy_from_slice(&self.out[..self.nd]);
                 }
             }
-        } else {
-            None
-        };
-        self.input[0] = s;
-        self.input[1..1 + nd].copy_from_slice(y);
-        if let Some((u, _, _)) = &elim {
-            self.input[1 + nd..1 + w].copy_from_slice(u);
         }
-        self.input[1 + w..].copy_from_slice(q);
-        let tape = if jac.is_some() { &self.rhs } else { &self.rhs_value };
-        tape.eval(&self.input, &mut self.regs, &mut self.out);
+    }
+
+    fn rhs_sparse(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jz: &mut [f64], jq: &mut [f64]) {
+        let (nd, k) = (self.nd, self.k);
+        let Some(elim) = self.eliminate(s, y, q, f) else { return };
+        self.rhs.eval(&self.input, &mut self.regs, &mut self.out);
         f.copy_from_slice(&self.out[..nd]);
-        if let Some((jz, jq)) = jac {
-            let (oz, oq) = (nd, nd + nd * w);
-            for i in 0..nd {
-                for j in 0..nd {
-                    let mut v = self.out[oz + i * w + j];
-                    if let Some((_, du_dz, _)) = &elim {
-                        for a in 0..m {
-                            v += self.out[oz + i * w + nd + a] * du_dz[a * nd + j];
-                        }
-                    }
-                    jz[i * nd + j] = v;
-                }
-                for c in 0..k {
-                    let mut v = self.out[oq + i * k + c];
-                    if let Some((_, _, du_dq)) = &elim {
-                        for a in 0..m {
-                            v += self.out[oz + i * w + nd + a] * du_dq[a * k + c];
-                        }
-                    }
-                    jq[i * k + c] = v;
-                }
-            }
-        }
+        let nnz = self.elim_rhs.direct.len() + self.elim_rhs.via_u.len();
+        let (nz, fq) = self.out[nd..nd + nnz + nd * k].split_at(nnz);
+        let (du_dz, du_dq) = elim.as_ref().map_or((None, None), |(_, z, q)| (Some(&z[..]), Some(&q[..])));
+        self.elim_rhs.values(nz, du_dz, &self.through, nd, jz);
+        jq.copy_from_slice(fq);
+        self.elim_rhs.add_q(nz, du_dq, k, jq);
+    }
+
+    fn sparsity(&self) -> Option<&Sparsity> {
+        Some(&self.sparsity)
     }
 
     fn bc(
@@ -336,8 +429,32 @@ impl Functions for CompiledBvp {
         r: &mut [f64],
         jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
     ) {
+        let (mut va, mut vb) = (std::mem::take(&mut self.ja_vals), std::mem::take(&mut self.jb_vals));
+        match jac {
+            Some((ja, jb, jq)) => {
+                self.bc_sparse(ya, yb, q, r, &mut va, &mut vb, jq);
+                self.sparsity.bc_a.scatter(&va, ja);
+                self.sparsity.bc_b.scatter(&vb, jb);
+            }
+            None => {
+                let mut jq = vec![0.0; (self.nd + self.k) * self.k];
+                self.bc_sparse(ya, yb, q, r, &mut va, &mut vb, &mut jq);
+            }
+        }
+        (self.ja_vals, self.jb_vals) = (va, vb);
+    }
+
+    fn bc_sparse(
+        &mut self,
+        ya: &[f64],
+        yb: &[f64],
+        q: &[f64],
+        r: &mut [f64],
+        ja: &mut [f64],
+        jb: &mut [f64],
+        jq: &mut [f64],
+    ) {
         let (nd, m, k) = (self.nd, self.m, self.k);
-        let w = nd + m;
         let nr = nd + k;
         // The algebraic unknowns at the two ends of the interval.
         let (ea, eb) = if m > 0 {
@@ -352,7 +469,7 @@ impl Functions for CompiledBvp {
         } else {
             (None, None)
         };
-        let mut input = Vec::with_capacity(2 * w + k);
+        let mut input = Vec::with_capacity(2 * (nd + m) + k);
         input.extend_from_slice(ya);
         if let Some((u, _, _)) = &ea {
             input.extend_from_slice(u);
@@ -364,36 +481,45 @@ impl Functions for CompiledBvp {
         input.extend_from_slice(q);
         self.bc.eval(&input, &mut self.regs, &mut self.out);
         r.copy_from_slice(&self.out[..nr]);
-        if let Some((ja, jb, jq)) = jac {
-            let (oa, ob, oq) = (nr, nr + nr * w, nr + 2 * nr * w);
-            for i in 0..nr {
-                for j in 0..nd {
-                    let mut va = self.out[oa + i * w + j];
-                    let mut vb = self.out[ob + i * w + j];
-                    for a in 0..m {
-                        if let Some((_, du, _)) = &ea {
-                            va += self.out[oa + i * w + nd + a] * du[a * nd + j];
-                        }
-                        if let Some((_, du, _)) = &eb {
-                            vb += self.out[ob + i * w + nd + a] * du[a * nd + j];
-                        }
-                    }
-                    ja[i * nd + j] = va;
-                    jb[i * nd + j] = vb;
-                }
-                for c in 0..k {
-                    let mut v = self.out[oq + i * k + c];
-                    for a in 0..m {
-                        if let Some((_, _, dq)) = &ea {
-                            v += self.out[oa + i * w + nd + a] * dq[a * k + c];
-                        }
-                        if let Some((_, _, dq)) = &eb {
-                            v += self.out[ob + i * w + nd + a] * dq[a * k + c];
-                        }
-                    }
-                    jq[i * k + c] = v;
+        let na = self.elim_a.direct.len() + self.elim_a.via_u.len();
+        let nb = self.elim_b.direct.len() + self.elim_b.via_u.len();
+        let (za, rest) = self.out[nr..].split_at(na);
+        let (zb, rest) = rest.split_at(nb);
+        let parts = |e: &Option<(Vec<f64>, Vec<f64>, Vec<f64>)>| {
+            e.as_ref().map_or((None, None), |(_, z, q)| (Some(z.clone()), Some(q.clone())))
+        };
+        let ((dza, dqa), (dzb, dqb)) = (parts(&ea), parts(&eb));
+        self.elim_a.values(za, dza.as_deref(), &self.through, nd, ja);
+        self.elim_b.values(zb, dzb.as_deref(), &self.through, nd, jb);
+        jq.copy_from_slice(&rest[..nr * k]);
+        self.elim_a.add_q(za, dqa.as_deref(), k, jq);
+        self.elim_b.add_q(zb, dqb.as_deref(), k, jq);
+    }
+}
+
+impl CompiledBvp {
+    /// Sets the tape input for `rhs` at `(s, y, q)`, eliminating the algebraic controls
+    /// (returned with their derivatives); `None` (and `f` all NaN) when they have no root.
+    #[allow(clippy::type_complexity)]
+    fn eliminate(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64]) -> Option<Option<(Vec<f64>, Vec<f64>, Vec<f64>)>> {
+        let (nd, m) = (self.nd, self.m);
+        let elim = if m > 0 {
+            match self.algebraic(s, y, q) {
+                Some(e) => Some(e),
+                None => {
+                    f.fill(f64::NAN);
+                    return None;
                 }
             }
+        } else {
+            None
+        };
+        self.input[0] = s;
+        self.input[1..1 + nd].copy_from_slice(y);
+        if let Some((u, _, _)) = &elim {
+            self.input[1 + nd..1 + nd + m].copy_from_slice(u);
         }
+        self.input[1 + nd + m..].copy_from_slice(q);
+        Some(elim)
     }
 }

@@ -14,8 +14,10 @@ mod banded;
 mod collocation;
 mod mesh;
 pub mod nlp;
+pub mod pattern;
 
 pub use mesh::Spline;
+pub use pattern::Pattern;
 
 use collocation::System;
 
@@ -59,6 +61,48 @@ pub trait Functions {
     fn bc_name(&self, j: usize) -> String {
         format!("boundary condition ({})", j + 1)
     }
+    /// The structural non-zeros of `df/dy` and of the boundary residuals' `dr/dy(a)`,
+    /// `dr/dy(b)`, when known. Then the solver may keep the Jacobians of many sparsely
+    /// coupled unknowns by their non-zeros alone ([`Functions::rhs_sparse`]).
+    fn sparsity(&self) -> Option<&Sparsity> {
+        None
+    }
+    /// `rhs` with `df/dy` as its values on `sparsity().rhs` (`df/dq` dense, n×k). This
+    /// default goes through the dense `rhs`; implement it to skip the n×n matrix.
+    fn rhs_sparse(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jz: &mut [f64], jq: &mut [f64]) {
+        let Some(sp) = self.sparsity().cloned() else { return };
+        let mut dense = vec![0.0; sp.rhs.rows() * sp.rhs.cols()];
+        self.rhs(s, y, q, f, Some((&mut dense, jq)));
+        sp.rhs.gather(&dense, jz);
+    }
+    /// `bc` with `dr/dy(a)` and `dr/dy(b)` as values on their patterns (`dr/dq` dense).
+    #[allow(clippy::too_many_arguments)]
+    fn bc_sparse(
+        &mut self,
+        ya: &[f64],
+        yb: &[f64],
+        q: &[f64],
+        r: &mut [f64],
+        ja: &mut [f64],
+        jb: &mut [f64],
+        jq: &mut [f64],
+    ) {
+        let Some(sp) = self.sparsity().cloned() else { return };
+        let (mut da, mut db) = (vec![0.0; sp.bc_a.rows() * ya.len()], vec![0.0; sp.bc_b.rows() * yb.len()]);
+        self.bc(ya, yb, q, r, Some((&mut da, &mut db, jq)));
+        sp.bc_a.gather(&da, ja);
+        sp.bc_b.gather(&db, jb);
+    }
+}
+
+/// The structural non-zeros of a problem's Jacobians (see [`Functions::sparsity`]).
+#[derive(Clone, Debug)]
+pub struct Sparsity {
+    /// `df/dy`, n×n.
+    pub rhs: Pattern,
+    /// `dr/dy(a)` and `dr/dy(b)`, (n + k)×n.
+    pub bc_a: Pattern,
+    pub bc_b: Pattern,
 }
 
 #[derive(Clone, Debug)]
