@@ -73,7 +73,8 @@ impl Eliminated {
                 cols
             }),
         );
-        let (mut direct, mut via_u, mut through_pos) = (Vec::new(), Vec::new(), vec![Vec::new(); jac.rows.len()]);
+        let (mut direct, mut via_u, mut through_pos) =
+            (Vec::new(), Vec::new(), vec![Vec::new(); jac.rows.len()]);
         let mut e = 0;
         for (i, row) in jac.rows.iter().enumerate() {
             let pos = |c: usize| pattern.range(i).start + pattern.row(i).binary_search(&c).unwrap_or(0);
@@ -501,7 +502,13 @@ impl CompiledBvp {
     /// Sets the tape input for `rhs` at `(s, y, q)`, eliminating the algebraic controls
     /// (returned with their derivatives); `None` (and `f` all NaN) when they have no root.
     #[allow(clippy::type_complexity)]
-    fn eliminate(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64]) -> Option<Option<(Vec<f64>, Vec<f64>, Vec<f64>)>> {
+    fn eliminate(
+        &mut self,
+        s: f64,
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+    ) -> Option<Option<(Vec<f64>, Vec<f64>, Vec<f64>)>> {
         let (nd, m) = (self.nd, self.m);
         let elim = if m > 0 {
             match self.algebraic(s, y, q) {

@@ -1,11 +1,14 @@
 //! The collocation equations on one mesh, their sparse Jacobian, and damped Newton.
 
+mod sparse;
+
 use super::banded::Banded;
-use super::{Event, Functions, Observer, Options, Order, Report, Solution, Status};
+use super::{Event, Functions, Observer, Options, Order, Report, Solution, Sparsity, Status};
 use faer::Mat;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
+use sparse::SparseBlocks;
 
 /// Armijo constant and backtracking of the line search (as solve_bvp).
 const SIGMA: f64 = 0.2;
@@ -58,6 +61,9 @@ pub(super) struct System {
     /// Where the banded factorisation found no pivot (a column of the unknown vector).
     failed_pivot: Option<usize>,
     scratch: Mirk6Scratch,
+    /// The Jacobians by their structural non-zeros (many sparsely coupled unknowns); then
+    /// `jn`, `jm` and the MIRK6 blocks stay empty.
+    sparse: Option<SparseBlocks>,
 }
 
 /// Work space of one MIRK6 interval, reused across intervals and iterations.
@@ -138,8 +144,17 @@ enum Factor {
 }
 
 impl System {
-    pub fn new(n: usize, k: usize, s: &[f64], sides: Option<Vec<bool>>, order: Order) -> Self {
+    pub fn new(
+        n: usize,
+        k: usize,
+        s: &[f64],
+        sides: Option<Vec<bool>>,
+        sparsity: Option<&Sparsity>,
+        order: Order,
+    ) -> Self {
         let m = s.len();
+        let sparse = sparsity.and_then(|sp| SparseBlocks::new(n, k, m, sp, order));
+        let (dense, six) = (sparse.is_none(), sparse.is_none() && order == Order::Six);
         let mut sys = System {
             n,
             k,
@@ -150,9 +165,9 @@ impl System {
             vals: Vec::new(),
             f: vec![0.0; m * n],
             fm: vec![0.0; (m - 1) * n],
-            jn: vec![0.0; m * n * n],
+            jn: if dense { vec![0.0; m * n * n] } else { Vec::new() },
             kn: vec![0.0; m * n * k],
-            jm: vec![0.0; (m - 1) * n * n],
+            jm: if dense { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
             km: vec![0.0; (m - 1) * n * k],
             ym: vec![0.0; n],
             bc_ja: vec![0.0; (n + k) * n],
@@ -161,13 +176,14 @@ impl System {
             banded: None,
             order,
             stages: if order == Order::Six { vec![0.0; (m - 1) * 3 * n] } else { Vec::new() },
-            blk_a: if order == Order::Six { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
-            blk_b: if order == Order::Six { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
-            blk_c: if order == Order::Six { vec![0.0; (m - 1) * n * k] } else { Vec::new() },
+            blk_a: if six { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
+            blk_b: if six { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
+            blk_c: if six { vec![0.0; (m - 1) * n * k] } else { Vec::new() },
             failed_pivot: None,
             scratch: Mirk6Scratch::default(),
+            sparse,
         };
-        if let Some(sides) = sides.filter(|v| v.len() == n + k) {
+        if let Some(sides) = sides.filter(|v| v.len() == n + k && dense) {
             sys.banded = Some(sys.band_layout(&sides));
         }
         sys
@@ -273,7 +289,12 @@ impl System {
         let q = &x[m * n..];
         for i in 0..m {
             let (f, rest) = (&mut self.f[i * n..(i + 1) * n], &x[i * n..(i + 1) * n]);
-            if jac {
+            if let (true, Some(sp)) = (jac, &mut self.sparse) {
+                let nnz = sp.nnz_p();
+                let jz = &mut sp.jn[i * nnz..(i + 1) * nnz];
+                let jq = &mut self.kn[i * n * k..(i + 1) * n * k];
+                fns.rhs_sparse(self.s[i], rest, q, f, jz, jq);
+            } else if jac {
                 let jz = &mut self.jn[i * n * n..(i + 1) * n * n];
                 let jq = &mut self.kn[i * n * k..(i + 1) * n * k];
                 fns.rhs(self.s[i], rest, q, f, Some((jz, jq)));
@@ -301,7 +322,12 @@ impl System {
             }
             let fm = &mut self.fm[i * n..(i + 1) * n];
             let sm = self.s[i] + 0.5 * h;
-            if jac {
+            if let (true, Some(sp)) = (jac, &mut self.sparse) {
+                let nnz = sp.nnz_p();
+                let jz = &mut sp.jst[i * nnz..(i + 1) * nnz];
+                let jq = &mut sp.kst[i * n * k..(i + 1) * n * k];
+                fns.rhs_sparse(sm, &self.ym, q, fm, jz, jq);
+            } else if jac {
                 let jz = &mut self.jm[i * n * n..(i + 1) * n * n];
                 let jq = &mut self.km[i * n * k..(i + 1) * n * k];
                 fns.rhs(sm, &self.ym, q, fm, Some((jz, jq)));
@@ -318,7 +344,9 @@ impl System {
         }
         let bc = &mut out[(m - 1) * n..];
         let (ya, yb) = (&x[..n], &x[(m - 1) * n..m * n]);
-        if jac {
+        if let (true, Some(sp)) = (jac, &mut self.sparse) {
+            fns.bc_sparse(ya, yb, q, bc, &mut sp.bc_va, &mut sp.bc_vb, &mut self.bc_jq);
+        } else if jac {
             fns.bc(ya, yb, q, bc, Some((&mut self.bc_ja, &mut self.bc_jb, &mut self.bc_jq)));
         } else {
             fns.bc(ya, yb, q, bc, None);
@@ -349,6 +377,8 @@ impl System {
         let q = &x[m * n..];
         let h = self.s[i + 1] - self.s[i];
         let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
+        // The sparse form keeps the stage Jacobians and applies the chain rule later.
+        let (sparse, jac) = (jac && self.sparse.is_some(), jac && self.sparse.is_none());
         // Stage r's value is kv[r*n..], its derivatives dki/dkj[r*nn..] and dkq[r*nk..];
         // r = 0, 1 are the node values, 2, 3, 4 the stages at 1/4, 3/4, 1/2.
         w.kv[..n].copy_from_slice(&self.f[i * n..(i + 1) * n]);
@@ -372,7 +402,12 @@ impl System {
                 w.arg[a] = v;
             }
             let t = self.s[i] + C[st] * h;
-            if jac {
+            if let (true, Some(sp)) = (sparse, &mut self.sparse) {
+                let (nnz, at) = (sp.nnz_p(), 3 * i + st);
+                let jz = &mut sp.jst[at * nnz..(at + 1) * nnz];
+                let jq = &mut sp.kst[at * nk..(at + 1) * nk];
+                fns.rhs_sparse(t, &w.arg, q, &mut w.out_k, jz, jq);
+            } else if jac {
                 fns.rhs(t, &w.arg, q, &mut w.out_k, Some((&mut w.jz, &mut w.jq)));
             } else {
                 fns.rhs(t, &w.arg, q, &mut w.out_k, None);
@@ -459,6 +494,10 @@ impl System {
     /// Fills the Jacobian values (after `residual` with `jac = true`) in pattern order.
     fn jacobian_values(&mut self) {
         let (n, k, m) = (self.n, self.k, self.m);
+        if let Some(sp) = &mut self.sparse {
+            sp.values(&self.s, &self.kn, &self.bc_jq, &mut self.vals);
+            return;
+        }
         self.vals.clear();
         if self.order == Order::Six {
             for i in 0..m - 1 {
@@ -570,7 +609,7 @@ impl System {
         }
         if self.symbolic.is_none() {
             let dim = self.dim();
-            let pairs = self.pattern();
+            let pairs = self.sparse.as_ref().map_or_else(|| self.pattern(), SparseBlocks::pairs);
             let (sym, argsort) =
                 SymbolicSparseColMat::try_new_from_indices(dim, dim, &pairs).map_err(|_| Status::Singular)?;
             self.lu_symbolic = Some(SymbolicLu::try_new(sym.as_ref()).map_err(|_| Status::Singular)?);
@@ -615,9 +654,14 @@ impl System {
         let (n, k, m) = (self.n, self.k, self.m);
         let mut parts = Vec::new();
         for a in 0..n + k {
-            let zero = self.bc_ja[a * n..(a + 1) * n].iter().all(|v| *v == 0.0)
-                && self.bc_jb[a * n..(a + 1) * n].iter().all(|v| *v == 0.0)
-                && self.bc_jq[a * k..(a + 1) * k].iter().all(|v| *v == 0.0);
+            let zero = match &self.sparse {
+                Some(sp) => sp.bc_row_is_zero(a, &self.bc_jq),
+                None => {
+                    self.bc_ja[a * n..(a + 1) * n].iter().all(|v| *v == 0.0)
+                        && self.bc_jb[a * n..(a + 1) * n].iter().all(|v| *v == 0.0)
+                        && self.bc_jq[a * k..(a + 1) * k].iter().all(|v| *v == 0.0)
+                }
+            };
             if zero {
                 parts.push(format!("{} does not depend on any unknown at this guess", fns.bc_name(a)));
             }
@@ -879,4 +923,127 @@ fn nonfinite(fns: &mut dyn Functions, s: f64, y: &[f64], q: &[f64], f: &[f64], a
         .collect();
     let why = fns.why_nonfinite(s, y, q).map_or(String::new(), |w| format!(": {w}"));
     format!("the right-hand side of {} at s = {s:.6}, {at}{why}", which.join(", "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solver::Pattern;
+
+    /// 40 unknowns coupled to their neighbours, nonlinearly, scaled by a parameter.
+    struct Ring {
+        sparsity: Sparsity,
+    }
+
+    const N: usize = 40;
+
+    impl Ring {
+        fn new() -> Self {
+            let near = |i: usize| vec![(i + N - 1) % N, i, (i + 1) % N];
+            let rhs = Pattern::from_rows(N, (0..N).map(near));
+            let bc_a =
+                Pattern::from_rows(N, (0..=N).map(|a| if a < 14 { vec![a, (a + 3) % N] } else { vec![] }));
+            let bc_b =
+                Pattern::from_rows(N, (0..=N).map(|a| if (14..N).contains(&a) { vec![a] } else { vec![] }));
+            Ring { sparsity: Sparsity { rhs, bc_a, bc_b } }
+        }
+    }
+
+    impl Functions for Ring {
+        fn n(&self) -> usize {
+            N
+        }
+        fn k(&self) -> usize {
+            1
+        }
+        fn rhs(
+            &mut self,
+            s: f64,
+            y: &[f64],
+            q: &[f64],
+            f: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64])>,
+        ) {
+            let g = |i: usize| {
+                let (l, r) = ((i + N - 1) % N, (i + 1) % N);
+                (
+                    y[l] - y[i] + 0.3 * y[i].sin() * y[r] + s,
+                    [(l, 1.0), (i, -1.0 + 0.3 * y[i].cos() * y[r]), (r, 0.3 * y[i].sin())],
+                )
+            };
+            for (i, fi) in f.iter_mut().enumerate() {
+                *fi = q[0] * g(i).0;
+            }
+            if let Some((jz, jq)) = jac {
+                jz.fill(0.0);
+                for i in 0..N {
+                    let (v, d) = g(i);
+                    for (c, dv) in d {
+                        jz[i * N + c] += q[0] * dv;
+                    }
+                    jq[i] = v;
+                }
+            }
+        }
+        fn bc(
+            &mut self,
+            ya: &[f64],
+            yb: &[f64],
+            q: &[f64],
+            r: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+        ) {
+            for a in 0..N {
+                r[a] = if a < 14 { ya[a] * ya[(a + 3) % N] - 0.5 } else { yb[a] - 0.2 };
+            }
+            r[N] = q[0] - 1.0;
+            if let Some((ja, jb, jq)) = jac {
+                ja.fill(0.0);
+                jb.fill(0.0);
+                jq.fill(0.0);
+                for a in 0..N {
+                    if a < 14 {
+                        ja[a * N + a] += ya[(a + 3) % N];
+                        ja[a * N + (a + 3) % N] += ya[a];
+                    } else {
+                        jb[a * N + a] = 1.0;
+                    }
+                }
+                jq[N] = 1.0;
+            }
+        }
+        fn sparsity(&self) -> Option<&Sparsity> {
+            Some(&self.sparsity)
+        }
+    }
+
+    fn newton_matrix(sys: &mut System, fns: &mut dyn Functions, x: &[f64]) -> Vec<f64> {
+        let dim = sys.dim();
+        let mut res = vec![0.0; dim];
+        sys.residual(fns, x, &mut res, true).unwrap();
+        sys.jacobian_values();
+        let pairs = sys.sparse.as_ref().map_or_else(|| sys.pattern(), SparseBlocks::pairs);
+        let mut dense = vec![0.0; dim * dim];
+        for (p, v) in pairs.iter().zip(&sys.vals) {
+            dense[p.row * dim + p.col] += v;
+        }
+        dense
+    }
+
+    #[test]
+    fn sparse_blocks_give_the_dense_newton_matrix() {
+        let mut fns = Ring::new();
+        let s: Vec<f64> = (0..7).map(|i| (i as f64 / 6.0).powf(1.3)).collect();
+        let x: Vec<f64> = (0..s.len() * N + 1).map(|j| 0.7 * (j as f64 * 0.37).sin() + 0.1).collect();
+        for order in [Order::Four, Order::Six] {
+            let mut dense = System::new(N, 1, &s, None, None, order);
+            let mut sparse = System::new(N, 1, &s, None, Some(&fns.sparsity.clone()), order);
+            assert!(sparse.sparse.is_some() && dense.sparse.is_none());
+            let (a, b) = (newton_matrix(&mut dense, &mut fns, &x), newton_matrix(&mut sparse, &mut fns, &x));
+            let worst = a.iter().zip(&b).fold(0.0f64, |w, (p, q)| w.max((p - q).abs()));
+            assert!(worst < 1e-13, "order {order}: the sparse Newton matrix differs by {worst:e}");
+            let (ns, nd) = (sparse.vals.len(), dense.vals.len());
+            assert!(ns * 3 < nd, "order {order}: {ns} values stored against {nd} dense");
+        }
+    }
 }

@@ -314,7 +314,7 @@ fn mesh_passes(
     let mut history: Vec<f64> = Vec::new();
     for pass in 1..=opts.max_passes {
         report.mesh_passes = pass;
-        let mut sys = System::new(sol.n, fns.k(), &sol.s, fns.separated(), opts.order);
+        let mut sys = System::new(sol.n, fns.k(), &sol.s, fns.separated(), fns.sparsity(), opts.order);
         if let Err(status) = sys.newton(fns, sol, opts, report, observer) {
             report.log.push(format!("pass {pass}: {} nodes, Newton stopped: {}", sol.nodes(), status.name()));
             // At roundoff the iterate is as good as doubles allow: say how good.

@@ -71,7 +71,8 @@ impl Pattern {
     pub fn product(&self, other: &Pattern) -> Pattern {
         Self::from_rows(
             other.cols,
-            (0..self.rows()).map(|i| self.row(i).iter().flat_map(|&c| other.row(c).iter().copied()).collect()),
+            (0..self.rows())
+                .map(|i| self.row(i).iter().flat_map(|&c| other.row(c).iter().copied()).collect()),
         )
     }
 
@@ -106,6 +107,7 @@ pub struct Sp<'a> {
 
 /// Scratch for sums and products into a target pattern: where each column of the current
 /// target row is stored (`usize::MAX`: not in the row).
+#[derive(Default)]
 pub struct Workspace {
     pos: Vec<usize>,
 }
