@@ -72,6 +72,33 @@ fn the_chain_lq_jacobian_has_linear_non_zeros() {
     assert_linear("Jacobian non-zeros", nnz(50), nnz(200), 4.0, 1.1);
 }
 
+/// The indirect solver keeps a chain's Newton matrix by its structural non-zeros: the values
+/// stored grow with the number of lags (×4 lags, ×4 values), not with its square, at
+/// tolerances that pick either collocation order.
+#[test]
+fn the_chain_lq_newton_matrix_is_stored_by_its_non_zeros() {
+    let stored = |n: usize, tol: f64| {
+        let Some(Compiled::Ocp(c)) = pipeline::compile(&inputs::chain(n)).0 else { panic!("an ocp") };
+        let mut opts = ocp::SolveOptions::default();
+        opts.set_tol(tol).unwrap();
+        opts.set_method(ocp::Method::Indirect);
+        let s = ocp::solve::solve_ocp(&c, &opts, &mut ()).expect("solves");
+        assert!(s.succeeded(), "{n} lags: {}", s.status.name());
+        let ocp::solve::SolverRun::Collocation(r) = &s.report else { panic!("a collocation run") };
+        assert_eq!(r.newton_matrix.form, "structural", "{n} lags");
+        r.newton_matrix.stored_values / r.solution.nodes()
+    };
+    for tol in [1e-4, 1e-8] {
+        assert_linear(
+            &format!("Newton matrix values per node at tol {tol:e}"),
+            stored(30, tol),
+            stored(120, tol),
+            4.0,
+            1.1,
+        );
+    }
+}
+
 /// 30 lags: 60 BVP unknowns per node, a Jacobian sparse enough for the collocation solver to
 /// factor its non-zeros by sparse LU instead of the band. The indirect cost agrees with the
 /// direct method's (a different transcription and solver) to 1e-7.

@@ -58,6 +58,8 @@ struct Eliminated {
     via_u: Vec<(usize, usize, usize)>,
     /// Per row with entries by u: the positions of its entries in the `through` columns.
     through_pos: Vec<Vec<usize>>,
+    /// No entries by u: the tape's non-zeros are the values.
+    identity: bool,
 }
 
 impl Eliminated {
@@ -90,11 +92,16 @@ impl Eliminated {
                 through_pos[i] = through.iter().map(|&c| pos(c)).collect();
             }
         }
-        Eliminated { pattern, direct, via_u, through_pos }
+        let identity = via_u.is_empty() && direct.iter().all(|&(e, p)| e == p);
+        Eliminated { pattern, direct, via_u, through_pos, identity }
     }
 
     /// `dF/dy` on `pattern` from the tape's non-zeros `nz` and `du/dy` (m×nd).
     fn values(&self, nz: &[f64], du_dz: Option<&[f64]>, through: &[usize], nd: usize, vals: &mut [f64]) {
+        if self.identity {
+            vals.copy_from_slice(nz);
+            return;
+        }
         vals.fill(0.0);
         for &(e, p) in &self.direct {
             vals[p] += nz[e];

@@ -4,7 +4,7 @@
 //! which is well posed from zero costates for the energy-like costs; its solution (with
 //! costates) then starts the free-time solve.
 
-use crate::solver::Functions;
+use crate::solver::{Functions, Sparsity};
 
 /// The BVP with residual `row` (the free-time condition) replaced by `q[param] = value`.
 pub(crate) struct Pinned<'a> {
@@ -44,6 +44,32 @@ impl Functions for Pinned<'_> {
             }
             None => self.inner.bc(ya, yb, q, r, None),
         }
+        r[row] = q[self.param] - self.value;
+    }
+    fn sparsity(&self) -> Option<&Sparsity> {
+        self.inner.sparsity()
+    }
+    fn rhs_sparse(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jz: &mut [f64], jq: &mut [f64]) {
+        self.inner.rhs_sparse(s, y, q, f, jz, jq)
+    }
+    fn bc_sparse(
+        &mut self,
+        ya: &[f64],
+        yb: &[f64],
+        q: &[f64],
+        r: &mut [f64],
+        ja: &mut [f64],
+        jb: &mut [f64],
+        jq: &mut [f64],
+    ) {
+        let (k, row) = (self.inner.k(), self.row);
+        self.inner.bc_sparse(ya, yb, q, r, ja, jb, jq);
+        if let Some(sp) = self.inner.sparsity() {
+            ja[sp.bc_a.range(row)].fill(0.0);
+            jb[sp.bc_b.range(row)].fill(0.0);
+        }
+        jq[row * k..(row + 1) * k].fill(0.0);
+        jq[row * k + self.param] = 1.0;
         r[row] = q[self.param] - self.value;
     }
     fn separated(&self) -> Option<Vec<bool>> {

@@ -3,7 +3,7 @@
 mod sparse;
 
 use super::banded::Banded;
-use super::{Event, Functions, Observer, Options, Order, Report, Solution, Sparsity, Status};
+use super::{Event, Functions, MatrixStorage, Observer, Options, Order, Report, Solution, Sparsity, Status};
 use faer::Mat;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
@@ -64,6 +64,8 @@ pub(super) struct System {
     /// The Jacobians by their structural non-zeros (many sparsely coupled unknowns); then
     /// `jn`, `jm` and the MIRK6 blocks stay empty.
     sparse: Option<SparseBlocks>,
+    /// Whether the last Jacobian was factored by sparse LU of its non-zeros.
+    factored_sparse: bool,
 }
 
 /// Work space of one MIRK6 interval, reused across intervals and iterations.
@@ -170,8 +172,8 @@ impl System {
             jm: if dense { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
             km: vec![0.0; (m - 1) * n * k],
             ym: vec![0.0; n],
-            bc_ja: vec![0.0; (n + k) * n],
-            bc_jb: vec![0.0; (n + k) * n],
+            bc_ja: if dense { vec![0.0; (n + k) * n] } else { Vec::new() },
+            bc_jb: if dense { vec![0.0; (n + k) * n] } else { Vec::new() },
             bc_jq: vec![0.0; (n + k) * k],
             banded: None,
             order,
@@ -182,6 +184,7 @@ impl System {
             failed_pivot: None,
             scratch: Mirk6Scratch::default(),
             sparse,
+            factored_sparse: false,
         };
         if let Some(sides) = sides.filter(|v| v.len() == n + k && dense) {
             sys.banded = Some(sys.band_layout(&sides));
@@ -246,6 +249,27 @@ impl System {
 
     fn dim(&self) -> usize {
         self.m * self.n + self.k
+    }
+
+    /// The values kept for the Newton matrix (after a Newton run on this mesh).
+    pub fn storage(&self) -> MatrixStorage {
+        let dense =
+            [&self.jn, &self.kn, &self.jm, &self.km, &self.blk_a, &self.blk_b, &self.blk_c, &self.vals]
+                .into_iter()
+                .chain([&self.bc_ja, &self.bc_jb, &self.bc_jq]);
+        let mut stored: usize = dense.map(|v| v.len()).sum();
+        let form = match (&self.sparse, &self.banded) {
+            (Some(sp), _) => {
+                stored += sp.stored_values();
+                "structural"
+            }
+            (None, Some(b)) if !self.factored_sparse => {
+                stored += self.m * (self.n + self.k) * (2 * b.kl + b.ku + 1);
+                "banded"
+            }
+            _ => "sparse",
+        };
+        MatrixStorage { unknowns: self.dim(), stored_values: stored, form }
     }
 
     /// The sparsity pattern in the order `jacobian` writes values.
@@ -638,6 +662,7 @@ impl System {
     /// again at every new Jacobian), so an entry that is zero here and not at the next
     /// iterate is never lost.
     fn factor_nonzeros(&mut self) -> Result<Factor, Status> {
+        self.factored_sparse = true;
         let dim = self.dim();
         let (pairs, vals): (Vec<_>, Vec<_>) =
             self.pattern().into_iter().zip(self.vals.iter().copied()).filter(|(_, v)| *v != 0.0).unzip();

@@ -266,6 +266,19 @@ pub struct Report {
     pub bc_residual: f64,
     /// What was tried, for messages (one line per mesh pass).
     pub log: Vec<String>,
+    /// How the last mesh's Newton matrix was stored.
+    pub newton_matrix: MatrixStorage,
+}
+
+/// The Newton matrix of one mesh: its size and the values kept for it (the Jacobians at the
+/// nodes and stages, and the assembled matrix or band, before factorisation).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MatrixStorage {
+    pub unknowns: usize,
+    pub stored_values: usize,
+    /// `banded` (banded LU), `sparse` (sparse LU of dense blocks) or `structural` (blocks
+    /// and LU on the Jacobians' structural non-zeros).
+    pub form: &'static str,
 }
 
 /// Solves the BVP from an initial mesh and guess (`y` node-major): Newton on each mesh,
@@ -288,6 +301,7 @@ pub fn solve(
         max_residual: f64::INFINITY,
         bc_residual: f64::INFINITY,
         log: Vec::new(),
+        newton_matrix: MatrixStorage::default(),
     };
     report.status = mesh_passes(fns, &mut sol, opts, &mut report, observer);
     report.solution = sol;
@@ -315,7 +329,9 @@ fn mesh_passes(
     for pass in 1..=opts.max_passes {
         report.mesh_passes = pass;
         let mut sys = System::new(sol.n, fns.k(), &sol.s, fns.separated(), fns.sparsity(), opts.order);
-        if let Err(status) = sys.newton(fns, sol, opts, report, observer) {
+        let newton = sys.newton(fns, sol, opts, report, observer);
+        report.newton_matrix = sys.storage();
+        if let Err(status) = newton {
             report.log.push(format!("pass {pass}: {} nodes, Newton stopped: {}", sol.nodes(), status.name()));
             // At roundoff the iterate is as good as doubles allow: say how good.
             if status == Status::Roundoff

@@ -85,8 +85,11 @@ impl Pattern {
     /// Values on this pattern written into a dense row-major matrix (zeros elsewhere).
     pub fn scatter(&self, vals: &[f64], dense: &mut [f64]) {
         dense.fill(0.0);
-        for (e, (i, c)) in self.entries().enumerate() {
-            dense[i * self.cols + c] = vals[e];
+        for i in 0..self.rows() {
+            let row = &mut dense[i * self.cols..(i + 1) * self.cols];
+            for e in self.range(i) {
+                row[self.idx[e]] = vals[e];
+            }
         }
     }
 

@@ -118,6 +118,27 @@ impl SparseBlocks {
         self.p.nnz()
     }
 
+    /// The values kept: Jacobians at nodes and stages, boundary rows, an interval's scratch.
+    pub fn stored_values(&self) -> usize {
+        let w = &self.scratch;
+        [
+            &self.jn,
+            &self.jst,
+            &self.kst,
+            &self.bc_va,
+            &self.bc_vb,
+            &w.blk_a,
+            &w.blk_b,
+            &w.da_i,
+            &w.da_j,
+            &w.dkq,
+        ]
+        .iter()
+        .map(|v| v.len())
+        .sum::<usize>()
+            + w.dk_i.iter().chain(&w.dk_j).map(Vec::len).sum::<usize>()
+    }
+
     /// The Newton matrix's structure in the layout `[y_0, …, y_{m-1}, q]` (rows: intervals,
     /// then the boundary conditions), in the order `values` writes.
     pub fn pairs(&self) -> Vec<Pair<usize, usize>> {
