@@ -80,14 +80,21 @@ fn constraints_text(o: &mut String, s: &OcpSolution) {
     }
 }
 
+/// A result to ten decimals, or to eleven significant digits where ten decimals would hide
+/// it (a horizon of 1e-12) or print digits beyond double precision (a cost of 1e12).
+fn number(v: f64) -> String {
+    let v = v + 0.0;
+    if v != 0.0 && !(1e-4..1e11).contains(&v.abs()) { format!("{v:.10e}") } else { format!("{v:.10}") }
+}
+
 pub fn summary_text(s: &OcpSolution) -> String {
     let mut o = String::new();
     let _ = writeln!(o, "status           {}", status_text(s));
     if s.status.solved() {
-        let _ = writeln!(o, "final time       {:.10}", s.final_time);
-        let _ = writeln!(o, "cost J           {:.10}", s.cost);
+        let _ = writeln!(o, "final time       {}", number(s.final_time));
+        let _ = writeln!(o, "cost J           {}", number(s.cost));
         for (name, v) in s.parameters.iter().filter(|(n, _)| n.starts_with("nu")) {
-            let _ = writeln!(o, "{name:<17}{v:.10}");
+            let _ = writeln!(o, "{name:<17}{}", number(*v));
         }
     }
     match &s.report {
@@ -297,8 +304,8 @@ pub fn static_text(s: &StaticSolution) -> String {
         s.starts
     );
     for (i, c) in s.candidates.iter().enumerate() {
-        let pt: Vec<String> = c.point.iter().map(|(n, v)| format!("{n} = {v:.10}")).collect();
-        let mu: Vec<String> = c.multipliers.iter().map(|(n, v)| format!("{n} = {v:.10}")).collect();
+        let pt: Vec<String> = c.point.iter().map(|(n, v)| format!("{n} = {}", number(*v))).collect();
+        let mu: Vec<String> = c.multipliers.iter().map(|(n, v)| format!("{n} = {}", number(*v))).collect();
         let mark = if Some(i) == s.optimum { "  <- optimum" } else { "" };
         let kind =
             serde_json::to_value(&c.kind).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
@@ -307,7 +314,7 @@ pub fn static_text(s: &StaticSolution) -> String {
         if !mu.is_empty() {
             fields.push(mu.join(", "));
         }
-        fields.push(format!("objective {:.10}", c.objective + 0.0));
+        fields.push(format!("objective {}", number(c.objective)));
         let _ = writeln!(o, "{kind:<17}{}{mark}", fields.join("; "));
     }
     let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
@@ -362,4 +369,18 @@ pub fn nlp_log_line(it: &crate::solver::nlp::Iteration) -> String {
         it.alpha_pr,
         it.line_search_trials
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::number;
+
+    #[test]
+    fn numbers_keep_their_significant_digits() {
+        assert_eq!(number(3.6473730338612), "3.6473730339");
+        assert_eq!(number(1e-12), "1.0000000000e-12");
+        assert_eq!(number(1.0000000000000016e12), "1.0000000000e12");
+        assert_eq!(number(-0.0), "0.0000000000");
+        assert_eq!(number(0.0), "0.0000000000");
+    }
 }
