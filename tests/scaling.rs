@@ -117,6 +117,30 @@ fn the_chain_lq_solves_the_same_by_both_methods() {
     assert!((indirect - direct).abs() < 1e-7 * indirect, "{indirect} vs {direct}");
 }
 
+/// A control that `dH/du = 0` does not give explicitly stays an algebraic unknown, eliminated
+/// at every evaluation; its rows and columns join the sparse Jacobian's pattern. 30 lags
+/// with `x0' = u + 0.1 sin(u)` and `u⁴` in the cost: the structural form, and the cost of the
+/// direct method to 1e-8.
+#[test]
+fn an_algebraic_control_keeps_the_chain_sparse() {
+    let src = inputs::chain(30)
+        .replace("x0' = u\n", "x0' = u + 0.1*sin(u)\n")
+        .replace("integral(u^2", "integral(u^4 + u^2");
+    let Some(Compiled::Ocp(c)) = pipeline::compile(&src).0 else { panic!("an ocp") };
+    let solve = |method: ocp::Method| {
+        let mut opts = ocp::SolveOptions::default();
+        opts.set_tol(1e-7).unwrap();
+        opts.set_method(method);
+        let s = ocp::solve::solve_ocp(&c, &opts, &mut ()).expect("solves");
+        assert!(s.succeeded(), "{method:?}: {}", s.status.name());
+        s
+    };
+    let (indirect, direct) = (solve(ocp::Method::Indirect), solve(ocp::Method::Direct));
+    let ocp::solve::SolverRun::Collocation(r) = &indirect.report else { panic!("a collocation run") };
+    assert_eq!(r.newton_matrix.form, "structural");
+    assert!((indirect.cost - direct.cost).abs() < 1e-8 * direct.cost, "{} vs {}", indirect.cost, direct.cost);
+}
+
 fn emitted(src: &str, format: Format) -> usize {
     let (c, diags) = pipeline::compile(src);
     assert!(diags.is_empty(), "{diags:?}");

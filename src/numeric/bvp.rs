@@ -537,3 +537,69 @@ impl CompiledBvp {
         Some(elim)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::{Compiled, compile};
+
+    /// Central differences of `f` at `x` along each coordinate, row-major (rows × x.len()).
+    fn differences(x: &[f64], rows: usize, mut f: impl FnMut(&[f64], &mut [f64])) -> Vec<f64> {
+        let (mut hi, mut lo) = (vec![0.0; rows], vec![0.0; rows]);
+        let mut out = vec![0.0; rows * x.len()];
+        for j in 0..x.len() {
+            let h = 1e-6 * (1.0 + x[j].abs());
+            let mut xp = x.to_vec();
+            xp[j] += h;
+            f(&xp, &mut hi);
+            xp[j] -= 2.0 * h;
+            f(&xp, &mut lo);
+            for i in 0..rows {
+                out[i * x.len() + j] = (hi[i] - lo[i]) / (2.0 * h);
+            }
+        }
+        out
+    }
+
+    fn close(what: &str, exact: &[f64], fd: &[f64]) {
+        for (e, (a, b)) in exact.iter().zip(fd).enumerate() {
+            assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "{what} entry {e}: {a} vs {b}");
+        }
+    }
+
+    /// The Jacobians go through the tapes' non-zeros and the elimination of an algebraic
+    /// control (`dH/du = 0` is not linear in u) with a free final time: both the dense and
+    /// the sparse forms agree with central differences.
+    #[test]
+    fn jacobians_with_an_algebraic_control_match_finite_differences() {
+        let src = "time t in [0, tf]\nstate x, y\ncontrol u\nx' = y + 0.1*sin(u)\ny' = u - x*y\n\
+                   minimize tf + integral(u^4 + u^2 + x^2)\nx(0) = 1, y(0) = 0\nx(tf) = 0\n";
+        let Some(Compiled::Ocp(c)) = compile(src).0 else { panic!("an ocp") };
+        let d = c.indirect.as_ref().expect("derives");
+        let mut fns = CompiledBvp::new(&c.arena, &d.bvp).expect("compiles");
+        let (n, k) = (fns.n(), fns.k());
+        assert!(fns.m > 0, "u should stay algebraic");
+        let (s, y, q): (f64, Vec<f64>, Vec<f64>) =
+            (0.3, (0..n).map(|i| 0.4 - 0.15 * i as f64).collect(), (0..k).map(|c| 1.3 + c as f64).collect());
+        let (mut f, mut jz, mut jq) = (vec![0.0; n], vec![0.0; n * n], vec![0.0; n * k]);
+        fns.rhs(s, &y, &q, &mut f, Some((&mut jz, &mut jq)));
+        let fd_z = differences(&y, n, |yy, out| fns.rhs(s, yy, &q, out, None));
+        let fd_q = differences(&q, n, |qq, out| fns.rhs(s, &y, qq, out, None));
+        close("df/dy", &jz, &fd_z);
+        close("df/dq", &jq, &fd_q);
+        let sp = fns.sparsity().cloned().expect("a pattern");
+        let mut vals = vec![0.0; sp.rhs.nnz()];
+        fns.rhs_sparse(s, &y, &q, &mut f, &mut vals, &mut jq);
+        let mut dense = vec![0.0; n * n];
+        sp.rhs.scatter(&vals, &mut dense);
+        close("df/dy (sparse)", &dense, &fd_z);
+        let yb: Vec<f64> = y.iter().map(|v| 0.5 * v - 0.2).collect();
+        let nr = n + k;
+        let (mut r, mut ja, mut jb, mut jbq) =
+            (vec![0.0; nr], vec![0.0; nr * n], vec![0.0; nr * n], vec![0.0; nr * k]);
+        fns.bc(&y, &yb, &q, &mut r, Some((&mut ja, &mut jb, &mut jbq)));
+        close("dr/dy(a)", &ja, &differences(&y, nr, |v, out| fns.bc(v, &yb, &q, out, None)));
+        close("dr/dy(b)", &jb, &differences(&yb, nr, |v, out| fns.bc(&y, v, &q, out, None)));
+        close("dr/dq", &jbq, &differences(&q, nr, |v, out| fns.bc(&y, &yb, v, out, None)));
+    }
+}
