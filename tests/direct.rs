@@ -362,3 +362,16 @@ fn a_kink_in_the_control_is_solved_directly() {
     let polish = s.polish.as_ref().expect("a polish note");
     assert!(polish.status == "not_possible" && polish.reason.contains("max(u, 0)"), "{polish:?}");
 }
+
+/// The lecture pendulum with its guess lines (constant states, written for the indirect
+/// method like solve_bvp's constant start) by the direct method: the constant guesses become
+/// levels between the fixed boundary values, and the first start converges without falling
+/// back to the default one (it used to wander ~500 iterations first).
+#[test]
+fn constant_state_guesses_keep_the_boundary_values() {
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/pendulum.ocp")).unwrap();
+    let s = solve(&src, Method::Direct);
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    assert!(!s.report.log().iter().any(|l| l.contains("default start")), "{:?}", s.report.log());
+    assert!((s.cost - 2630.87712197).abs() < 1e-3, "J = {}", s.cost);
+}

@@ -777,6 +777,8 @@ fn start(
     let mut x = vec![0.0; nv];
     let fixed =
         |c: &Option<Condition>| c.as_ref().and_then(|c| eval(arena, c.value, &|s| values.get(&s).copied()));
+    let time_syms: Vec<Sym> = std::iter::once(p.time).chain(tf_sym).collect();
+    let constant = |e: ExprId| !arena.depends_on(e, &time_syms);
     for k in 0..points {
         let s = t.point_tau(k);
         let time = p.t0_value + s * duration;
@@ -789,6 +791,21 @@ fn start(
         for i in 0..n {
             let v =
                 match (guesses.get(&GuessTarget::State(i)), fixed(&p.initial[i]), fixed(&p.final_fixed[i])) {
+                    // A constant guess (written for the indirect method, as solve_bvp's
+                    // constant start) is the level between the fixed ends: the start keeps
+                    // the boundary values and passes through it at mid-horizon.
+                    (Some(&e), Some(a), Some(b)) if constant(e) => {
+                        let g = at(e, time, tf).unwrap_or(0.5 * (a + b));
+                        a + s * (b - a) + 4.0 * s * (1.0 - s) * (g - 0.5 * (a + b))
+                    }
+                    (Some(&e), Some(a), None) if constant(e) => {
+                        let g = at(e, time, tf).unwrap_or(a);
+                        a + s * (g - a)
+                    }
+                    (Some(&e), None, Some(b)) if constant(e) => {
+                        let g = at(e, time, tf).unwrap_or(b);
+                        g + s * (b - g)
+                    }
                     (Some(&e), _, _) => at(e, time, tf).unwrap_or(0.0),
                     (None, Some(a), Some(b)) => a + s * (b - a),
                     (None, Some(a), None) => a,
