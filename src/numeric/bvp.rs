@@ -96,6 +96,11 @@ impl Eliminated {
         Eliminated { pattern, direct, via_u, through_pos, identity }
     }
 
+    /// How many non-zeros of `dF/d(y, u)` the tape outputs.
+    fn tape_len(&self) -> usize {
+        self.direct.len() + self.via_u.len()
+    }
+
     /// `dF/dy` on `pattern` from the tape's non-zeros `nz` and `du/dy` (m×nd).
     fn values(&self, nz: &[f64], du_dz: Option<&[f64]>, through: &[usize], nd: usize, vals: &mut [f64]) {
         if self.identity {
@@ -417,9 +422,9 @@ impl Functions for CompiledBvp {
         let Some(elim) = self.eliminate(s, y, q, f) else { return };
         self.rhs.eval(&self.input, &mut self.regs, &mut self.out);
         f.copy_from_slice(&self.out[..nd]);
-        let nnz = self.elim_rhs.direct.len() + self.elim_rhs.via_u.len();
+        let nnz = self.elim_rhs.tape_len();
         let (nz, fq) = self.out[nd..nd + nnz + nd * k].split_at(nnz);
-        let (du_dz, du_dq) = elim.as_ref().map_or((None, None), |(_, z, q)| (Some(&z[..]), Some(&q[..])));
+        let (du_dz, du_dq) = derivatives(&elim);
         self.elim_rhs.values(nz, du_dz, &self.through, nd, jz);
         jq.copy_from_slice(fq);
         self.elim_rhs.add_q(nz, du_dq, k, jq);
@@ -445,8 +450,7 @@ impl Functions for CompiledBvp {
                 self.sparsity.bc_b.scatter(&vb, jb);
             }
             None => {
-                let mut jq = vec![0.0; (self.nd + self.k) * self.k];
-                self.bc_sparse(ya, yb, q, r, &mut va, &mut vb, &mut jq);
+                self.bc_residuals(ya, yb, q, r);
             }
         }
         (self.ja_vals, self.jb_vals) = (va, vb);
@@ -462,16 +466,47 @@ impl Functions for CompiledBvp {
         jb: &mut [f64],
         jq: &mut [f64],
     ) {
-        let (nd, m, k) = (self.nd, self.m, self.k);
+        let (nd, k) = (self.nd, self.k);
         let nr = nd + k;
-        // The algebraic unknowns at the two ends of the interval.
+        let Some((ea, eb)) = self.bc_residuals(ya, yb, q, r) else { return };
+        let (za, rest) = self.out[nr..].split_at(self.elim_a.tape_len());
+        let (zb, rest) = rest.split_at(self.elim_b.tape_len());
+        let ((dza, dqa), (dzb, dqb)) = (derivatives(&ea), derivatives(&eb));
+        self.elim_a.values(za, dza, &self.through, nd, ja);
+        self.elim_b.values(zb, dzb, &self.through, nd, jb);
+        jq.copy_from_slice(&rest[..nr * k]);
+        self.elim_a.add_q(za, dqa, k, jq);
+        self.elim_b.add_q(zb, dqb, k, jq);
+    }
+}
+
+/// An algebraic control's values and `du/dz` (m×nd), `du/dq` (m×k) at one point.
+type Elimination = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// `du/dz` and `du/dq` when there are algebraic controls.
+fn derivatives(e: &Option<Elimination>) -> (Option<&[f64]>, Option<&[f64]>) {
+    e.as_ref().map_or((None, None), |(_, z, q)| (Some(z.as_slice()), Some(q.as_slice())))
+}
+
+impl CompiledBvp {
+    /// The boundary residuals into `r`, with the algebraic controls at both ends (the tape's
+    /// outputs hold the Jacobians' non-zeros after it); `None` (and `r` all NaN) when the
+    /// controls have no root there.
+    fn bc_residuals(
+        &mut self,
+        ya: &[f64],
+        yb: &[f64],
+        q: &[f64],
+        r: &mut [f64],
+    ) -> Option<(Option<Elimination>, Option<Elimination>)> {
+        let (nd, m, k) = (self.nd, self.m, self.k);
         let (ea, eb) = if m > 0 {
             let (a, b) = self.ends;
             match (self.algebraic(a, ya, q), self.algebraic(b, yb, q)) {
                 (Some(x), Some(y)) => (Some(x), Some(y)),
                 _ => {
                     r.fill(f64::NAN);
-                    return;
+                    return None;
                 }
             }
         } else {
@@ -488,34 +523,13 @@ impl Functions for CompiledBvp {
         }
         input.extend_from_slice(q);
         self.bc.eval(&input, &mut self.regs, &mut self.out);
-        r.copy_from_slice(&self.out[..nr]);
-        let na = self.elim_a.direct.len() + self.elim_a.via_u.len();
-        let nb = self.elim_b.direct.len() + self.elim_b.via_u.len();
-        let (za, rest) = self.out[nr..].split_at(na);
-        let (zb, rest) = rest.split_at(nb);
-        let parts = |e: &Option<(Vec<f64>, Vec<f64>, Vec<f64>)>| {
-            e.as_ref().map_or((None, None), |(_, z, q)| (Some(z.clone()), Some(q.clone())))
-        };
-        let ((dza, dqa), (dzb, dqb)) = (parts(&ea), parts(&eb));
-        self.elim_a.values(za, dza.as_deref(), &self.through, nd, ja);
-        self.elim_b.values(zb, dzb.as_deref(), &self.through, nd, jb);
-        jq.copy_from_slice(&rest[..nr * k]);
-        self.elim_a.add_q(za, dqa.as_deref(), k, jq);
-        self.elim_b.add_q(zb, dqb.as_deref(), k, jq);
+        r.copy_from_slice(&self.out[..nd + k]);
+        Some((ea, eb))
     }
-}
 
-impl CompiledBvp {
     /// Sets the tape input for `rhs` at `(s, y, q)`, eliminating the algebraic controls
     /// (returned with their derivatives); `None` (and `f` all NaN) when they have no root.
-    #[allow(clippy::type_complexity)]
-    fn eliminate(
-        &mut self,
-        s: f64,
-        y: &[f64],
-        q: &[f64],
-        f: &mut [f64],
-    ) -> Option<Option<(Vec<f64>, Vec<f64>, Vec<f64>)>> {
+    fn eliminate(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64]) -> Option<Option<Elimination>> {
         let (nd, m) = (self.nd, self.m);
         let elim = if m > 0 {
             match self.algebraic(s, y, q) {

@@ -14,6 +14,19 @@ pub(crate) struct Pinned<'a> {
     pub value: f64,
 }
 
+impl Pinned<'_> {
+    /// The pinned row `q[param] - value` and its derivative by q (those by y are zeroed by
+    /// the caller, in its storage).
+    fn pin(&self, q: &[f64], r: &mut [f64], jq: Option<&mut [f64]>) {
+        let (k, row) = (self.inner.k(), self.row);
+        r[row] = q[self.param] - self.value;
+        if let Some(jq) = jq {
+            jq[row * k..(row + 1) * k].fill(0.0);
+            jq[row * k + self.param] = 1.0;
+        }
+    }
+}
+
 impl Functions for Pinned<'_> {
     fn n(&self) -> usize {
         self.inner.n()
@@ -32,19 +45,19 @@ impl Functions for Pinned<'_> {
         r: &mut [f64],
         jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
     ) {
-        let (n, k) = (self.inner.n(), self.inner.k());
-        let row = self.row;
+        let (n, row) = (self.inner.n(), self.row);
         match jac {
             Some((ja, jb, jq)) => {
                 self.inner.bc(ya, yb, q, r, Some((&mut *ja, &mut *jb, &mut *jq)));
                 ja[row * n..(row + 1) * n].fill(0.0);
                 jb[row * n..(row + 1) * n].fill(0.0);
-                jq[row * k..(row + 1) * k].fill(0.0);
-                jq[row * k + self.param] = 1.0;
+                self.pin(q, r, Some(jq));
             }
-            None => self.inner.bc(ya, yb, q, r, None),
+            None => {
+                self.inner.bc(ya, yb, q, r, None);
+                self.pin(q, r, None);
+            }
         }
-        r[row] = q[self.param] - self.value;
     }
     fn sparsity(&self) -> Option<&Sparsity> {
         self.inner.sparsity()
@@ -62,15 +75,12 @@ impl Functions for Pinned<'_> {
         jb: &mut [f64],
         jq: &mut [f64],
     ) {
-        let (k, row) = (self.inner.k(), self.row);
         self.inner.bc_sparse(ya, yb, q, r, ja, jb, jq);
         if let Some(sp) = self.inner.sparsity() {
-            ja[sp.bc_a.range(row)].fill(0.0);
-            jb[sp.bc_b.range(row)].fill(0.0);
+            ja[sp.bc_a.range(self.row)].fill(0.0);
+            jb[sp.bc_b.range(self.row)].fill(0.0);
         }
-        jq[row * k..(row + 1) * k].fill(0.0);
-        jq[row * k + self.param] = 1.0;
-        r[row] = q[self.param] - self.value;
+        self.pin(q, r, Some(jq));
     }
     fn separated(&self) -> Option<Vec<bool>> {
         // A condition on a parameter alone fits either end; it keeps the side it had.

@@ -28,10 +28,6 @@ impl Pattern {
         Pattern { cols, ptr, idx }
     }
 
-    pub fn dense(rows: usize, cols: usize) -> Self {
-        Self::from_rows(cols, (0..rows).map(|_| (0..cols).collect()))
-    }
-
     pub fn identity(n: usize) -> Self {
         Self::from_rows(n, (0..n).map(|i| vec![i]))
     }
@@ -74,12 +70,6 @@ impl Pattern {
             (0..self.rows())
                 .map(|i| self.row(i).iter().flat_map(|&c| other.row(c).iter().copied()).collect()),
         )
-    }
-
-    /// Whether every entry of `self` is an entry of `other`.
-    pub fn within(&self, other: &Pattern) -> bool {
-        self.rows() == other.rows()
-            && (0..self.rows()).all(|i| self.row(i).iter().all(|c| other.row(i).binary_search(c).is_ok()))
     }
 
     /// Values on this pattern written into a dense row-major matrix (zeros elsewhere).
@@ -210,7 +200,6 @@ mod tests {
                 assert!((got[i * 3 + j] - want).abs() < 1e-14, "({i}, {j}): {} vs {want}", got[i * 3 + j]);
             }
         }
-        assert!(a.product(&b).within(&target) && !target.within(&a));
     }
 
     #[test]

@@ -9,6 +9,7 @@
 
 use super::super::pattern::{Pattern, Sp, Workspace, mul_dense};
 use super::super::{Order, Sparsity};
+use super::SPARSE_MIN_WIDTH;
 use super::mirk6::{B, V, X};
 use faer::sparse::Pair;
 
@@ -64,9 +65,12 @@ impl SparseBlocks {
     /// The sparse form for `m` nodes, when the blocks are sparse enough to pay: 24 or more
     /// unknowns per node and the blocks at most a fifth full.
     pub fn new(n: usize, k: usize, m: usize, sp: &Sparsity, order: Order) -> Option<Self> {
-        const MIN_WIDTH: usize = 24;
         const FILL: usize = 5;
-        if n + k < MIN_WIDTH || sp.rhs.rows() != n || sp.bc_a.rows() != n + k || sp.bc_b.rows() != n + k {
+        if n + k < SPARSE_MIN_WIDTH
+            || sp.rhs.rows() != n
+            || sp.bc_a.rows() != n + k
+            || sp.bc_b.rows() != n + k
+        {
             return None;
         }
         let p = sp.rhs.clone();
@@ -232,6 +236,7 @@ impl SparseBlocks {
             let x = X[st];
             let (tgt, stored) = if st < 2 { (&self.q1, &self.r2) } else { (&self.q2, &self.r3) };
             let da_len = tgt.nnz();
+            // The first two stages' arguments hold only the node values K_0, K_1 (x[2] = x[3] = 0).
             if st < 2 {
                 w.ws.combine(tgt, &mut w.da_i[..da_len], 1.0 - V[st], &[(h * x[0], j0)], &[]);
                 w.ws.combine(tgt, &mut w.da_j[..da_len], V[st], &[(h * x[1], j1)], &[]);
