@@ -5,9 +5,10 @@
 //! Jacobians follow from the implicit function theorem, `du/dz = -g_u⁻¹ g_z`.
 
 use super::dense;
+use super::tape::{LANES, Lanes};
 use super::{Tape, TapeError};
 use crate::derive::{Bvp, SparseJacobian};
-use crate::solver::{Functions, Pattern, Sparsity};
+use crate::solver::{Functions, Pattern, Sparsity, rhs_each, rhs_sparse_each};
 use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 
@@ -45,6 +46,21 @@ pub struct CompiledBvp {
     jz_vals: Vec<f64>,
     ja_vals: Vec<f64>,
     jb_vals: Vec<f64>,
+    /// Scratch of the evaluation at [`LANES`] points at once: inputs, registers, outputs,
+    /// and one point's non-zeros.
+    lane_in: Vec<Lanes>,
+    lane_regs: Vec<Lanes>,
+    lane_out: Vec<Lanes>,
+    lane_nz: Vec<f64>,
+}
+
+/// Where [`CompiledBvp::rhs_lanes`] writes the Jacobians of its points.
+enum Jac<'a> {
+    None,
+    /// `df/dy` dense (n×n per point) and `df/dq` (n×k).
+    Dense(&'a mut [f64], &'a mut [f64]),
+    /// `df/dy` on the sparsity pattern and `df/dq`.
+    Sparse(&'a mut [f64], &'a mut [f64]),
 }
 
 /// How the tape's non-zeros of `dF/d(y, u)` give those of `dF/dy` once the algebraic
@@ -218,6 +234,10 @@ impl CompiledBvp {
             jz_vals: vec![0.0; sparsity.rhs.nnz()],
             ja_vals: vec![0.0; sparsity.bc_a.nnz()],
             jb_vals: vec![0.0; sparsity.bc_b.nnz()],
+            lane_in: Vec::new(),
+            lane_regs: Vec::new(),
+            lane_out: Vec::new(),
+            lane_nz: vec![0.0; elim_rhs.tape_len()],
             through,
             elim_rhs,
             elim_a,
@@ -434,6 +454,39 @@ impl Functions for CompiledBvp {
         Some(&self.sparsity)
     }
 
+    fn rhs_many(
+        &mut self,
+        s: &[f64],
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+        jac: Option<(&mut [f64], &mut [f64])>,
+    ) {
+        if self.m > 0 {
+            return rhs_each(self, s, y, q, f, jac);
+        }
+        let jac = match jac {
+            Some((jz, jq)) => Jac::Dense(jz, jq),
+            None => Jac::None,
+        };
+        self.rhs_lanes(s, y, q, f, jac);
+    }
+
+    fn rhs_sparse_many(
+        &mut self,
+        s: &[f64],
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+        jz: &mut [f64],
+        jq: &mut [f64],
+    ) {
+        if self.m > 0 {
+            return rhs_sparse_each(self, s, y, q, f, jz, jq);
+        }
+        self.rhs_lanes(s, y, q, f, Jac::Sparse(jz, jq));
+    }
+
     fn bc(
         &mut self,
         ya: &[f64],
@@ -527,6 +580,57 @@ impl CompiledBvp {
         Some((ea, eb))
     }
 
+    /// `f` (and its Jacobians) at many points, [`LANES`] at a time through the tape (no
+    /// algebraic controls: their elimination is a Newton solve per point).
+    fn rhs_lanes(&mut self, s: &[f64], y: &[f64], q: &[f64], f: &mut [f64], mut jac: Jac<'_>) {
+        let (nd, k) = (self.nd, self.k);
+        let tape = if matches!(jac, Jac::None) { &self.rhs_value } else { &self.rhs };
+        self.lane_in.resize(tape.n_inputs(), [0.0; LANES]);
+        self.lane_regs.resize(self.lane_regs.len().max(tape.n_registers()), [0.0; LANES]);
+        self.lane_out.resize(self.lane_out.len().max(tape.n_outputs()), [0.0; LANES]);
+        for (input, &qj) in self.lane_in[1 + nd..].iter_mut().zip(q) {
+            *input = [qj; LANES];
+        }
+        let nnz = self.elim_rhs.tape_len();
+        let np = self.sparsity.rhs.nnz();
+        let dense = matches!(jac, Jac::Dense(..));
+        for start in (0..s.len()).step_by(LANES) {
+            let len = (s.len() - start).min(LANES);
+            // Unused lanes repeat the last point (a valid input, so no spurious NaN work).
+            for l in 0..LANES {
+                let p = start + l.min(len - 1);
+                self.lane_in[0][l] = s[p];
+                for a in 0..nd {
+                    self.lane_in[1 + a][l] = y[p * nd + a];
+                }
+            }
+            tape.eval_lanes(&self.lane_in, &mut self.lane_regs, &mut self.lane_out);
+            let out = &self.lane_out;
+            for (l, p) in (start..start + len).enumerate() {
+                for a in 0..nd {
+                    f[p * nd + a] = out[a][l];
+                }
+                let (jz, jq) = match &mut jac {
+                    Jac::None => continue,
+                    Jac::Dense(jz, jq) | Jac::Sparse(jz, jq) => (jz, jq),
+                };
+                for (e, v) in self.lane_nz.iter_mut().enumerate() {
+                    *v = out[nd + e][l];
+                }
+                if dense {
+                    self.elim_rhs.values(&self.lane_nz, None, &self.through, nd, &mut self.jz_vals);
+                    self.sparsity.rhs.scatter(&self.jz_vals, &mut jz[p * nd * nd..(p + 1) * nd * nd]);
+                } else {
+                    let vals = &mut jz[p * np..(p + 1) * np];
+                    self.elim_rhs.values(&self.lane_nz, None, &self.through, nd, vals);
+                }
+                for (e, v) in jq[p * nd * k..(p + 1) * nd * k].iter_mut().enumerate() {
+                    *v = out[nd + nnz + e][l];
+                }
+            }
+        }
+    }
+
     /// Sets the tape input for `rhs` at `(s, y, q)`, eliminating the algebraic controls
     /// (returned with their derivatives); `None` (and `f` all NaN) when they have no root.
     fn eliminate(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64]) -> Option<Option<Elimination>> {
@@ -578,6 +682,44 @@ mod tests {
     fn close(what: &str, exact: &[f64], fd: &[f64]) {
         for (e, (a, b)) in exact.iter().zip(fd).enumerate() {
             assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "{what} entry {e}: {a} vs {b}");
+        }
+    }
+
+    /// The batched right-hand side (the tape run over several points at once, the last
+    /// chunk padded) gives exactly the pointwise values and Jacobians, dense and sparse.
+    #[test]
+    fn batched_rhs_gives_the_pointwise_values() {
+        let src =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/pendulum.ocp")).unwrap();
+        let Some(Compiled::Ocp(c)) = compile(&src).0 else { panic!("an ocp") };
+        let d = c.indirect.as_ref().expect("derives");
+        let mut fns = CompiledBvp::new(&c.arena, &d.bvp).expect("compiles");
+        let (n, k) = (fns.n(), fns.k());
+        let nnz = fns.sparsity().expect("a pattern").rhs.nnz();
+        let pts = 2 * LANES + 3;
+        let s: Vec<f64> = (0..pts).map(|p| p as f64 / pts as f64).collect();
+        let y: Vec<f64> = (0..pts * n).map(|i| (0.37 * i as f64).sin() * (1.0 + i as f64 / 7.0)).collect();
+        let q: Vec<f64> = (0..k).map(|c| 3.5 + c as f64).collect();
+        let (mut f, mut jz, mut jq) = (vec![0.0; pts * n], vec![0.0; pts * n * n], vec![0.0; pts * n * k]);
+        fns.rhs_many(&s, &y, &q, &mut f, Some((&mut jz, &mut jq)));
+        let (mut fv, mut sz, mut sq) = (vec![0.0; pts * n], vec![0.0; pts * nnz], vec![0.0; pts * n * k]);
+        fns.rhs_sparse_many(&s, &y, &q, &mut fv, &mut sz, &mut sq);
+        let mut f0 = vec![0.0; pts * n];
+        fns.rhs_many(&s, &y, &q, &mut f0, None);
+        let (mut fp, mut jzp, mut jqp, mut szp) =
+            (vec![0.0; n], vec![0.0; n * n], vec![0.0; n * k], vec![0.0; nnz]);
+        for p in 0..pts {
+            let yp = &y[p * n..(p + 1) * n];
+            fns.rhs(s[p], yp, &q, &mut fp, Some((&mut jzp, &mut jqp)));
+            assert_eq!(&f[p * n..(p + 1) * n], &fp[..], "f at point {p}");
+            assert_eq!(&fv[p * n..(p + 1) * n], &fp[..], "f (sparse call) at point {p}");
+            assert_eq!(&jz[p * n * n..(p + 1) * n * n], &jzp[..], "df/dy at point {p}");
+            assert_eq!(&jq[p * n * k..(p + 1) * n * k], &jqp[..], "df/dq at point {p}");
+            fns.rhs_sparse(s[p], yp, &q, &mut fp, &mut szp, &mut jqp);
+            assert_eq!(&sz[p * nnz..(p + 1) * nnz], &szp[..], "sparse df/dy at point {p}");
+            assert_eq!(&sq[p * n * k..(p + 1) * n * k], &jqp[..], "sparse df/dq at point {p}");
+            fns.rhs(s[p], yp, &q, &mut fp, None);
+            assert_eq!(&f0[p * n..(p + 1) * n], &fp[..], "f alone at point {p}");
         }
     }
 

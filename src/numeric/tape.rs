@@ -3,19 +3,63 @@
 use crate::symbolic::{Arena, ExprId, Func, Node, Sym, apply};
 use rustc_hash::FxHashMap;
 
-#[derive(Copy, Clone, Debug)]
-enum Op {
-    Const(f64),
-    Input(u32),
-    Add(u32, u32),
-    Mul(u32, u32),
-    Recip(u32),
-    Square(u32),
-    Sqrt(u32),
-    PowI(u32, i32),
-    PowF(u32, u32),
-    Call1(Func, u32),
-    Call2(Func, u32, u32),
+/// One instruction over registers of type `R`: builder-side virtual registers while
+/// compiling, register-file indices in the finished tape.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash)]
+enum Op<R> {
+    Add(R, R),
+    Mul(R, R),
+    Recip(R),
+    Square(R),
+    Sqrt(R),
+    PowI(R, i32),
+    PowF(R, R),
+    Call1(Func, R),
+    Call2(Func, R, R),
+}
+
+impl<R: Copy> Op<R> {
+    fn map<S>(self, mut f: impl FnMut(R) -> S) -> Op<S> {
+        match self {
+            Op::Add(a, b) => Op::Add(f(a), f(b)),
+            Op::Mul(a, b) => Op::Mul(f(a), f(b)),
+            Op::Recip(a) => Op::Recip(f(a)),
+            Op::Square(a) => Op::Square(f(a)),
+            Op::Sqrt(a) => Op::Sqrt(f(a)),
+            Op::PowI(a, n) => Op::PowI(f(a), n),
+            Op::PowF(a, b) => Op::PowF(f(a), f(b)),
+            Op::Call1(g, a) => Op::Call1(g, f(a)),
+            Op::Call2(g, a, b) => Op::Call2(g, f(a), f(b)),
+        }
+    }
+
+    /// The value from operand values `r` (the one definition both evaluators and the
+    /// constant folding share).
+    #[inline(always)]
+    fn apply(self, r: impl Fn(R) -> f64) -> f64 {
+        match self {
+            Op::Add(a, b) => r(a) + r(b),
+            Op::Mul(a, b) => r(a) * r(b),
+            Op::Recip(a) => 1.0 / r(a),
+            Op::Square(a) => {
+                let x = r(a);
+                x * x
+            }
+            Op::Sqrt(a) => r(a).sqrt(),
+            Op::PowI(a, n) => r(a).powi(n),
+            Op::PowF(a, b) => r(a).powf(r(b)),
+            Op::Call1(f, a) => apply(f, &[r(a)]),
+            Op::Call2(f, a, b) => apply(f, &[r(a), r(b)]),
+        }
+    }
+}
+
+/// A builder-side register: an input, a constant, or the result of an instruction.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+enum V {
+    In(u32),
+    K(u32),
+    Op(u32),
 }
 
 /// A symbol that is neither an input nor a known constant.
@@ -24,62 +68,127 @@ pub struct TapeError {
     pub symbol: String,
 }
 
-/// Straight-line code evaluating several outputs of the same inputs.
+/// Straight-line code evaluating several outputs of the same inputs. The register file is
+/// `[inputs | constants | instruction results]`: inputs and constants are copied in, not
+/// executed, and the instructions are folded and shared at compile time.
 #[derive(Clone, Debug)]
 pub struct Tape {
-    ops: Vec<Op>,
+    ops: Vec<Op<u32>>,
+    consts: Vec<f64>,
     outputs: Vec<u32>,
     n_inputs: usize,
 }
+
+/// Points evaluated together by [`Tape::eval_lanes`]: each instruction runs over this many
+/// values, which amortises its dispatch and lets the arithmetic vectorise.
+pub const LANES: usize = 8;
+
+/// One register of [`Tape::eval_lanes`]: a value per lane.
+pub type Lanes = [f64; LANES];
 
 struct Builder<'a> {
     arena: &'a Arena,
     inputs: FxHashMap<Sym, u32>,
     constants: &'a FxHashMap<Sym, f64>,
-    ops: Vec<Op>,
-    memo: FxHashMap<ExprId, u32>,
-    consts: FxHashMap<u64, u32>,
+    ops: Vec<Op<V>>,
+    consts: Vec<f64>,
+    memo: FxHashMap<ExprId, V>,
+    const_of: FxHashMap<u64, V>,
+    shared: FxHashMap<Op<V>, V>,
 }
 
 impl Builder<'_> {
-    fn push(&mut self, op: Op) -> u32 {
-        self.ops.push(op);
-        (self.ops.len() - 1) as u32
+    fn value(&self, v: V) -> Option<f64> {
+        match v {
+            V::K(c) => Some(self.consts[c as usize]),
+            _ => None,
+        }
     }
 
-    fn constant(&mut self, v: f64) -> u32 {
-        if let Some(&r) = self.consts.get(&v.to_bits()) {
+    /// An instruction, folded when its operands are constants and shared when an equal one
+    /// exists (operands of sums and products in canonical order).
+    fn push(&mut self, op: Op<V>) -> V {
+        let op = match op {
+            Op::Add(a, b) if b < a => Op::Add(b, a),
+            Op::Mul(a, b) if b < a => Op::Mul(b, a),
+            op => op,
+        };
+        let mut all_const = true;
+        op.map(|r| all_const &= matches!(r, V::K(_)));
+        if all_const {
+            let v = op.apply(|r| self.value(r).unwrap_or(f64::NAN));
+            return self.constant(v);
+        }
+        if let Some(&r) = self.shared.get(&op) {
             return r;
         }
-        let r = self.push(Op::Const(v));
-        self.consts.insert(v.to_bits(), r);
+        self.ops.push(op);
+        let r = V::Op((self.ops.len() - 1) as u32);
+        self.shared.insert(op, r);
         r
     }
 
-    fn fold(&mut self, regs: Vec<u32>, op: fn(u32, u32) -> Op) -> u32 {
-        let mut it = regs.into_iter();
-        let first = it.next().unwrap_or(0);
-        it.fold(first, |acc, r| self.push(op(acc, r)))
+    fn constant(&mut self, v: f64) -> V {
+        if let Some(&r) = self.const_of.get(&v.to_bits()) {
+            return r;
+        }
+        self.consts.push(v);
+        let r = V::K((self.consts.len() - 1) as u32);
+        self.const_of.insert(v.to_bits(), r);
+        r
     }
 
-    fn emit(&mut self, e: ExprId) -> Result<u32, TapeError> {
+    /// An n-ary sum or product: its constant operands combined into one (dropped when it is
+    /// the operation's identity), the rest folded left to right, the constant applied last.
+    fn fold(
+        &mut self,
+        regs: Vec<V>,
+        op: fn(V, V) -> Op<V>,
+        combine: fn(f64, f64) -> f64,
+        identity: f64,
+    ) -> V {
+        let mut k: Option<f64> = None;
+        let mut rest = Vec::with_capacity(regs.len());
+        for r in regs {
+            match self.value(r) {
+                Some(c) => k = Some(k.map_or(c, |acc| combine(acc, c))),
+                None => rest.push(r),
+            }
+        }
+        match k {
+            Some(c) if c != identity || rest.is_empty() => {
+                // Last, so that products and sums differing only in their constant share
+                // the rest.
+                let c = self.constant(c);
+                rest.push(c);
+            }
+            _ => {}
+        }
+        let mut it = rest.into_iter();
+        match it.next() {
+            Some(first) => it.fold(first, |acc, r| self.push(op(acc, r))),
+            None => self.constant(identity),
+        }
+    }
+
+    fn emit(&mut self, e: ExprId) -> Result<V, TapeError> {
         if let Some(&r) = self.memo.get(&e) {
             return Ok(r);
         }
         let r = match self.arena.node(e) {
             Node::Num(b) => self.constant(f64::from_bits(*b)),
             Node::Sym(s) => match (self.inputs.get(s), self.constants.get(s)) {
-                (Some(&i), _) => self.push(Op::Input(i)),
+                (Some(&i), _) => V::In(i),
                 (None, Some(&v)) => self.constant(v),
                 (None, None) => return Err(TapeError { symbol: self.arena.sym_name(*s).to_string() }),
             },
             Node::Add(ts) => {
                 let regs = ts.iter().map(|&t| self.emit(t)).collect::<Result<Vec<_>, _>>()?;
-                self.fold(regs, Op::Add)
+                self.fold(regs, Op::Add, |a, b| a + b, 0.0)
             }
             Node::Mul(fs) => {
                 let regs = fs.iter().map(|&f| self.emit(f)).collect::<Result<Vec<_>, _>>()?;
-                self.fold(regs, Op::Mul)
+                self.fold(regs, Op::Mul, |a, b| a * b, 1.0)
             }
             Node::Pow(b, x) => {
                 let (b, x) = (*b, *x);
@@ -128,11 +237,24 @@ impl Tape {
             inputs: inputs.iter().enumerate().map(|(i, &s)| (s, i as u32)).collect(),
             constants,
             ops: Vec::new(),
+            consts: Vec::new(),
             memo: FxHashMap::default(),
-            consts: FxHashMap::default(),
+            const_of: FxHashMap::default(),
+            shared: FxHashMap::default(),
         };
         let outs = outputs.iter().map(|&e| b.emit(e)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Tape { ops: b.ops, outputs: outs, n_inputs: inputs.len() })
+        let (ni, nc) = (inputs.len() as u32, b.consts.len() as u32);
+        let reg = |v: V| match v {
+            V::In(i) => i,
+            V::K(c) => ni + c,
+            V::Op(j) => ni + nc + j,
+        };
+        Ok(Tape {
+            ops: b.ops.iter().map(|op| op.map(reg)).collect(),
+            consts: b.consts,
+            outputs: outs.into_iter().map(reg).collect(),
+            n_inputs: inputs.len(),
+        })
     }
 
     pub fn n_inputs(&self) -> usize {
@@ -145,33 +267,71 @@ impl Tape {
 
     /// The size of the register file `eval` needs.
     pub fn n_registers(&self) -> usize {
+        self.n_inputs + self.consts.len() + self.ops.len()
+    }
+
+    /// How many instructions run per evaluation (inputs and constants are copied, not run).
+    pub fn n_instructions(&self) -> usize {
         self.ops.len()
     }
 
     /// Evaluates every output. `regs` must hold `n_registers()` values (caller-owned scratch).
     pub fn eval(&self, inputs: &[f64], regs: &mut [f64], out: &mut [f64]) {
-        assert!(regs.len() >= self.ops.len() && inputs.len() >= self.n_inputs);
-        let regs = &mut regs[..self.ops.len()];
+        let (ni, base) = (self.n_inputs, self.n_inputs + self.consts.len());
+        let regs = &mut regs[..base + self.ops.len()];
+        regs[..ni].copy_from_slice(&inputs[..ni]);
+        regs[ni..base].copy_from_slice(&self.consts);
         for (i, op) in self.ops.iter().enumerate() {
-            // SAFETY: `compile` only emits operands that refer to earlier instructions
-            // (k < i < ops.len() = regs.len()) and inputs below n_inputs (checked above);
-            // skipping the bounds checks makes the hot loop about twice as fast.
+            // SAFETY: `compile` only emits operands that refer to inputs, constants or earlier
+            // instructions (below base + i < regs.len()); skipping the bounds checks makes
+            // the hot loop about twice as fast.
+            let v = op.apply(|k| unsafe { *regs.get_unchecked(k as usize) });
+            regs[base + i] = v;
+        }
+        for (o, &k) in out.iter_mut().zip(&self.outputs) {
+            *o = regs[k as usize];
+        }
+    }
+
+    /// Evaluates every output at [`LANES`] points at once: `inputs[j][l]` is input `j` of
+    /// point `l`, `out[o][l]` output `o`; `regs` holds `n_registers()` lanes (scratch).
+    pub fn eval_lanes(&self, inputs: &[Lanes], regs: &mut [Lanes], out: &mut [Lanes]) {
+        let (ni, base) = (self.n_inputs, self.n_inputs + self.consts.len());
+        let regs = &mut regs[..base + self.ops.len()];
+        regs[..ni].copy_from_slice(&inputs[..ni]);
+        for (r, &c) in regs[ni..base].iter_mut().zip(&self.consts) {
+            *r = [c; LANES];
+        }
+        for (i, op) in self.ops.iter().enumerate() {
+            // SAFETY: as in `eval`, every operand is below base + i < regs.len().
             let r = |k: u32| unsafe { *regs.get_unchecked(k as usize) };
-            let v = match *op {
-                Op::Const(c) => c,
-                // SAFETY: k < n_inputs <= inputs.len(), asserted above.
-                Op::Input(k) => unsafe { *inputs.get_unchecked(k as usize) },
-                Op::Add(a, b) => r(a) + r(b),
-                Op::Mul(a, b) => r(a) * r(b),
-                Op::Recip(a) => 1.0 / r(a),
-                Op::Square(a) => r(a) * r(a),
-                Op::Sqrt(a) => r(a).sqrt(),
-                Op::PowI(a, n) => r(a).powi(n),
-                Op::PowF(a, b) => r(a).powf(r(b)),
-                Op::Call1(f, a) => apply(f, &[r(a)]),
-                Op::Call2(f, a, b) => apply(f, &[r(a), r(b)]),
+            let v: Lanes = match *op {
+                Op::Add(a, b) => {
+                    let (x, y) = (r(a), r(b));
+                    std::array::from_fn(|l| x[l] + y[l])
+                }
+                Op::Mul(a, b) => {
+                    let (x, y) = (r(a), r(b));
+                    std::array::from_fn(|l| x[l] * y[l])
+                }
+                Op::Square(a) => {
+                    let x = r(a);
+                    std::array::from_fn(|l| x[l] * x[l])
+                }
+                Op::Recip(a) => {
+                    let x = r(a);
+                    std::array::from_fn(|l| 1.0 / x[l])
+                }
+                Op::Sqrt(a) => {
+                    let x = r(a);
+                    std::array::from_fn(|l| x[l].sqrt())
+                }
+                op => {
+                    let regs = &*regs;
+                    std::array::from_fn(|l| op.apply(|k| regs[k as usize][l]))
+                }
             };
-            regs[i] = v;
+            regs[base + i] = v;
         }
         for (o, &k) in out.iter_mut().zip(&self.outputs) {
             *o = regs[k as usize];
@@ -203,6 +363,55 @@ mod tests {
             for (k, &e) in exprs.iter().enumerate() {
                 let v = eval(&a, e, &|s| Some(if s == x { pt.0 } else { pt.1 })).unwrap();
                 assert!((v - out[k]).abs() <= 1e-13 * (1.0 + v.abs()), "{}: {v} vs {}", srcs[k], out[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn constants_fold_and_equal_instructions_are_shared() {
+        let mut a = Arena::new();
+        let exprs: Vec<ExprId> = ["2*3*x*y", "x*y*z + 1 + 2", "sin(2*0.5)*x"]
+            .iter()
+            .map(|s| lower_free(s, &mut a).unwrap())
+            .collect();
+        let syms: Vec<Sym> = ["x", "y", "z"].iter().map(|n| a.symbol(n)).collect();
+        let tape = Tape::compile(&a, &syms, &FxHashMap::default(), &exprs).unwrap();
+        // x*y once (shared), 6*(x*y), (x*y)*z, +3, sin(1)*x: no instruction on constants alone.
+        assert_eq!(tape.n_instructions(), 5, "{tape:?}");
+        let mut regs = vec![0.0; tape.n_registers()];
+        let mut out = vec![0.0; 3];
+        tape.eval(&[1.5, -2.0, 0.25], &mut regs, &mut out);
+        let want = [6.0 * 1.5 * -2.0, 1.5 * -2.0 * 0.25 + 3.0, 1f64.sin() * 1.5];
+        for (o, w) in out.iter().zip(want) {
+            assert!((o - w).abs() < 1e-14, "{out:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn lanes_give_the_pointwise_values() {
+        let mut a = Arena::new();
+        let srcs =
+            ["x*sin(y)^2 + sqrt(x^2 + 1)/y", "exp(-x)*atan2(y, x) - x^-3 + x^1.5", "min(x, y)*sign(x - y)"];
+        let exprs: Vec<ExprId> = srcs.iter().map(|s| lower_free(s, &mut a).unwrap()).collect();
+        let (x, y) = (a.symbol("x"), a.symbol("y"));
+        let tape = Tape::compile(&a, &[x, y], &FxHashMap::default(), &exprs).unwrap();
+        let pts: Vec<(f64, f64)> = (0..LANES).map(|l| (0.3 + 0.4 * l as f64, 1.7 - 0.5 * l as f64)).collect();
+        let inputs = [std::array::from_fn(|l| pts[l].0), std::array::from_fn(|l| pts[l].1)];
+        let mut regs = vec![[0.0; LANES]; tape.n_registers()];
+        let mut out = vec![[0.0; LANES]; tape.n_outputs()];
+        tape.eval_lanes(&inputs, &mut regs, &mut out);
+        let mut sregs = vec![0.0; tape.n_registers()];
+        let mut sout = vec![0.0; tape.n_outputs()];
+        for (l, &(px, py)) in pts.iter().enumerate() {
+            tape.eval(&[px, py], &mut sregs, &mut sout);
+            for o in 0..srcs.len() {
+                assert!(
+                    out[o][l].to_bits() == sout[o].to_bits(),
+                    "{} at lane {l}: {} vs {}",
+                    srcs[o],
+                    out[o][l],
+                    sout[o]
+                );
             }
         }
     }

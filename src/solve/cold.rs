@@ -65,6 +65,27 @@ impl Functions for Pinned<'_> {
     fn rhs_sparse(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64], jz: &mut [f64], jq: &mut [f64]) {
         self.inner.rhs_sparse(s, y, q, f, jz, jq)
     }
+    fn rhs_many(
+        &mut self,
+        s: &[f64],
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+        jac: Option<(&mut [f64], &mut [f64])>,
+    ) {
+        self.inner.rhs_many(s, y, q, f, jac)
+    }
+    fn rhs_sparse_many(
+        &mut self,
+        s: &[f64],
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+        jz: &mut [f64],
+        jq: &mut [f64],
+    ) {
+        self.inner.rhs_sparse_many(s, y, q, f, jz, jq)
+    }
     fn bc_sparse(
         &mut self,
         ya: &[f64],

@@ -18,6 +18,11 @@ impl Banded {
         Banded { n, kl, ku, ld, a: vec![0.0; ld * n], piv: vec![0; n] }
     }
 
+    /// Zeroes every entry (the storage is kept for the next matrix of the same shape).
+    pub fn clear(&mut self) {
+        self.a.fill(0.0);
+    }
+
     /// Index of entry (i, j) in the band storage (rows kl..: the matrix; rows 0..kl: fill).
     #[inline]
     pub fn index(&self, i: usize, j: usize) -> Option<usize> {

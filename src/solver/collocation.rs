@@ -4,7 +4,6 @@ mod sparse;
 
 use super::banded::Banded;
 use super::{Event, Functions, MatrixStorage, Observer, Options, Order, Report, Solution, Sparsity, Status};
-use faer::Mat;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
@@ -45,7 +44,14 @@ pub(super) struct System {
     kn: Vec<f64>,
     jm: Vec<f64>,
     km: Vec<f64>,
-    ym: Vec<f64>,
+    /// The interior points where `f` is evaluated besides the nodes (order 4: midpoints;
+    /// MIRK6: the stages at 1/4, 3/4, 1/2, stage-major), their arguments, and (MIRK6) their
+    /// values and dense Jacobians.
+    s_in: Vec<f64>,
+    y_in: Vec<f64>,
+    f_in: Vec<f64>,
+    j_in: Vec<f64>,
+    k_in: Vec<f64>,
     bc_ja: Vec<f64>,
     bc_jb: Vec<f64>,
     bc_jq: Vec<f64>,
@@ -66,19 +72,18 @@ pub(super) struct System {
     sparse: Option<SparseBlocks>,
     /// Whether the last Jacobian was factored by sparse LU of its non-zeros.
     factored_sparse: bool,
+    /// The banded factorisation's storage and the permuted right-hand side, kept across
+    /// Newton iterations on this mesh.
+    band: Option<Banded>,
+    band_rhs: Vec<f64>,
 }
 
-/// Work space of one MIRK6 interval, reused across intervals and iterations.
+/// Work space of one MIRK6 interval's chain rule, reused across intervals and iterations.
 #[derive(Default)]
 struct Mirk6Scratch {
-    kv: Vec<f64>,
     dki: Vec<f64>,
     dkj: Vec<f64>,
     dkq: Vec<f64>,
-    arg: Vec<f64>,
-    out_k: Vec<f64>,
-    jz: Vec<f64>,
-    jq: Vec<f64>,
     dai: Vec<f64>,
     daj: Vec<f64>,
     daq: Vec<f64>,
@@ -87,14 +92,9 @@ struct Mirk6Scratch {
 impl Mirk6Scratch {
     fn resize(&mut self, n: usize, k: usize) {
         for (v, len) in [
-            (&mut self.kv, 5 * n),
             (&mut self.dki, 5 * n * n),
             (&mut self.dkj, 5 * n * n),
             (&mut self.dkq, 5 * n * k),
-            (&mut self.arg, n),
-            (&mut self.out_k, n),
-            (&mut self.jz, n * n),
-            (&mut self.jq, n * k),
             (&mut self.dai, n * n),
             (&mut self.daj, n * n),
             (&mut self.daq, n * k),
@@ -142,7 +142,8 @@ const SPARSE_RATIO: usize = 20;
 
 enum Factor {
     Sparse(Box<Lu<usize, f64>>),
-    Banded(Banded),
+    /// The factors are in `System::band`.
+    Banded,
 }
 
 impl System {
@@ -171,7 +172,11 @@ impl System {
             kn: vec![0.0; m * n * k],
             jm: if dense { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
             km: vec![0.0; (m - 1) * n * k],
-            ym: vec![0.0; n],
+            s_in: Vec::new(),
+            y_in: Vec::new(),
+            f_in: Vec::new(),
+            j_in: if six { vec![0.0; 3 * (m - 1) * n * n] } else { Vec::new() },
+            k_in: if order == Order::Six { vec![0.0; 3 * (m - 1) * n * k] } else { Vec::new() },
             bc_ja: if dense { vec![0.0; (n + k) * n] } else { Vec::new() },
             bc_jb: if dense { vec![0.0; (n + k) * n] } else { Vec::new() },
             bc_jq: vec![0.0; (n + k) * k],
@@ -185,7 +190,13 @@ impl System {
             scratch: Mirk6Scratch::default(),
             sparse,
             factored_sparse: false,
+            band: None,
+            band_rhs: Vec::new(),
         };
+        let stages: &[f64] = if order == Order::Six { &mirk6::C } else { &[0.5] };
+        sys.s_in = stages.iter().flat_map(|c| s.windows(2).map(move |w| w[0] + c * (w[1] - w[0]))).collect();
+        sys.y_in = vec![0.0; sys.s_in.len() * n];
+        sys.f_in = if order == Order::Six { vec![0.0; sys.s_in.len() * n] } else { Vec::new() };
         if let Some(sides) = sides.filter(|v| v.len() == n + k && dense) {
             sys.banded = Some(sys.band_layout(&sides));
         }
@@ -301,7 +312,9 @@ impl System {
         p
     }
 
-    /// Collocation and boundary residuals at `x = [y_0, …, y_{m-1}, q]`.
+    /// Collocation and boundary residuals at `x = [y_0, …, y_{m-1}, q]`. The right-hand
+    /// side is evaluated in batches of points that do not depend on each other (the nodes,
+    /// then the interior points), so an evaluator can vectorise across them.
     fn residual(
         &mut self,
         fns: &mut dyn Functions,
@@ -309,61 +322,56 @@ impl System {
         out: &mut [f64],
         jac: bool,
     ) -> Result<(), String> {
-        let (n, k, m) = (self.n, self.k, self.m);
-        let q = &x[m * n..];
-        for i in 0..m {
-            let (f, rest) = (&mut self.f[i * n..(i + 1) * n], &x[i * n..(i + 1) * n]);
-            if let (true, Some(sp)) = (jac, &mut self.sparse) {
-                let nnz = sp.nnz_p();
-                let jz = &mut sp.jn[i * nnz..(i + 1) * nnz];
-                let jq = &mut self.kn[i * n * k..(i + 1) * n * k];
-                fns.rhs_sparse(self.s[i], rest, q, f, jz, jq);
-            } else if jac {
-                let jz = &mut self.jn[i * n * n..(i + 1) * n * n];
-                let jq = &mut self.kn[i * n * k..(i + 1) * n * k];
-                fns.rhs(self.s[i], rest, q, f, Some((jz, jq)));
-            } else {
-                fns.rhs(self.s[i], rest, q, f, None);
-            }
-            if f.iter().any(|v| !v.is_finite()) {
-                let at = format!("node {} of {m}", i + 1);
-                return Err(nonfinite(fns, self.s[i], rest, q, f, &at));
-            }
+        let (n, m) = (self.n, self.m);
+        let (ys, q) = x.split_at(m * n);
+        let nodes = match (jac, &mut self.sparse) {
+            (false, _) => None,
+            (true, Some(sp)) => Some((&mut sp.jn[..], &mut self.kn[..], true)),
+            (true, None) => Some((&mut self.jn[..], &mut self.kn[..], false)),
+        };
+        if let Some(p) = batch(fns, &self.s, ys, q, &mut self.f, nodes) {
+            let at = format!("node {} of {m}", p + 1);
+            return Err(nonfinite(
+                fns,
+                self.s[p],
+                &ys[p * n..(p + 1) * n],
+                q,
+                &self.f[p * n..(p + 1) * n],
+                &at,
+            ));
         }
         if self.order == Order::Six {
-            // Caller-owned scratch, taken out for the loop so `self` stays borrowable.
-            let mut w = std::mem::take(&mut self.scratch);
-            let r = (0..m - 1).try_for_each(|i| self.mirk6_interval(fns, x, out, i, jac, &mut w));
-            self.scratch = w;
-            r?;
-        }
-        for i in (0..m - 1).filter(|_| self.order != Order::Six) {
-            let h = self.s[i + 1] - self.s[i];
-            let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
-            let (fi, fj) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
-            for a in 0..n {
-                self.ym[a] = 0.5 * (yi[a] + yj[a]) - h / 8.0 * (fj[a] - fi[a]);
+            self.mirk6(fns, x, out, jac)?;
+        } else {
+            for i in 0..m - 1 {
+                let h = self.s[i + 1] - self.s[i];
+                let (yi, yj) = (&ys[i * n..(i + 1) * n], &ys[(i + 1) * n..(i + 2) * n]);
+                let (fi, fj) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
+                for a in 0..n {
+                    self.y_in[i * n + a] = 0.5 * (yi[a] + yj[a]) - h / 8.0 * (fj[a] - fi[a]);
+                }
             }
-            let fm = &mut self.fm[i * n..(i + 1) * n];
-            let sm = self.s[i] + 0.5 * h;
-            if let (true, Some(sp)) = (jac, &mut self.sparse) {
-                let nnz = sp.nnz_p();
-                let jz = &mut sp.jst[i * nnz..(i + 1) * nnz];
-                let jq = &mut sp.kst[i * n * k..(i + 1) * n * k];
-                fns.rhs_sparse(sm, &self.ym, q, fm, jz, jq);
-            } else if jac {
-                let jz = &mut self.jm[i * n * n..(i + 1) * n * n];
-                let jq = &mut self.km[i * n * k..(i + 1) * n * k];
-                fns.rhs(sm, &self.ym, q, fm, Some((jz, jq)));
-            } else {
-                fns.rhs(sm, &self.ym, q, fm, None);
-            }
-            if fm.iter().any(|v| !v.is_finite()) {
+            let mids = match (jac, &mut self.sparse) {
+                (false, _) => None,
+                (true, Some(sp)) => Some((&mut sp.jst[..], &mut sp.kst[..], true)),
+                (true, None) => Some((&mut self.jm[..], &mut self.km[..], false)),
+            };
+            if let Some(i) = batch(fns, &self.s_in, &self.y_in, q, &mut self.fm, mids) {
                 let at = format!("the midpoint of interval {} of {}", i + 1, m - 1);
-                return Err(nonfinite(fns, sm, &self.ym, q, fm, &at));
+                let (y, f) = (&self.y_in[i * n..(i + 1) * n], &self.fm[i * n..(i + 1) * n]);
+                return Err(nonfinite(fns, self.s_in[i], y, q, f, &at));
             }
-            for a in 0..n {
-                out[i * n + a] = yj[a] - yi[a] - h / 6.0 * (fi[a] + 4.0 * fm[a] + fj[a]);
+            for i in 0..m - 1 {
+                let h = self.s[i + 1] - self.s[i];
+                let (yi, yj) = (&ys[i * n..(i + 1) * n], &ys[(i + 1) * n..(i + 2) * n]);
+                let (fi, fj, fm) = (
+                    &self.f[i * n..(i + 1) * n],
+                    &self.f[(i + 1) * n..(i + 2) * n],
+                    &self.fm[i * n..(i + 1) * n],
+                );
+                for a in 0..n {
+                    out[i * n + a] = yj[a] - yi[a] - h / 6.0 * (fi[a] + 4.0 * fm[a] + fj[a]);
+                }
             }
         }
         let bc = &mut out[(m - 1) * n..];
@@ -381,138 +389,158 @@ impl System {
         Ok(())
     }
 
-    /// One MIRK6 interval: the stages, the residual Φ_i and (with `jac`) its blocks.
-    /// Long because it is one pass over the interval's five stages and their chain-rule
-    /// blocks in reused scratch; split into calls it would re-walk the stages (hot loop).
-    #[allow(clippy::too_many_arguments)]
-    fn mirk6_interval(
+    /// MIRK6 residuals: the stages at 1/4 and 3/4 of every interval (from the node values)
+    /// in one batch, those at 1/2 (from them) in a second; then per interval Φ_i and (with
+    /// `jac`, dense form) its blocks.
+    fn mirk6(
         &mut self,
         fns: &mut dyn Functions,
         x: &[f64],
         out: &mut [f64],
-        i: usize,
         jac: bool,
-        w: &mut Mirk6Scratch,
     ) -> Result<(), String> {
-        use mirk6::{B, C, V, X};
+        use mirk6::{B, V, X};
         let (n, k, m) = (self.n, self.k, self.m);
-        let (nn, nk) = (n * n, n * k);
-        w.resize(n, k);
-        let q = &x[m * n..];
-        let h = self.s[i + 1] - self.s[i];
-        let (yi, yj) = (&x[i * n..(i + 1) * n], &x[(i + 1) * n..(i + 2) * n]);
-        // The sparse form keeps the stage Jacobians and applies the chain rule later.
-        let (sparse, jac) = (jac && self.sparse.is_some(), jac && self.sparse.is_none());
-        // Stage r's value is kv[r*n..], its derivatives dki/dkj[r*nn..] and dkq[r*nk..];
-        // r = 0, 1 are the node values, 2, 3, 4 the stages at 1/4, 3/4, 1/2.
-        w.kv[..n].copy_from_slice(&self.f[i * n..(i + 1) * n]);
-        w.kv[n..2 * n].copy_from_slice(&self.f[(i + 1) * n..(i + 2) * n]);
-        if jac {
-            w.dki.fill(0.0);
-            w.dkj.fill(0.0);
-            w.dkq.fill(0.0);
-            w.dki[..nn].copy_from_slice(&self.jn[i * nn..(i + 1) * nn]);
-            w.dkj[nn..2 * nn].copy_from_slice(&self.jn[(i + 1) * nn..(i + 2) * nn]);
-            w.dkq[..nk].copy_from_slice(&self.kn[i * nk..(i + 1) * nk]);
-            w.dkq[nk..2 * nk].copy_from_slice(&self.kn[(i + 1) * nk..(i + 2) * nk]);
+        let (mm, nk, nn) = (m - 1, n * k, n * n);
+        let (ys, q) = x.split_at(m * n);
+        let nnz = self.sparse.as_ref().map_or(nn, SparseBlocks::nnz_p);
+        for (st, points) in [(0..2, 0..2 * mm), (2..3, 2 * mm..3 * mm)] {
+            for st in st {
+                for i in 0..mm {
+                    let h = self.s[i + 1] - self.s[i];
+                    let (yi, yj) = (&ys[i * n..(i + 1) * n], &ys[(i + 1) * n..(i + 2) * n]);
+                    // K_0, K_1: the node values; K_2, K_3: the stages at 1/4, 3/4.
+                    let kc = |c: usize, a: usize| match c {
+                        0 => self.f[i * n + a],
+                        1 => self.f[(i + 1) * n + a],
+                        _ => self.f_in[((c - 2) * mm + i) * n + a],
+                    };
+                    for a in 0..n {
+                        let mut v = (1.0 - V[st]) * yi[a] + V[st] * yj[a];
+                        for (c, xc) in X[st].iter().enumerate().filter(|(_, xc)| **xc != 0.0) {
+                            v += h * xc * kc(c, a);
+                        }
+                        self.y_in[(st * mm + i) * n + a] = v;
+                    }
+                }
+            }
+            let (p0, p1) = (points.start, points.end);
+            let ks = &mut self.k_in[p0 * nk..p1 * nk];
+            let jacs = match (jac, &mut self.sparse) {
+                (false, _) => None,
+                (true, Some(sp)) => {
+                    Some((&mut sp.jst[p0 * nnz..p1 * nnz], &mut sp.kst[p0 * nk..p1 * nk], true))
+                }
+                (true, None) => Some((&mut self.j_in[p0 * nn..p1 * nn], ks, false)),
+            };
+            let (sv, yv) = (&self.s_in[p0..p1], &self.y_in[p0 * n..p1 * n]);
+            if let Some(p) = batch(fns, sv, yv, q, &mut self.f_in[p0 * n..p1 * n], jacs) {
+                let at = format!("a stage of interval {} of {}", (p0 + p) % mm + 1, mm);
+                let f = &self.f_in[(p0 + p) * n..(p0 + p + 1) * n];
+                return Err(nonfinite(fns, sv[p], &yv[p * n..(p + 1) * n], q, f, &at));
+            }
         }
+        let mut w = std::mem::take(&mut self.scratch);
+        w.resize(n, k);
+        for i in 0..mm {
+            let h = self.s[i + 1] - self.s[i];
+            let stage = |st: usize| &self.f_in[(st * mm + i) * n..(st * mm + i + 1) * n];
+            for a in 0..n {
+                let sum = B[0] * self.f[i * n + a]
+                    + B[1] * self.f[(i + 1) * n + a]
+                    + (0..3).map(|st| B[st + 2] * stage(st)[a]).sum::<f64>();
+                out[i * n + a] = ys[(i + 1) * n + a] - ys[i * n + a] - h * sum;
+                self.fm[i * n + a] = stage(2)[a];
+            }
+            for st in 0..3 {
+                self.stages[(i * 3 + st) * n..(i * 3 + st + 1) * n].copy_from_slice(stage(st));
+            }
+            if jac && self.sparse.is_none() {
+                self.mirk6_blocks(i, h, &mut w);
+            }
+        }
+        self.scratch = w;
+        Ok(())
+    }
+
+    /// One MIRK6 interval's blocks dΦ/dy_i, dΦ/dy_{i+1}, dΦ/dq (dense) by the chain rule
+    /// through its stages: stage r's argument is `(1 - v) y_i + v y_{i+1} + h Σ x_c K_c`,
+    /// and `dK_r = J_r · d(argument)` (+ `df/dq` for q).
+    fn mirk6_blocks(&mut self, i: usize, h: f64, w: &mut Mirk6Scratch) {
+        use mirk6::{B, V, X};
+        let (n, k, mm) = (self.n, self.k, self.m - 1);
+        let (nn, nk) = (n * n, n * k);
+        // Stage r's derivatives are dki/dkj[r*nn..] and dkq[r*nk..]; r = 0, 1 are the node
+        // values, 2, 3, 4 the stages at 1/4, 3/4, 1/2.
+        w.dki.fill(0.0);
+        w.dkj.fill(0.0);
+        w.dkq.fill(0.0);
+        w.dki[..nn].copy_from_slice(&self.jn[i * nn..(i + 1) * nn]);
+        w.dkj[nn..2 * nn].copy_from_slice(&self.jn[(i + 1) * nn..(i + 2) * nn]);
+        w.dkq[..nk].copy_from_slice(&self.kn[i * nk..(i + 1) * nk]);
+        w.dkq[nk..2 * nk].copy_from_slice(&self.kn[(i + 1) * nk..(i + 2) * nk]);
         for st in 0..3 {
             let r = st + 2;
+            let at = st * mm + i;
+            let (jz, jq) = (&self.j_in[at * nn..(at + 1) * nn], &self.k_in[at * nk..(at + 1) * nk]);
+            // d arg = (1 - v) dy_i + v dy_j + h Σ x_c dK_c; dK_r = J d arg (+ the q part).
+            w.dai.fill(0.0);
+            w.daj.fill(0.0);
+            w.daq.fill(0.0);
             for a in 0..n {
-                let mut v = (1.0 - V[st]) * yi[a] + V[st] * yj[a];
-                for (c, xc) in X[st].iter().enumerate() {
-                    v += h * xc * w.kv[c * n + a];
-                }
-                w.arg[a] = v;
+                w.dai[a * n + a] += 1.0 - V[st];
+                w.daj[a * n + a] += V[st];
             }
-            let t = self.s[i] + C[st] * h;
-            if let (true, Some(sp)) = (sparse, &mut self.sparse) {
-                let (nnz, at) = (sp.nnz_p(), 3 * i + st);
-                let jz = &mut sp.jst[at * nnz..(at + 1) * nnz];
-                let jq = &mut sp.kst[at * nk..(at + 1) * nk];
-                fns.rhs_sparse(t, &w.arg, q, &mut w.out_k, jz, jq);
-            } else if jac {
-                fns.rhs(t, &w.arg, q, &mut w.out_k, Some((&mut w.jz, &mut w.jq)));
-            } else {
-                fns.rhs(t, &w.arg, q, &mut w.out_k, None);
-            }
-            if w.out_k.iter().any(|v| !v.is_finite()) {
-                let at = format!("a stage of interval {} of {}", i + 1, self.m - 1);
-                return Err(nonfinite(fns, t, &w.arg, q, &w.out_k, &at));
-            }
-            w.kv[r * n..(r + 1) * n].copy_from_slice(&w.out_k);
-            if jac {
-                // d arg = (1 - v) dy_i + v dy_j + h Σ x_c dK_c; dK_r = J d arg (+ the q part).
-                w.dai.fill(0.0);
-                w.daj.fill(0.0);
-                w.daq.fill(0.0);
-                for a in 0..n {
-                    w.dai[a * n + a] += 1.0 - V[st];
-                    w.daj[a * n + a] += V[st];
+            for (c, xc) in X[st].iter().enumerate() {
+                if *xc == 0.0 {
+                    continue;
                 }
-                for (c, xc) in X[st].iter().enumerate() {
-                    if *xc == 0.0 {
-                        continue;
-                    }
-                    for e in 0..nn {
-                        w.dai[e] += h * xc * w.dki[c * nn + e];
-                        w.daj[e] += h * xc * w.dkj[c * nn + e];
-                    }
-                    for e in 0..nk {
-                        w.daq[e] += h * xc * w.dkq[c * nk + e];
-                    }
+                for e in 0..nn {
+                    w.dai[e] += h * xc * w.dki[c * nn + e];
+                    w.daj[e] += h * xc * w.dkj[c * nn + e];
                 }
-                for a in 0..n {
-                    for b in 0..n {
-                        let (mut vi, mut vj) = (0.0, 0.0);
-                        for c in 0..n {
-                            vi += w.jz[a * n + c] * w.dai[c * n + b];
-                            vj += w.jz[a * n + c] * w.daj[c * n + b];
-                        }
-                        w.dki[r * nn + a * n + b] = vi;
-                        w.dkj[r * nn + a * n + b] = vj;
+                for e in 0..nk {
+                    w.daq[e] += h * xc * w.dkq[c * nk + e];
+                }
+            }
+            for a in 0..n {
+                for b in 0..n {
+                    let (mut vi, mut vj) = (0.0, 0.0);
+                    for c in 0..n {
+                        vi += jz[a * n + c] * w.dai[c * n + b];
+                        vj += jz[a * n + c] * w.daj[c * n + b];
                     }
-                    for cq in 0..k {
-                        let mut v = w.jq[a * k + cq];
-                        for c in 0..n {
-                            v += w.jz[a * n + c] * w.daq[c * k + cq];
-                        }
-                        w.dkq[r * nk + a * k + cq] = v;
+                    w.dki[r * nn + a * n + b] = vi;
+                    w.dkj[r * nn + a * n + b] = vj;
+                }
+                for cq in 0..k {
+                    let mut v = jq[a * k + cq];
+                    for c in 0..n {
+                        v += jz[a * n + c] * w.daq[c * k + cq];
                     }
+                    w.dkq[r * nk + a * k + cq] = v;
                 }
             }
         }
-        for a in 0..n {
-            let mut sum = 0.0;
+        let (ba, bb, bc) = (
+            &mut self.blk_a[i * nn..(i + 1) * nn],
+            &mut self.blk_b[i * nn..(i + 1) * nn],
+            &mut self.blk_c[i * nk..(i + 1) * nk],
+        );
+        for e in 0..nn {
+            let (mut si, mut sj) = (0.0, 0.0);
             for (r, b) in B.iter().enumerate() {
-                sum += b * w.kv[r * n + a];
+                si += b * w.dki[r * nn + e];
+                sj += b * w.dkj[r * nn + e];
             }
-            out[i * n + a] = yj[a] - yi[a] - h * sum;
-            self.fm[i * n + a] = w.kv[4 * n + a];
+            let id = if e / n == e % n { 1.0 } else { 0.0 };
+            ba[e] = -id - h * si;
+            bb[e] = id - h * sj;
         }
-        self.stages[i * 3 * n..(i + 1) * 3 * n].copy_from_slice(&w.kv[2 * n..5 * n]);
-        if jac {
-            let (ba, bb, bc) = (
-                &mut self.blk_a[i * nn..(i + 1) * nn],
-                &mut self.blk_b[i * nn..(i + 1) * nn],
-                &mut self.blk_c[i * nk..(i + 1) * nk],
-            );
-            for e in 0..nn {
-                let (mut si, mut sj) = (0.0, 0.0);
-                for (r, b) in B.iter().enumerate() {
-                    si += b * w.dki[r * nn + e];
-                    sj += b * w.dkj[r * nn + e];
-                }
-                let id = if e / n == e % n { 1.0 } else { 0.0 };
-                ba[e] = -id - h * si;
-                bb[e] = id - h * sj;
-            }
-            for (e, v) in bc.iter_mut().enumerate() {
-                let sq: f64 = B.iter().enumerate().map(|(r, b)| b * w.dkq[r * nk + e]).sum();
-                *v = -h * sq;
-            }
+        for (e, v) in bc.iter_mut().enumerate() {
+            let sq: f64 = B.iter().enumerate().map(|(r, b)| b * w.dkq[r * nk + e]).sum();
+            *v = -h * sq;
         }
-        Ok(())
     }
 
     /// Fills the Jacobian values (after `residual` with `jac = true`) in pattern order.
@@ -612,7 +640,8 @@ impl System {
         }
         if let Some(layout) = &self.banded {
             let (m, w) = (self.m, self.n + self.k);
-            let mut band = Banded::new(m * w, layout.kl, layout.ku);
+            let band = self.band.get_or_insert_with(|| Banded::new(m * w, layout.kl, layout.ku));
+            band.clear();
             for (&slot, &v) in layout.slots.iter().zip(&self.vals) {
                 if slot == usize::MAX {
                     if v != 0.0 {
@@ -629,7 +658,7 @@ impl System {
                 self.failed_pivot = Some(col);
                 return Err(Status::Singular);
             }
-            return Ok(Factor::Banded(band));
+            return Ok(Factor::Banded);
         }
         if self.symbolic.is_none() {
             let dim = self.dim();
@@ -709,30 +738,32 @@ impl System {
         if parts.is_empty() { "the Newton matrix is singular".into() } else { parts.join("; ") }
     }
 
-    /// The Newton correction `J⁻¹ r` in the solver's layout `[y_0, …, y_{m-1}, q]`.
-    fn solve(&self, f: &Factor, r: &[f64]) -> Vec<f64> {
-        let dim = self.dim();
+    /// The Newton correction `J⁻¹ r` into `out`, in the solver's layout `[y_0, …, y_{m-1}, q]`.
+    fn solve(&mut self, f: &Factor, r: &[f64], out: &mut [f64]) {
+        out.copy_from_slice(r);
         match f {
             Factor::Sparse(lu) => {
-                let mut b = Mat::<f64>::from_fn(dim, 1, |i, _| r[i]);
-                lu.solve_in_place(b.as_mut());
-                (0..dim).map(|i| b[(i, 0)]).collect()
+                let dim = out.len();
+                lu.solve_in_place(faer::MatMut::from_column_major_slice_mut(out, dim, 1));
             }
-            Factor::Banded(band) => {
+            Factor::Banded => {
                 let (n, k, m) = (self.n, self.k, self.m);
                 let w = n + k;
-                let Some(layout) = &self.banded else { return vec![f64::NAN; dim] };
-                let mut b = vec![0.0; m * w];
+                let (Some(layout), Some(band)) = (&self.banded, &self.band) else {
+                    out.fill(f64::NAN);
+                    return;
+                };
+                let b = &mut self.band_rhs;
+                b.resize(m * w, 0.0);
+                b.fill(0.0);
                 for (old, &new) in layout.row_of.iter().enumerate() {
                     b[new] = r[old];
                 }
-                band.solve(&mut b);
-                let mut out = vec![0.0; dim];
+                band.solve(b);
                 for i in 0..m {
                     out[i * n..(i + 1) * n].copy_from_slice(&b[i * w..i * w + n]);
                 }
                 out[m * n..].copy_from_slice(&b[n..w]);
-                out
             }
         }
     }
@@ -782,7 +813,9 @@ impl System {
         let first_norm = res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs()));
         let mut lu: Option<Factor> = None;
         let floors = fns.parameter_lower_bounds();
-        let mut step = Vec::new();
+        // Every vector of the loop allocated once (the line search's trial point, its residual
+        // and Newton correction).
+        let (mut step, mut trial, mut trial_step) = (Vec::new(), vec![0.0; dim], vec![0.0; dim]);
         let mut cost = 0.0;
         let mut jacobians = 0;
         // At least one Newton step on every mesh (as solve_bvp): an interpolated guess can
@@ -815,7 +848,8 @@ impl System {
                 };
                 jacobians += 1;
                 report.jacobians += 1;
-                step = self.solve(&f, &res);
+                step.resize(dim, 0.0);
+                self.solve(&f, &res, &mut step);
                 if step.iter().any(|v| !v.is_finite()) {
                     return Err(Status::NonFinite(
                         "the Newton step (it overflowed: the matrix is numerically singular or badly scaled at this iterate)"
@@ -827,8 +861,7 @@ impl System {
             }
             let Some(f) = &lu else { break };
             let mut alpha = fraction_to_bound(&x[mn..], &step[mn..], &floors);
-            let mut trial = x.clone();
-            let mut trial_step = Vec::new();
+            trial.copy_from_slice(&x);
             let mut trial_cost = f64::INFINITY;
             for t in 0..=BACKTRACKS {
                 for (j, v) in trial.iter_mut().enumerate() {
@@ -836,7 +869,7 @@ impl System {
                 }
                 match self.residual(fns, &trial, &mut trial_res, false) {
                     Ok(()) => {
-                        trial_step = self.solve(f, &trial_res);
+                        self.solve(f, &trial_res, &mut trial_step);
                         trial_cost = scaled_norm2(&trial_step, &x);
                     }
                     Err(_) => trial_cost = f64::INFINITY,
@@ -862,7 +895,7 @@ impl System {
                 done = self.bc_ok(&res, opts);
                 break;
             }
-            x = trial;
+            std::mem::swap(&mut x, &mut trial);
             std::mem::swap(&mut res, &mut trial_res);
             report.newton_iterations += 1;
             observer.event(&Event::Newton {
@@ -878,7 +911,7 @@ impl System {
             let settled = settled(&trial_step, &x);
             if alpha == 1.0 && trial_cost <= 0.01 * cost {
                 // A full step with fast contraction: keep the factorisation for a chord step.
-                step = trial_step;
+                std::mem::swap(&mut step, &mut trial_step);
                 cost = trial_cost;
             } else {
                 lu = None;
@@ -918,6 +951,24 @@ impl System {
         }
         if done { Ok(()) } else { Err(Status::NewtonFailed) }
     }
+}
+
+/// `f` at a batch of points (`s`, `y` by point) into `f`, with the Jacobians into `jac`:
+/// `(df/dy, df/dq, on the sparsity pattern)`. The first point where `f` is not finite.
+fn batch(
+    fns: &mut dyn Functions,
+    s: &[f64],
+    y: &[f64],
+    q: &[f64],
+    f: &mut [f64],
+    jac: Option<(&mut [f64], &mut [f64], bool)>,
+) -> Option<usize> {
+    match jac {
+        Some((jz, jq, true)) => fns.rhs_sparse_many(s, y, q, f, jz, jq),
+        Some((jz, jq, false)) => fns.rhs_many(s, y, q, f, Some((jz, jq))),
+        None => fns.rhs_many(s, y, q, f, None),
+    }
+    f.chunks(fns.n().max(1)).position(|fp| fp.iter().any(|v| !v.is_finite()))
 }
 
 /// The largest step fraction in (0, 1] that keeps each bounded parameter above its bound:

@@ -75,6 +75,32 @@ pub trait Functions {
         self.rhs(s, y, q, f, Some((&mut dense, jq)));
         sp.rhs.gather(&dense, jz);
     }
+    /// `rhs` at `s.len()` points at once: point `p` at `s[p]`, `y[p*n..(p+1)*n]`, into
+    /// `f[p*n..]` and, with `jac`, `df/dy` into `jz[p*n*n..]` and `df/dq` into `jq[p*n*k..]`.
+    /// Evaluators that vectorise across points implement it; this default goes point by point.
+    fn rhs_many(
+        &mut self,
+        s: &[f64],
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+        jac: Option<(&mut [f64], &mut [f64])>,
+    ) {
+        rhs_each(self, s, y, q, f, jac);
+    }
+    /// `rhs_sparse` at many points (as [`Functions::rhs_many`]; `jz[p*nnz..]`, nnz the
+    /// non-zeros of `sparsity().rhs`).
+    fn rhs_sparse_many(
+        &mut self,
+        s: &[f64],
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+        jz: &mut [f64],
+        jq: &mut [f64],
+    ) {
+        rhs_sparse_each(self, s, y, q, f, jz, jq);
+    }
     /// `bc` with `dr/dy(a)` and `dr/dy(b)` as values on their patterns (`dr/dq` dense).
     #[allow(clippy::too_many_arguments)]
     fn bc_sparse(
@@ -92,6 +118,56 @@ pub trait Functions {
         self.bc(ya, yb, q, r, Some((&mut da, &mut db, jq)));
         sp.bc_a.gather(&da, ja);
         sp.bc_b.gather(&db, jb);
+    }
+}
+
+/// [`Functions::rhs_many`] point by point (the default, and the fallback of evaluators that
+/// batch only some problems).
+pub fn rhs_each<F: Functions + ?Sized>(
+    fns: &mut F,
+    s: &[f64],
+    y: &[f64],
+    q: &[f64],
+    f: &mut [f64],
+    jac: Option<(&mut [f64], &mut [f64])>,
+) {
+    let (n, k) = (fns.n(), fns.k());
+    match jac {
+        None => {
+            for (p, &sp) in s.iter().enumerate() {
+                fns.rhs(sp, &y[p * n..(p + 1) * n], q, &mut f[p * n..(p + 1) * n], None);
+            }
+        }
+        Some((jz, jq)) => {
+            for (p, &sp) in s.iter().enumerate() {
+                let jac = (&mut jz[p * n * n..(p + 1) * n * n], &mut jq[p * n * k..(p + 1) * n * k]);
+                fns.rhs(sp, &y[p * n..(p + 1) * n], q, &mut f[p * n..(p + 1) * n], Some(jac));
+            }
+        }
+    }
+}
+
+/// [`Functions::rhs_sparse_many`] point by point.
+pub fn rhs_sparse_each<F: Functions + ?Sized>(
+    fns: &mut F,
+    s: &[f64],
+    y: &[f64],
+    q: &[f64],
+    f: &mut [f64],
+    jz: &mut [f64],
+    jq: &mut [f64],
+) {
+    let (n, k) = (fns.n(), fns.k());
+    let nnz = fns.sparsity().map_or(0, |sp| sp.rhs.nnz());
+    for (p, &sp) in s.iter().enumerate() {
+        fns.rhs_sparse(
+            sp,
+            &y[p * n..(p + 1) * n],
+            q,
+            &mut f[p * n..(p + 1) * n],
+            &mut jz[p * nnz..(p + 1) * nnz],
+            &mut jq[p * n * k..(p + 1) * n * k],
+        );
     }
 }
 

@@ -30,7 +30,8 @@ pub(super) struct SparseBlocks {
     pub bc_a: Pattern,
     pub bc_b: Pattern,
     /// `J` at the nodes (m × nnz P); at the midpoints (order 4) or the three interior
-    /// stages of each interval (MIRK6), with their `df/dq` (n×k) in `kst`.
+    /// stages of each interval (MIRK6, stage-major: stage st of interval i at st·(m − 1) + i),
+    /// with their `df/dq` (n×k) in `kst`.
     pub jn: Vec<f64>,
     pub jst: Vec<f64>,
     pub kst: Vec<f64>,
@@ -232,7 +233,9 @@ impl SparseBlocks {
         w.dkq[..nk].copy_from_slice(&kn[i * nk..(i + 1) * nk]);
         w.dkq[nk..2 * nk].copy_from_slice(&kn[(i + 1) * nk..(i + 2) * nk]);
         for st in 0..3 {
-            let jr = Sp { p, v: slot(&self.jst, p.nnz(), 3 * i + st) };
+            // Stage-major storage: stage st of interval i at st·(m − 1) + i.
+            let at = st * (self.m - 1) + i;
+            let jr = Sp { p, v: slot(&self.jst, p.nnz(), at) };
             let x = X[st];
             let (tgt, stored) = if st < 2 { (&self.q1, &self.r2) } else { (&self.q2, &self.r3) };
             let da_len = tgt.nnz();
@@ -270,7 +273,7 @@ impl SparseBlocks {
             }
             let r = st + 2;
             let dk = &mut w.dkq[r * nk..(r + 1) * nk];
-            dk.copy_from_slice(&self.kst[(3 * i + st) * nk..(3 * i + st + 1) * nk]);
+            dk.copy_from_slice(&self.kst[at * nk..(at + 1) * nk]);
             mul_dense(1.0, jr, &w.daq, k, dk);
         }
         let (r2, r3) = (&self.r2, &self.r3);
