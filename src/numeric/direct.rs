@@ -14,7 +14,7 @@
 //! Constraint rows: all M and S (interval by interval), the path constraints point by point,
 //! the manifolds.
 
-use super::{Tape, TapeError};
+use super::{LaneScratch, Tape, TapeError};
 use crate::direct::DirectDerivation;
 use crate::solver::nlp::{INFINITY, Problem};
 use crate::symbolic::Arena;
@@ -26,6 +26,14 @@ enum Recipe {
     Constant(f64),
     Point { point: usize, entry: usize, coef: f64 },
     Endpoint { entry: usize },
+}
+
+/// Which point tape [`Transcription::eval_at_points`] runs.
+#[derive(Clone, Copy)]
+enum Which {
+    Values,
+    Jacobian,
+    Hessian,
 }
 
 /// The tapes of the direct derivation and a mesh: an `nlp::Problem`.
@@ -52,6 +60,7 @@ pub struct Transcription {
     hess_pattern: Vec<(usize, usize)>,
     bounds: Bounds,
     // Scratch.
+    lanes: LaneScratch,
     regs: Vec<f64>,
     input: Vec<f64>,
     values: Vec<f64>,
@@ -139,6 +148,7 @@ impl Transcription {
             recipes: Vec::new(),
             hess_pattern: Vec::new(),
             bounds: Bounds { x_l: Vec::new(), x_u: Vec::new(), g_l: Vec::new(), g_u: Vec::new() },
+            lanes: LaneScratch::default(),
             regs: vec![0.0; regs],
             input: vec![
                 0.0;
@@ -322,16 +332,29 @@ impl Transcription {
         self.bounds = Bounds { x_l, x_u, g_l, g_u };
     }
 
-    /// Fills the point inputs `[z, τ]` of point `p` from `x`.
-    fn set_point(&mut self, x: &[f64], p: usize) {
+    /// The point inputs `[z, T?, τ]` of point `p` from `x`, into `buf`.
+    fn point_input(&self, x: &[f64], p: usize, buf: &mut [f64]) {
         let w = self.width();
-        self.input[..w].copy_from_slice(&x[p * w..(p + 1) * w]);
+        buf[..w].copy_from_slice(&x[p * w..(p + 1) * w]);
         let mut k = w;
         if self.free_tf {
-            self.input[k] = x[self.duration_index()];
+            buf[k] = x[self.duration_index()];
             k += 1;
         }
-        self.input[k] = self.point_tau(p);
+        buf[k] = self.point_tau(p);
+    }
+
+    /// `tape` at every point (inputs from `input`) into `out`, by point.
+    fn eval_at_points(&mut self, tape: Which, input: impl Fn(&Self, usize, &mut [f64]), out: &mut [f64]) {
+        let mut lanes = std::mem::take(&mut self.lanes);
+        let tape = match tape {
+            Which::Values => &self.point_values,
+            Which::Jacobian => &self.point_jacobian,
+            Which::Hessian => &self.point_hessian,
+        };
+        let len = self.points() * tape.n_outputs();
+        tape.eval_points(self.points(), &mut lanes, |p, buf| input(self, p, buf), &mut out[..len]);
+        self.lanes = lanes;
     }
 
     fn point_input_len(&self) -> usize {
@@ -342,11 +365,9 @@ impl Transcription {
         if cached(&mut self.values_at, x) {
             return;
         }
-        let nout = self.point_values.n_outputs();
-        for p in 0..self.points() {
-            self.set_point(x, p);
-            self.point_values.eval(&self.input, &mut self.regs, &mut self.values[p * nout..(p + 1) * nout]);
-        }
+        let mut values = std::mem::take(&mut self.values);
+        self.eval_at_points(Which::Values, |t, p, buf| t.point_input(x, p, buf), &mut values);
+        self.values = values;
         self.set_end(x);
         self.end_values.eval(&self.input, &mut self.regs, &mut self.end_vals);
     }
@@ -355,11 +376,9 @@ impl Transcription {
         if cached(&mut self.jacobians_at, x) {
             return;
         }
-        let nj = self.point_jac_entries.len();
-        for p in 0..self.points() {
-            self.set_point(x, p);
-            self.point_jacobian.eval(&self.input, &mut self.regs, &mut self.jac_values[p * nj..(p + 1) * nj]);
-        }
+        let mut values = std::mem::take(&mut self.jac_values);
+        self.eval_at_points(Which::Jacobian, |t, p, buf| t.point_input(x, p, buf), &mut values);
+        self.jac_values = values;
         self.set_end(x);
         self.end_jacobian.eval(&self.input, &mut self.regs, &mut self.end_jac);
     }
@@ -503,33 +522,34 @@ impl Problem for Transcription {
         let n = self.n;
         let nh = self.point_hess_entries.len();
         let base = self.point_input_len();
-        for p in 0..self.points() {
-            self.set_point(x, p);
-            self.input[base] = sigma * self.weight(p);
+        let input = |t: &Self, p: usize, buf: &mut [f64]| {
+            t.point_input(x, p, buf);
+            buf[base] = sigma * t.weight(p);
             // w: how the defects touching this point weigh its F.
-            let k = p / 2;
+            let (k, tau) = (p / 2, &t.tau);
             for i in 0..n {
                 let mut w = 0.0;
                 if p % 2 == 1 {
-                    let dt = self.tau[k + 1] - self.tau[k];
+                    let dt = tau[k + 1] - tau[k];
                     w -= 4.0 * dt / 6.0 * y[2 * n * k + n + i];
                 } else {
-                    if k < self.intervals() {
-                        let dt = self.tau[k + 1] - self.tau[k];
+                    if k < t.intervals() {
+                        let dt = tau[k + 1] - tau[k];
                         w += -dt / 8.0 * y[2 * n * k + i] - dt / 6.0 * y[2 * n * k + n + i];
                     }
                     if k > 0 {
-                        let dt = self.tau[k] - self.tau[k - 1];
+                        let dt = tau[k] - tau[k - 1];
                         w += dt / 8.0 * y[2 * n * (k - 1) + i] - dt / 6.0 * y[2 * n * (k - 1) + n + i];
                     }
                 }
-                self.input[base + 1 + i] = w;
+                buf[base + 1 + i] = w;
             }
-            for j in 0..self.n_path {
-                self.input[base + 1 + n + j] = y[self.path_row(p) + j];
+            for j in 0..t.n_path {
+                buf[base + 1 + n + j] = y[t.path_row(p) + j];
             }
-            self.point_hessian.eval(&self.input, &mut self.regs, &mut out[p * nh..(p + 1) * nh]);
-        }
+        };
+        let points = self.points();
+        self.eval_at_points(Which::Hessian, input, &mut out[..points * nh]);
         self.set_end(x);
         let base = self.end_input_len();
         self.input[base] = sigma;

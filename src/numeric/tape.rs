@@ -86,6 +86,15 @@ pub const LANES: usize = 8;
 /// One register of [`Tape::eval_lanes`]: a value per lane.
 pub type Lanes = [f64; LANES];
 
+/// Caller-owned scratch of [`Tape::eval_points`].
+#[derive(Default, Clone, Debug)]
+pub struct LaneScratch {
+    point: Vec<f64>,
+    inputs: Vec<Lanes>,
+    regs: Vec<Lanes>,
+    out: Vec<Lanes>,
+}
+
 struct Builder<'a> {
     arena: &'a Arena,
     inputs: FxHashMap<Sym, u32>,
@@ -293,6 +302,43 @@ impl Tape {
         }
     }
 
+    /// Evaluates every output at `points` independent points, [`LANES`] at a time:
+    /// `input(p, buf)` writes point `p`'s inputs into `buf`; its outputs go to
+    /// `out[p * n_outputs()..]`.
+    pub fn eval_points(
+        &self,
+        points: usize,
+        w: &mut LaneScratch,
+        mut input: impl FnMut(usize, &mut [f64]),
+        out: &mut [f64],
+    ) {
+        let (ni, no) = (self.n_inputs, self.outputs.len());
+        w.point.resize(ni, 0.0);
+        w.inputs.resize(ni, [0.0; LANES]);
+        w.regs.resize(w.regs.len().max(self.n_registers()), [0.0; LANES]);
+        w.out.resize(w.out.len().max(no), [0.0; LANES]);
+        for start in (0..points).step_by(LANES) {
+            let len = (points - start).min(LANES);
+            for l in 0..len {
+                input(start + l, &mut w.point);
+                for (lanes, &v) in w.inputs.iter_mut().zip(&w.point) {
+                    lanes[l] = v;
+                }
+            }
+            // Unused lanes repeat the last point (a valid input: no spurious NaN work).
+            for lanes in &mut w.inputs {
+                let last = lanes[len - 1];
+                lanes[len..].fill(last);
+            }
+            self.eval_lanes(&w.inputs, &mut w.regs, &mut w.out);
+            for (l, p) in (start..start + len).enumerate() {
+                for (o, lanes) in out[p * no..(p + 1) * no].iter_mut().zip(&w.out) {
+                    *o = lanes[l];
+                }
+            }
+        }
+    }
+
     /// Evaluates every output at [`LANES`] points at once: `inputs[j][l]` is input `j` of
     /// point `l`, `out[o][l]` output `o`; `regs` holds `n_registers()` lanes (scratch).
     pub fn eval_lanes(&self, inputs: &[Lanes], regs: &mut [Lanes], out: &mut [Lanes]) {
@@ -412,6 +458,29 @@ mod tests {
                     out[o][l],
                     sout[o]
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn points_in_chunks_give_the_pointwise_values() {
+        let mut a = Arena::new();
+        let exprs: Vec<ExprId> =
+            ["x*cos(y) + y^3", "exp(x - y)"].iter().map(|s| lower_free(s, &mut a).unwrap()).collect();
+        let (x, y) = (a.symbol("x"), a.symbol("y"));
+        let tape = Tape::compile(&a, &[x, y], &FxHashMap::default(), &exprs).unwrap();
+        let mut w = LaneScratch::default();
+        let (mut regs, mut one) = (vec![0.0; tape.n_registers()], vec![0.0; 2]);
+        for points in [1, LANES - 1, LANES, 3 * LANES + 2] {
+            let at = |p: usize, buf: &mut [f64]| {
+                buf[0] = 0.1 * p as f64;
+                buf[1] = 1.0 - 0.05 * p as f64;
+            };
+            let mut out = vec![f64::NAN; points * 2];
+            tape.eval_points(points, &mut w, at, &mut out);
+            for p in 0..points {
+                tape.eval(&[0.1 * p as f64, 1.0 - 0.05 * p as f64], &mut regs, &mut one);
+                assert_eq!(&out[2 * p..2 * p + 2], &one[..], "point {p} of {points}");
             }
         }
     }

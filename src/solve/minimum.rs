@@ -14,7 +14,7 @@
 use super::SolveError;
 use crate::derive::{Derivation, LawKind};
 use crate::model::{FinalTime, Ocp};
-use crate::numeric::Tape;
+use crate::numeric::{LaneScratch, Tape};
 use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 
@@ -75,6 +75,9 @@ pub(crate) struct Hamiltonian {
     input: Vec<f64>,
     /// Where the controls start in the input.
     u_at: usize,
+    /// Scratch of `h_many`: the evaluator's lanes and every candidate's outputs.
+    lanes: LaneScratch,
+    many: Vec<f64>,
 }
 
 impl Hamiltonian {
@@ -107,6 +110,8 @@ impl Hamiltonian {
             m: p.controls.len(),
             tape,
             u_at,
+            lanes: LaneScratch::default(),
+            many: Vec::new(),
         })
     }
 
@@ -124,6 +129,22 @@ impl Hamiltonian {
         self.input[self.u_at..self.u_at + self.m].copy_from_slice(u);
         self.tape.eval(&self.input, &mut self.regs, &mut self.out);
         self.out[0]
+    }
+
+    /// H at the point set by `at` for every control in `us` (m values each), into `out`, the
+    /// candidates evaluated together; `hessian` still refers to the last `h`.
+    fn h_many(&mut self, us: &[f64], out: &mut Vec<f64>) {
+        let (m, at, no) = (self.m, self.u_at, self.tape.n_outputs());
+        let count = us.len() / m.max(1);
+        self.many.resize(count * no, 0.0);
+        let base = &self.input;
+        let input = |c: usize, buf: &mut [f64]| {
+            buf.copy_from_slice(base);
+            buf[at..at + m].copy_from_slice(&us[c * m..(c + 1) * m]);
+        };
+        self.tape.eval_points(count, &mut self.lanes, input, &mut self.many);
+        out.clear();
+        out.extend((0..count).map(|c| self.many[c * no]));
     }
 
     /// ∂²H/∂u² at the last point evaluated (row-major m×m).
@@ -282,31 +303,32 @@ fn grid(r: &Range, center: f64, k: usize, steps: usize) -> f64 {
 /// The lowest H found on the grid, and where.
 fn scan(h: &mut Hamiltonian, u: &[f64], ranges: &[Range]) -> (Vec<f64>, f64) {
     let m = u.len();
-    let mut best = u.to_vec();
-    let mut h_best = h.h(u);
-    let mut v = u.to_vec();
-    let try_point = |h: &mut Hamiltonian, v: &[f64], best: &mut Vec<f64>, h_best: &mut f64| {
-        let hv = h.h(v);
-        if hv < *h_best {
-            *h_best = hv;
-            best.copy_from_slice(v);
-        }
-    };
+    // The candidates in scan order, evaluated together; the first strictly lowest wins.
+    let mut cands = Vec::new();
     if m == 2 {
         for a in 0..GRID_2D {
             for b in 0..GRID_2D {
-                v[0] = grid(&ranges[0], u[0], a, GRID_2D);
-                v[1] = grid(&ranges[1], u[1], b, GRID_2D);
-                try_point(h, &v, &mut best, &mut h_best);
+                cands.push(grid(&ranges[0], u[0], a, GRID_2D));
+                cands.push(grid(&ranges[1], u[1], b, GRID_2D));
             }
         }
     } else {
         for j in 0..m {
-            v.copy_from_slice(u);
             for k in 0..GRID_1D {
-                v[j] = grid(&ranges[j], u[j], k, GRID_1D);
-                try_point(h, &v, &mut best, &mut h_best);
+                let at = cands.len();
+                cands.extend_from_slice(u);
+                cands[at + j] = grid(&ranges[j], u[j], k, GRID_1D);
             }
+        }
+    }
+    let mut best = u.to_vec();
+    let mut h_best = h.h(u);
+    let mut values = Vec::new();
+    h.h_many(&cands, &mut values);
+    for (c, &hv) in values.iter().enumerate() {
+        if hv < h_best {
+            h_best = hv;
+            best.copy_from_slice(&cands[c * m..(c + 1) * m]);
         }
     }
     (best, h_best)
