@@ -74,8 +74,8 @@ fn one_iteration<F: ocp::solver::Functions>(
     });
 }
 
-/// The same iteration with the banded structure hidden, so the Newton matrix goes to faer's
-/// sparse LU: the measurement behind the hand-written banded LU.
+/// The same iteration with the block structure hidden, so the Newton matrix goes to faer's
+/// sparse LU: the measurement behind the hand-written ABD LU.
 #[divan::bench(args = [Order::Four, Order::Six], sample_count = 50)]
 fn newton_iteration_sparse_lu(bencher: divan::Bencher, order: Order) {
     use ocp::solver::Functions;
@@ -109,4 +109,32 @@ fn newton_iteration_sparse_lu(bencher: divan::Bencher, order: Order) {
         }
     }
     one_iteration(bencher, order, Unseparated);
+}
+
+/// The almost-block-diagonal LU alone at the size of the pendulum's lecture mesh (50 blocks
+/// of w = 9 unknowns, 4 left conditions): factor and one solve, the part of the Newton
+/// iteration that its flop count bounds (about 49,000 multiply-adds to factor, 20,000 to
+/// solve). It replaced a general banded LU (gbtf2) that took 73–83 µs here against 61–63.
+#[divan::bench(sample_count = 200)]
+fn abd_lu_pendulum_size(bencher: divan::Bencher) {
+    let (m, w, nl) = (50, 9, 4);
+    let mut template = ocp::solver::abd::Abd::new(m, w, nl);
+    let mut seed = 1u64;
+    for i in 0..m * w {
+        for j in 0..m * w {
+            if let Some(slot) = template.index(i, j) {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let v = (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                template.add(slot, if i == j { v + 4.0 } else { v });
+            }
+        }
+    }
+    let b: Vec<f64> = (0..m * w).map(|i| (i as f64).sin()).collect();
+    bencher.bench_local(|| {
+        let mut abd = template.clone();
+        abd.factor().unwrap();
+        let mut x = b.clone();
+        abd.solve(&mut x);
+        x[0]
+    });
 }

@@ -2,7 +2,7 @@
 
 mod sparse;
 
-use super::banded::Banded;
+use super::abd::Abd;
 use super::{Event, Functions, MatrixStorage, Observer, Options, Order, Report, Solution, Sparsity, Status};
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
@@ -74,7 +74,7 @@ pub(super) struct System {
     factored_sparse: bool,
     /// The banded factorisation's storage and the permuted right-hand side, kept across
     /// Newton iterations on this mesh.
-    band: Option<Banded>,
+    band: Option<Abd>,
     band_rhs: Vec<f64>,
 }
 
@@ -123,9 +123,9 @@ pub(super) mod mirk6 {
 
 /// The collocation matrix with the parameters as constant states (`z_i = (y_i, q_i)`, with
 /// `q_{i+1} - q_i = 0` per interval) and rows ordered left conditions, intervals, right
-/// conditions: banded.
+/// conditions: almost block diagonal (banded, with `kl`, `ku` its band).
 struct BandLayout {
-    /// Band slot of each Jacobian value, in pattern order.
+    /// ABD slot of each Jacobian value, in pattern order.
     slots: Vec<usize>,
     /// Slots of the continuity entries (-1, +1).
     continuity: Vec<(usize, f64)>,
@@ -133,6 +133,8 @@ struct BandLayout {
     row_of: Vec<usize>,
     kl: usize,
     ku: usize,
+    /// Conditions at the left end.
+    nl: usize,
 }
 
 /// Unknowns per node from which a sparse Jacobian may be factored by sparse LU.
@@ -208,7 +210,7 @@ impl System {
         let w = n + k;
         let n_l = left.iter().filter(|l| **l).count();
         let (kl, ku) = (n_l + w - 1, 2 * w - 1 - n_l.min(w));
-        let probe = Banded::new(m * w, kl, ku);
+        let probe = Abd::new(m, w, n_l);
         let mut row_of = vec![0; m * n + k];
         for i in 0..m - 1 {
             for a in 0..n {
@@ -255,7 +257,7 @@ impl System {
                 continuity.push((probe.index(row, (i + 1) * w + n + c).unwrap_or(usize::MAX), 1.0));
             }
         }
-        BandLayout { slots, continuity, row_of, kl, ku }
+        BandLayout { slots, continuity, row_of, kl, ku, nl: n_l }
     }
 
     fn dim(&self) -> usize {
@@ -275,8 +277,9 @@ impl System {
                 "structural"
             }
             (None, Some(b)) if !self.factored_sparse => {
-                stored += self.m * (self.n + self.k) * (2 * b.kl + b.ku + 1);
-                "banded"
+                let w = self.n + self.k;
+                stored += self.m * (b.nl + w) * 2 * w;
+                "almost_block_diagonal"
             }
             _ => "sparse",
         };
@@ -640,7 +643,7 @@ impl System {
         }
         if let Some(layout) = &self.banded {
             let (m, w) = (self.m, self.n + self.k);
-            let band = self.band.get_or_insert_with(|| Banded::new(m * w, layout.kl, layout.ku));
+            let band = self.band.get_or_insert_with(|| Abd::new(m, w, layout.nl));
             band.clear();
             for (&slot, &v) in layout.slots.iter().zip(&self.vals) {
                 if slot == usize::MAX {
@@ -749,7 +752,7 @@ impl System {
             Factor::Banded => {
                 let (n, k, m) = (self.n, self.k, self.m);
                 let w = n + k;
-                let (Some(layout), Some(band)) = (&self.banded, &self.band) else {
+                let (Some(layout), Some(band)) = (&self.banded, &mut self.band) else {
                     out.fill(f64::NAN);
                     return;
                 };

@@ -2,15 +2,15 @@
 //!
 //! Two methods ([`Order`]): 3-stage Lobatto IIIA (Hermite–Simpson, order 4, as
 //! `scipy.integrate.solve_bvp`) and MIRK6 (order 6). Analytic Jacobians from the caller;
-//! damped Newton with an affine-invariant test and Jacobian reuse; banded LU for separated
-//! boundary conditions, else faer sparse LU with the symbolic analysis reused on each mesh;
+//! damped Newton with an affine-invariant test and Jacobian reuse; almost-block-diagonal LU
+//! for separated boundary conditions, else faer sparse LU with the symbolic analysis reused on each mesh;
 //! residual control with mesh refinement and equidistribution. Progress goes to an
 //! [`Observer`]; the solver never prints.
 //!
 //! Architecture invariant: the solver knows nothing of the language or of optimal control;
 //! it sees numbers through [`Functions`].
 
-mod banded;
+pub mod abd;
 mod collocation;
 mod mesh;
 pub mod nlp;
@@ -39,7 +39,8 @@ pub trait Functions {
         jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
     );
     /// For separated boundary conditions, which residuals involve only `y(a)` (true) or only
-    /// `y(b)` (false), structurally. Then the Newton matrix is banded and solved as such;
+    /// `y(b)` (false), structurally. Then the Newton matrix is almost block diagonal and
+    /// solved as such;
     /// otherwise (`None`) by general sparse LU.
     fn separated(&self) -> Option<Vec<bool>> {
         None
@@ -352,7 +353,7 @@ pub struct Report {
 pub struct MatrixStorage {
     pub unknowns: usize,
     pub stored_values: usize,
-    /// `banded` (banded LU), `sparse` (sparse LU of dense blocks) or `structural` (blocks
+    /// `almost_block_diagonal` (block LU), `sparse` (sparse LU of dense blocks) or `structural` (blocks
     /// and LU on the Jacobians' structural non-zeros).
     pub form: &'static str,
 }

@@ -1,0 +1,266 @@
+//! LU with partial pivoting of an almost block diagonal (ABD) matrix: the collocation
+//! matrix with separated boundary conditions and the parameters carried as constant states,
+//!
+//! ```text
+//! [ Ca               ]   nl rows: conditions at the left end, on block 0
+//! [ A0  B0           ]   w rows per interval, on blocks i and i+1
+//! [     A1  B1       ]
+//! [          …       ]
+//! [              Cb  ]   w − nl rows: conditions at the right end, on block m−1
+//! ```
+//!
+//! Block column j is eliminated in a dense panel of the rows that reach it: the `nl` rows
+//! left over from panel j−1 (for j = 0 the left conditions) and interval j's `w` rows, over
+//! blocks j and j+1. Its `w` pivot rows are final; the `nl` others, now zero on block j, are
+//! carried into panel j+1. The pivots are the ones the banded LU would choose (the same
+//! candidate rows), but the work is on contiguous rows of the panel, not on the whole band:
+//! about half the multiply-adds of the band's `kl·(kl+ku)` per column, in loops that
+//! vectorise.
+
+/// A factored (or to be factored) ABD matrix of `m` column blocks of width `w`.
+#[derive(Clone, Debug)]
+pub struct Abd {
+    m: usize,
+    w: usize,
+    nl: usize,
+    /// Panel j, row-major: `nl + w` rows of `2w` values (blocks j and j+1).
+    panels: Vec<f64>,
+    /// Per panel and pivot column, the panel row swapped into place.
+    piv: Vec<usize>,
+    /// The forward solve's panel right-hand side (caller-owned scratch, kept).
+    seg: Vec<f64>,
+}
+
+impl Abd {
+    /// `m ≥ 2` blocks of width `w`, `nl ≤ w` left conditions.
+    pub fn new(m: usize, w: usize, nl: usize) -> Self {
+        let rows = nl + w;
+        Abd { m, w, nl, panels: vec![0.0; m * rows * 2 * w], piv: vec![0; m * w], seg: vec![0.0; rows] }
+    }
+
+    fn rows(&self) -> usize {
+        self.nl + self.w
+    }
+
+    fn panel_len(&self) -> usize {
+        self.rows() * 2 * self.w
+    }
+
+    /// Storage slot of entry (row, col) of the whole matrix (rows ordered left conditions,
+    /// intervals, right conditions; columns by block), if it is in the ABD structure.
+    pub fn index(&self, row: usize, col: usize) -> Option<usize> {
+        let (m, w, nl) = (self.m, self.w, self.nl);
+        let (panel, local_row, first_col) = if row < nl {
+            (0, row, 0)
+        } else if row < nl + (m - 1) * w {
+            let i = (row - nl) / w;
+            (i, nl + (row - nl) % w, i * w)
+        } else if row < m * w {
+            (m - 1, nl + row - nl - (m - 1) * w, (m - 1) * w)
+        } else {
+            return None;
+        };
+        // The left conditions are on block 0 only (their block-1 slots are fill).
+        let span = if panel == m - 1 || row < nl { w } else { 2 * w };
+        let c = col.checked_sub(first_col).filter(|&c| c < span)?;
+        Some(panel * self.panel_len() + local_row * 2 * w + c)
+    }
+
+    pub fn add(&mut self, slot: usize, v: f64) {
+        self.panels[slot] += v;
+    }
+
+    /// Zeroes every entry (the storage is kept for the next matrix of the same shape).
+    pub fn clear(&mut self) {
+        self.panels.fill(0.0);
+    }
+
+    /// Factors in place; `Err(j)` if column `j` of the whole matrix has no non-zero pivot.
+    pub fn factor(&mut self) -> Result<(), usize> {
+        let (m, w, nl) = (self.m, self.w, self.nl);
+        let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
+        for j in 0..m {
+            let last = j == m - 1;
+            // The last panel holds the carried rows and the right conditions: w rows, w columns.
+            let (prows, pcols) = if last { (w, w) } else { (rows, stride) };
+            let panel = &mut self.panels[j * len..(j + 1) * len];
+            for c in 0..w {
+                let mut p = c;
+                let mut best = panel[c * stride + c].abs();
+                for r in c + 1..prows {
+                    let v = panel[r * stride + c].abs();
+                    if v > best {
+                        best = v;
+                        p = r;
+                    }
+                }
+                self.piv[j * w + c] = p;
+                if best == 0.0 || !best.is_finite() {
+                    return Err(j * w + c);
+                }
+                // Columns c.. only: the multipliers of earlier columns stay where they were
+                // made, as the forward solve applies the interchanges one by one (gbtf2).
+                if p != c {
+                    let (head, tail) = panel.split_at_mut(p * stride);
+                    head[c * stride + c..c * stride + pcols].swap_with_slice(&mut tail[c..pcols]);
+                }
+                let (head, tail) = panel.split_at_mut((c + 1) * stride);
+                let pivot_row = &head[c * stride..c * stride + pcols];
+                let d = pivot_row[c];
+                for r in 0..prows - c - 1 {
+                    let row = &mut tail[r * stride..r * stride + pcols];
+                    let l = row[c] / d;
+                    row[c] = l;
+                    if l != 0.0 {
+                        for (x, &u) in row[c + 1..].iter_mut().zip(&pivot_row[c + 1..]) {
+                            *x -= l * u;
+                        }
+                    }
+                }
+            }
+            if !last {
+                // The nl rows left over are zero on block j: they start panel j+1 on block j+1.
+                let (this, next) = self.panels.split_at_mut((j + 1) * len);
+                let this = &this[j * len..];
+                for r in 0..nl {
+                    let from = &this[(w + r) * stride + w..(w + r + 1) * stride];
+                    let to = &mut next[r * stride..(r + 1) * stride];
+                    to[..w].copy_from_slice(from);
+                    to[w..].fill(0.0);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Solves `A x = b` in place with the factors (`b` in the matrix's row order; `x` by
+    /// column block).
+    pub fn solve(&mut self, b: &mut [f64]) {
+        let (m, w, nl) = (self.m, self.w, self.nl);
+        let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
+        // Forward: panel j's right-hand side is the nl carried values then interval j's w
+        // (the last panel: the carried values then the right conditions).
+        let seg = &mut self.seg;
+        for j in 0..m {
+            let last = j == m - 1;
+            let prows = if last { w } else { rows };
+            let panel = &self.panels[j * len..(j + 1) * len];
+            // The carried values are already in seg[..nl], moved there by panel j−1.
+            if j == 0 {
+                seg[..prows].copy_from_slice(&b[..prows]);
+            } else {
+                seg[nl..prows].copy_from_slice(&b[nl + j * w..nl + j * w + prows - nl]);
+            }
+            for c in 0..w {
+                let p = self.piv[j * w + c];
+                if p != c {
+                    seg.swap(c, p);
+                }
+                let v = seg[c];
+                if v != 0.0 {
+                    for r in c + 1..prows {
+                        seg[r] -= panel[r * stride + c] * v;
+                    }
+                }
+            }
+            // Pivot rows' values: y of block j, kept in b's block j slots.
+            b[j * w..(j + 1) * w].copy_from_slice(&seg[..w]);
+            if !last {
+                seg.copy_within(w..rows, 0);
+            }
+        }
+        // Back substitution, block m−1 first: U_j x_j + V_j x_{j+1} = y_j.
+        for j in (0..m).rev() {
+            let last = j == m - 1;
+            let panel = &self.panels[j * len..(j + 1) * len];
+            let (head, tail) = b.split_at_mut((j + 1) * w);
+            let xj = &mut head[j * w..];
+            let next = if last { &[][..] } else { &tail[..w] };
+            for c in (0..w).rev() {
+                let row = &panel[c * stride..(c + 1) * stride];
+                let mut v = xj[c];
+                for (u, x) in row[c + 1..w].iter().zip(&xj[c + 1..]) {
+                    v -= u * x;
+                }
+                for (u, x) in row[w..].iter().zip(next) {
+                    v -= u * x;
+                }
+                xj[c] = v / row[c];
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A random ABD matrix as dense, and its ABD storage.
+    fn random(m: usize, w: usize, nl: usize, seed: u64) -> (Vec<f64>, Abd) {
+        let dim = m * w;
+        let mut s = seed;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut dense = vec![0.0; dim * dim];
+        let mut abd = Abd::new(m, w, nl);
+        for r in 0..dim {
+            for c in 0..dim {
+                if let Some(slot) = abd.index(r, c) {
+                    let v = next();
+                    dense[r * dim + c] = v;
+                    abd.add(slot, v);
+                }
+            }
+        }
+        (dense, abd)
+    }
+
+    #[test]
+    fn solves_like_a_dense_solve_with_pivoting() {
+        for (m, w, nl, seed) in
+            [(2, 1, 0, 1), (2, 3, 1, 2), (5, 4, 2, 3), (7, 9, 4, 4), (4, 5, 5, 5), (6, 3, 0, 6)]
+        {
+            let dim = m * w;
+            let (dense, mut abd) = random(m, w, nl, seed);
+            let x_true: Vec<f64> = (0..dim).map(|i| (0.7 * i as f64).cos()).collect();
+            let mut b: Vec<f64> =
+                (0..dim).map(|r| (0..dim).map(|c| dense[r * dim + c] * x_true[c]).sum()).collect();
+            abd.factor().expect("a random matrix is regular");
+            abd.solve(&mut b);
+            let err = b.iter().zip(&x_true).fold(0.0f64, |acc, (a, t)| acc.max((a - t).abs()));
+            assert!(err < 1e-9, "m={m} w={w} nl={nl}: error {err:.2e}");
+            let mut b2 = vec![0.0; dim];
+            b2[dim / 2] = 1.0;
+            let mut check = b2.clone();
+            abd.solve(&mut check);
+            for r in 0..dim {
+                let v: f64 = (0..dim).map(|c| dense[r * dim + c] * check[c]).sum();
+                assert!((v - b2[r]).abs() < 1e-9, "m={m} w={w} nl={nl}: residual row {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_missing_pivot_names_its_column() {
+        let (m, w, nl) = (4, 3, 1);
+        let (_, mut abd) = random(m, w, nl, 9);
+        // Column 4 (block 1) zero in every row that reaches it.
+        for r in 0..m * w {
+            if let Some(slot) = abd.index(r, 4) {
+                abd.panels[slot] = 0.0;
+            }
+        }
+        assert_eq!(abd.factor(), Err(4));
+    }
+
+    #[test]
+    fn entries_off_the_structure_have_no_slot() {
+        let abd = Abd::new(4, 3, 1);
+        assert!(abd.index(0, 3).is_none(), "a left condition on block 1");
+        assert!(abd.index(1, 6).is_none(), "interval 0 on block 2");
+        assert!(abd.index(11, 6).is_none(), "a right condition on block 2");
+        assert!(abd.index(11, 9).is_some());
+    }
+}
