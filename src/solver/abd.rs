@@ -27,6 +27,9 @@ pub struct Abd {
     panels: Vec<f64>,
     /// Per panel and pivot column, the panel row swapped into place.
     piv: Vec<usize>,
+    /// The multipliers again, by panel and pivot column, contiguous over the rows below the
+    /// pivot (the forward solve's axpy; in the panel they are a strided column).
+    lower: Vec<f64>,
     /// The forward solve's panel right-hand side (caller-owned scratch, kept).
     seg: Vec<f64>,
 }
@@ -35,7 +38,15 @@ impl Abd {
     /// `m ≥ 2` blocks of width `w`, `nl ≤ w` left conditions.
     pub fn new(m: usize, w: usize, nl: usize) -> Self {
         let rows = nl + w;
-        Abd { m, w, nl, panels: vec![0.0; m * rows * 2 * w], piv: vec![0; m * w], seg: vec![0.0; rows] }
+        Abd {
+            m,
+            w,
+            nl,
+            panels: vec![0.0; m * rows * 2 * w],
+            piv: vec![0; m * w],
+            lower: vec![0.0; m * w * rows],
+            seg: vec![0.0; rows],
+        }
     }
 
     fn rows(&self) -> usize {
@@ -107,10 +118,12 @@ impl Abd {
                 let (head, tail) = panel.split_at_mut((c + 1) * stride);
                 let pivot_row = &head[c * stride..c * stride + pcols];
                 let d = pivot_row[c];
+                let lower = &mut self.lower[(j * w + c) * rows..(j * w + c + 1) * rows];
                 for r in 0..prows - c - 1 {
                     let row = &mut tail[r * stride..r * stride + pcols];
                     let l = row[c] / d;
                     row[c] = l;
+                    lower[c + 1 + r] = l;
                     if l != 0.0 {
                         for (x, &u) in row[c + 1..].iter_mut().zip(&pivot_row[c + 1..]) {
                             *x -= l * u;
@@ -144,7 +157,6 @@ impl Abd {
         for j in 0..m {
             let last = j == m - 1;
             let prows = if last { w } else { rows };
-            let panel = &self.panels[j * len..(j + 1) * len];
             // The carried values are already in seg[..nl], moved there by panel j−1.
             if j == 0 {
                 seg[..prows].copy_from_slice(&b[..prows]);
@@ -158,8 +170,9 @@ impl Abd {
                 }
                 let v = seg[c];
                 if v != 0.0 {
-                    for r in c + 1..prows {
-                        seg[r] -= panel[r * stride + c] * v;
+                    let lower = &self.lower[(j * w + c) * rows..(j * w + c + 1) * rows];
+                    for (x, l) in seg[c + 1..prows].iter_mut().zip(&lower[c + 1..prows]) {
+                        *x -= l * v;
                     }
                 }
             }

@@ -227,11 +227,9 @@ impl System {
                 n_l + (m - 1) * w + ri - 1
             };
         }
-        let slots = self
-            .pattern()
-            .iter()
-            .map(|p| {
-                let (r, c) = (p.row, p.col);
+        let mut slots = Vec::with_capacity((m - 1) * n * (2 * n + k) + w * (2 * n + k));
+        self.pattern_each(|r, c| {
+            slots.push({
                 let new_row = row_of[r];
                 let new_col = if c < m * n {
                     (c / n) * w + c % n
@@ -248,7 +246,7 @@ impl System {
                 };
                 probe.index(new_row, new_col).unwrap_or(usize::MAX)
             })
-            .collect();
+        });
         let mut continuity = Vec::new();
         for i in 0..m - 1 {
             for c in 0..k {
@@ -290,29 +288,35 @@ impl System {
     fn pattern(&self) -> Vec<Pair<usize, usize>> {
         let (n, k, m) = (self.n, self.k, self.m);
         let mut p = Vec::with_capacity((m - 1) * n * (2 * n + k) + (n + k) * (2 * n + k));
+        self.pattern_each(|row, col| p.push(Pair::new(row, col)));
+        p
+    }
+
+    /// Calls `f(row, col)` for each entry of the pattern, in the order `jacobian` writes values.
+    fn pattern_each(&self, mut f: impl FnMut(usize, usize)) {
+        let (n, k, m) = (self.n, self.k, self.m);
         for i in 0..m - 1 {
             for a in 0..n {
                 let row = i * n + a;
                 for b in 0..n {
-                    p.push(Pair::new(row, i * n + b));
-                    p.push(Pair::new(row, (i + 1) * n + b));
+                    f(row, i * n + b);
+                    f(row, (i + 1) * n + b);
                 }
                 for c in 0..k {
-                    p.push(Pair::new(row, m * n + c));
+                    f(row, m * n + c);
                 }
             }
         }
         for a in 0..n + k {
             let row = (m - 1) * n + a;
             for b in 0..n {
-                p.push(Pair::new(row, b));
-                p.push(Pair::new(row, (m - 1) * n + b));
+                f(row, b);
+                f(row, (m - 1) * n + b);
             }
             for c in 0..k {
-                p.push(Pair::new(row, m * n + c));
+                f(row, m * n + c);
             }
         }
-        p
     }
 
     /// Collocation and boundary residuals at `x = [y_0, …, y_{m-1}, q]`. The right-hand
