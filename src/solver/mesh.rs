@@ -104,30 +104,46 @@ impl Spline<'_> {
 /// RMS of the relative residual `(S' - f(s, S)) / (1 + |f|)` on each interval, by 5-point
 /// Lobatto quadrature (the residual vanishes at the nodes).
 pub(super) fn rms_residuals(fns: &mut dyn Functions, sol: &Solution) -> Result<Vec<f64>, String> {
+    /// Intervals whose points are evaluated in one batch (bounded scratch on large meshes).
+    const CHUNK: usize = 256;
     let n = sol.n;
     let spline = sol.spline();
-    let mut y = vec![0.0; n];
-    let mut dy = vec![0.0; n];
-    let mut f = vec![0.0; n];
     let c = 0.5 * (3.0f64 / 7.0).sqrt();
-    let mut out = Vec::with_capacity(sol.nodes() - 1);
-    for i in 0..sol.nodes() - 1 {
-        let h = sol.s[i + 1] - sol.s[i];
-        let mid = sol.s[i] + 0.5 * h;
-        let mut sums = [0.0; 3];
-        for (j, t) in [mid, mid - c * h, mid + c * h].into_iter().enumerate() {
-            spline.eval(t, &mut y, Some(&mut dy));
-            fns.rhs(t, &y, &sol.q, &mut f, None);
-            for a in 0..n {
-                let r = (dy[a] - f[a]) / (1.0 + f[a].abs());
-                sums[j] += r * r;
+    let intervals = sol.nodes() - 1;
+    let len = 3 * CHUNK.min(intervals);
+    let (mut t, mut y, mut dy, mut f) =
+        (Vec::with_capacity(len), vec![0.0; len * n], vec![0.0; len * n], vec![0.0; len * n]);
+    let mut out = Vec::with_capacity(intervals);
+    for first in (0..intervals).step_by(CHUNK) {
+        let chunk = first..(first + CHUNK).min(intervals);
+        // The three Lobatto points of every interval of the chunk, evaluated together.
+        t.clear();
+        for i in chunk.clone() {
+            let h = sol.s[i + 1] - sol.s[i];
+            let mid = sol.s[i] + 0.5 * h;
+            t.extend([mid, mid - c * h, mid + c * h]);
+        }
+        let points = t.len() * n;
+        for (p, &tp) in t.iter().enumerate() {
+            spline.eval(tp, &mut y[p * n..(p + 1) * n], Some(&mut dy[p * n..(p + 1) * n]));
+        }
+        fns.rhs_many(&t, &y[..points], &sol.q, &mut f[..points], None);
+        for (l, i) in chunk.enumerate() {
+            let mut sums = [0.0; 3];
+            for (j, sum) in sums.iter_mut().enumerate() {
+                let p = 3 * l + j;
+                for a in 0..n {
+                    let (fa, da) = (f[p * n + a], dy[p * n + a]);
+                    let r = (da - fa) / (1.0 + fa.abs());
+                    *sum += r * r;
+                }
             }
+            let rms = (0.5 * (32.0 / 45.0 * sums[0] + 49.0 / 90.0 * (sums[1] + sums[2]))).sqrt();
+            if !rms.is_finite() {
+                return Err(format!("the residual on [{}, {}]", sol.s[i], sol.s[i + 1]));
+            }
+            out.push(rms);
         }
-        let rms = (0.5 * (32.0 / 45.0 * sums[0] + 49.0 / 90.0 * (sums[1] + sums[2]))).sqrt();
-        if !rms.is_finite() {
-            return Err(format!("the residual on [{}, {}]", sol.s[i], sol.s[i + 1]));
-        }
-        out.push(rms);
     }
     Ok(out)
 }
