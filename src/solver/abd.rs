@@ -60,7 +60,12 @@ impl Abd {
     /// Storage slot of entry (row, col) of the whole matrix (rows ordered left conditions,
     /// intervals, right conditions; columns by block), if it is in the ABD structure.
     pub fn index(&self, row: usize, col: usize) -> Option<usize> {
-        let (m, w, nl) = (self.m, self.w, self.nl);
+        Self::slot(self.m, self.w, self.nl, row, col)
+    }
+
+    /// [`Abd::index`] of the matrix of that shape, without its storage.
+    pub fn slot(m: usize, w: usize, nl: usize, row: usize, col: usize) -> Option<usize> {
+        let panel_len = (nl + w) * 2 * w;
         let (panel, local_row, first_col) = if row < nl {
             (0, row, 0)
         } else if row < nl + (m - 1) * w {
@@ -74,7 +79,7 @@ impl Abd {
         // The left conditions are on block 0 only (their block-1 slots are fill).
         let span = if panel == m - 1 || row < nl { w } else { 2 * w };
         let c = col.checked_sub(first_col).filter(|&c| c < span)?;
-        Some(panel * self.panel_len() + local_row * 2 * w + c)
+        Some(panel * panel_len + local_row * 2 * w + c)
     }
 
     pub fn add(&mut self, slot: usize, v: f64) {

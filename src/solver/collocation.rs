@@ -210,7 +210,7 @@ impl System {
         let w = n + k;
         let n_l = left.iter().filter(|l| **l).count();
         let (kl, ku) = (n_l + w - 1, 2 * w - 1 - n_l.min(w));
-        let probe = Abd::new(m, w, n_l);
+        let slot = |row: usize, col: usize| Abd::slot(m, w, n_l, row, col).unwrap_or(usize::MAX);
         let mut row_of = vec![0; m * n + k];
         for i in 0..m - 1 {
             for a in 0..n {
@@ -244,15 +244,15 @@ impl System {
                     };
                     node * w + n + qc
                 };
-                probe.index(new_row, new_col).unwrap_or(usize::MAX)
+                slot(new_row, new_col)
             })
         });
-        let mut continuity = Vec::new();
+        let mut continuity = Vec::with_capacity(2 * (m - 1) * k);
         for i in 0..m - 1 {
             for c in 0..k {
                 let row = n_l + i * w + n + c;
-                continuity.push((probe.index(row, i * w + n + c).unwrap_or(usize::MAX), -1.0));
-                continuity.push((probe.index(row, (i + 1) * w + n + c).unwrap_or(usize::MAX), 1.0));
+                continuity.push((slot(row, i * w + n + c), -1.0));
+                continuity.push((slot(row, (i + 1) * w + n + c), 1.0));
             }
         }
         BandLayout { slots, continuity, row_of, kl, ku, nl: n_l }
@@ -558,6 +558,7 @@ impl System {
             return;
         }
         self.vals.clear();
+        self.vals.reserve((m - 1) * n * (2 * n + k) + (n + k) * (2 * n + k));
         if self.order == Order::Six {
             for i in 0..m - 1 {
                 for a in 0..n {
