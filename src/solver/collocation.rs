@@ -64,7 +64,7 @@ pub(super) struct System {
     blk_a: Vec<f64>,
     blk_b: Vec<f64>,
     blk_c: Vec<f64>,
-    /// Where the banded factorisation found no pivot (a column of the unknown vector).
+    /// Where the ABD factorisation found no pivot (a column of the unknown vector).
     failed_pivot: Option<usize>,
     scratch: Mirk6Scratch,
     /// The Jacobians by their structural non-zeros (many sparsely coupled unknowns); then
@@ -72,7 +72,7 @@ pub(super) struct System {
     sparse: Option<SparseBlocks>,
     /// Whether the last Jacobian was factored by sparse LU of its non-zeros.
     factored_sparse: bool,
-    /// The banded factorisation's storage and the permuted right-hand side, kept across
+    /// The ABD factorisation's storage and the permuted right-hand side, kept across
     /// Newton iterations on this mesh.
     band: Option<Abd>,
     band_rhs: Vec<f64>,
@@ -686,8 +686,8 @@ impl System {
     }
 
     /// Whether this Jacobian's non-zeros are so few against the band (many states coupled
-    /// sparsely: a chain of lags) that a sparse LU of just those beats the banded LU, which
-    /// fills the whole band.
+    /// sparsely: a chain of lags) that a sparse LU of just those beats the ABD LU, which
+    /// fills its dense panels (measured against the band, as when the rule was set).
     fn sparse_enough(&self, layout: &BandLayout) -> bool {
         let w = self.n + self.k;
         let band = self.m * w * (2 * layout.kl + layout.ku + 1);

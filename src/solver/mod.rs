@@ -3,9 +3,9 @@
 //! Two methods ([`Order`]): 3-stage Lobatto IIIA (Hermite–Simpson, order 4, as
 //! `scipy.integrate.solve_bvp`) and MIRK6 (order 6). Analytic Jacobians from the caller;
 //! damped Newton with an affine-invariant test and Jacobian reuse; almost-block-diagonal LU
-//! for separated boundary conditions, else faer sparse LU with the symbolic analysis reused on each mesh;
-//! residual control with mesh refinement and equidistribution. Progress goes to an
-//! [`Observer`]; the solver never prints.
+//! for separated boundary conditions, else faer sparse LU with the symbolic analysis reused
+//! on each mesh; residual control with mesh refinement and equidistribution. Progress goes
+//! to an [`Observer`]; the solver never prints.
 //!
 //! Architecture invariant: the solver knows nothing of the language or of optimal control;
 //! it sees numbers through [`Functions`].
