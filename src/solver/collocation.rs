@@ -228,7 +228,20 @@ impl System {
             };
         }
         let mut slots = Vec::with_capacity((m - 1) * n * (2 * n + k) + w * (2 * n + k));
-        self.pattern_each(|r, c| {
+        // The interval rows (most of the pattern) in closed form: row a of interval i is row
+        // nl + a of panel i, whose columns are blocks i (y_i, q) and i + 1 (y_{i+1}).
+        let panel = (n_l + w) * 2 * w;
+        for i in 0..m - 1 {
+            for a in 0..n {
+                let base = i * panel + (n_l + a) * 2 * w;
+                for b in 0..n {
+                    slots.push(base + b);
+                    slots.push(base + w + b);
+                }
+                slots.extend((0..k).map(|c| base + n + c));
+            }
+        }
+        self.bc_pattern_each(|r, c| {
             slots.push({
                 let new_row = row_of[r];
                 let new_col = if c < m * n {
@@ -294,6 +307,12 @@ impl System {
 
     /// Calls `f(row, col)` for each entry of the pattern, in the order `jacobian` writes values.
     fn pattern_each(&self, mut f: impl FnMut(usize, usize)) {
+        self.interval_pattern_each(&mut f);
+        self.bc_pattern_each(f);
+    }
+
+    /// The collocation rows of the pattern (intervals in order).
+    fn interval_pattern_each(&self, mut f: impl FnMut(usize, usize)) {
         let (n, k, m) = (self.n, self.k, self.m);
         for i in 0..m - 1 {
             for a in 0..n {
@@ -307,6 +326,11 @@ impl System {
                 }
             }
         }
+    }
+
+    /// The boundary rows of the pattern.
+    fn bc_pattern_each(&self, mut f: impl FnMut(usize, usize)) {
+        let (n, k, m) = (self.n, self.k, self.m);
         for a in 0..n + k {
             let row = (m - 1) * n + a;
             for b in 0..n {
@@ -1112,6 +1136,28 @@ mod tests {
             dense[p.row * dim + p.col] += v;
         }
         dense
+    }
+
+    /// The closed-form slots of the interval rows are the ABD slots of their entries.
+    #[test]
+    fn closed_form_slots_match_the_abd_structure() {
+        for (n, k, m, left) in [
+            (2, 1, 5, vec![true, false, false]),
+            (3, 0, 4, vec![true, true, false]),
+            (1, 2, 3, vec![false, true, true]),
+        ] {
+            let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
+            let sys = System::new(n, k, &s, Some(left.clone()), None, Order::Four);
+            let layout = sys.banded.as_ref().expect("separated");
+            let (w, nl) = (n + k, left.iter().filter(|l| **l).count());
+            let mut expected = Vec::new();
+            sys.interval_pattern_each(|r, c| {
+                let (i, a) = (r / n, r % n);
+                let col = if c < m * n { (c / n) * w + c % n } else { i * w + n + (c - m * n) };
+                expected.push(Abd::slot(m, w, nl, nl + i * w + a, col).expect("in the structure"));
+            });
+            assert_eq!(&layout.slots[..expected.len()], &expected[..], "n={n} k={k} m={m}");
+        }
     }
 
     #[test]
