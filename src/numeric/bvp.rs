@@ -5,8 +5,7 @@
 //! Jacobians follow from the implicit function theorem, `du/dz = -g_u⁻¹ g_z`.
 
 use super::dense;
-use super::tape::{LANES, Lanes};
-use super::{Tape, TapeError};
+use super::{LaneScratch, Tape, TapeError};
 use crate::derive::{Bvp, SparseJacobian};
 use crate::solver::{Functions, Pattern, Sparsity, rhs_each, rhs_sparse_each};
 use crate::symbolic::{Arena, ExprId, Sym};
@@ -46,12 +45,9 @@ pub struct CompiledBvp {
     jz_vals: Vec<f64>,
     ja_vals: Vec<f64>,
     jb_vals: Vec<f64>,
-    /// Scratch of the evaluation at [`LANES`] points at once: inputs, registers, outputs,
-    /// and one point's non-zeros.
-    lane_in: Vec<Lanes>,
-    lane_regs: Vec<Lanes>,
-    lane_out: Vec<Lanes>,
-    lane_nz: Vec<f64>,
+    /// Scratch of the evaluation at [`LANES`](super::LANES) points at once, and a chunk of points' outputs.
+    lanes: LaneScratch,
+    point_out: Vec<f64>,
 }
 
 /// Where [`CompiledBvp::rhs_lanes`] writes the Jacobians of its points.
@@ -234,10 +230,8 @@ impl CompiledBvp {
             jz_vals: vec![0.0; sparsity.rhs.nnz()],
             ja_vals: vec![0.0; sparsity.bc_a.nnz()],
             jb_vals: vec![0.0; sparsity.bc_b.nnz()],
-            lane_in: Vec::new(),
-            lane_regs: Vec::new(),
-            lane_out: Vec::new(),
-            lane_nz: vec![0.0; elim_rhs.tape_len()],
+            lanes: LaneScratch::default(),
+            point_out: Vec::new(),
             through,
             elim_rhs,
             elim_a,
@@ -580,52 +574,43 @@ impl CompiledBvp {
         Some((ea, eb))
     }
 
-    /// `f` (and its Jacobians) at many points, [`LANES`] at a time through the tape (no
+    /// `f` (and its Jacobians) at many points, [`LANES`](super::LANES) at a time through the tape (no
     /// algebraic controls: their elimination is a Newton solve per point).
     fn rhs_lanes(&mut self, s: &[f64], y: &[f64], q: &[f64], f: &mut [f64], mut jac: Jac<'_>) {
+        /// Points whose outputs are held at once (bounded scratch on large meshes).
+        const CHUNK: usize = 256;
         let (nd, k) = (self.nd, self.k);
         let tape = if matches!(jac, Jac::None) { &self.rhs_value } else { &self.rhs };
-        self.lane_in.resize(tape.n_inputs(), [0.0; LANES]);
-        self.lane_regs.resize(self.lane_regs.len().max(tape.n_registers()), [0.0; LANES]);
-        self.lane_out.resize(self.lane_out.len().max(tape.n_outputs()), [0.0; LANES]);
-        for (input, &qj) in self.lane_in[1 + nd..].iter_mut().zip(q) {
-            *input = [qj; LANES];
-        }
-        let nnz = self.elim_rhs.tape_len();
-        let np = self.sparsity.rhs.nnz();
-        let dense = matches!(jac, Jac::Dense(..));
-        for start in (0..s.len()).step_by(LANES) {
-            let len = (s.len() - start).min(LANES);
-            // Unused lanes repeat the last point (a valid input, so no spurious NaN work).
-            for l in 0..LANES {
-                let p = start + l.min(len - 1);
-                self.lane_in[0][l] = s[p];
-                for a in 0..nd {
-                    self.lane_in[1 + a][l] = y[p * nd + a];
-                }
-            }
-            tape.eval_lanes(&self.lane_in, &mut self.lane_regs, &mut self.lane_out);
-            let out = &self.lane_out;
-            for (l, p) in (start..start + len).enumerate() {
-                for a in 0..nd {
-                    f[p * nd + a] = out[a][l];
-                }
-                let (jz, jq) = match &mut jac {
-                    Jac::None => continue,
-                    Jac::Dense(jz, jq) | Jac::Sparse(jz, jq) => (jz, jq),
-                };
-                for (e, v) in self.lane_nz.iter_mut().enumerate() {
-                    *v = out[nd + e][l];
-                }
-                if dense {
-                    self.elim_rhs.values(&self.lane_nz, None, &self.through, nd, &mut self.jz_vals);
-                    self.sparsity.rhs.scatter(&self.jz_vals, &mut jz[p * nd * nd..(p + 1) * nd * nd]);
-                } else {
-                    let vals = &mut jz[p * np..(p + 1) * np];
-                    self.elim_rhs.values(&self.lane_nz, None, &self.through, nd, vals);
-                }
-                for (e, v) in jq[p * nd * k..(p + 1) * nd * k].iter_mut().enumerate() {
-                    *v = out[nd + nnz + e][l];
+        let no = tape.n_outputs();
+        let (nnz, np) = (self.elim_rhs.tape_len(), self.sparsity.rhs.nnz());
+        self.point_out.resize(CHUNK.min(s.len()) * no, 0.0);
+        for first in (0..s.len()).step_by(CHUNK) {
+            let len = (s.len() - first).min(CHUNK);
+            let input = |l: usize, buf: &mut [f64]| {
+                let p = first + l;
+                buf[0] = s[p];
+                buf[1..1 + nd].copy_from_slice(&y[p * nd..(p + 1) * nd]);
+                buf[1 + nd..].copy_from_slice(q);
+            };
+            tape.eval_points(len, &mut self.lanes, input, &mut self.point_out[..len * no]);
+            for (l, p) in (first..first + len).enumerate() {
+                let out = &self.point_out[l * no..(l + 1) * no];
+                f[p * nd..(p + 1) * nd].copy_from_slice(&out[..nd]);
+                // Beyond f only the Jacobian tape has outputs: its non-zeros, then df/dq.
+                let derivatives = || (&out[nd..nd + nnz], &out[nd + nnz..nd + nnz + nd * k]);
+                match &mut jac {
+                    Jac::None => {}
+                    Jac::Dense(jz, jq) => {
+                        let (nz, fq) = derivatives();
+                        self.elim_rhs.values(nz, None, &self.through, nd, &mut self.jz_vals);
+                        self.sparsity.rhs.scatter(&self.jz_vals, &mut jz[p * nd * nd..(p + 1) * nd * nd]);
+                        jq[p * nd * k..(p + 1) * nd * k].copy_from_slice(fq);
+                    }
+                    Jac::Sparse(jz, jq) => {
+                        let (nz, fq) = derivatives();
+                        self.elim_rhs.values(nz, None, &self.through, nd, &mut jz[p * np..(p + 1) * np]);
+                        jq[p * nd * k..(p + 1) * nd * k].copy_from_slice(fq);
+                    }
                 }
             }
         }
@@ -686,7 +671,8 @@ mod tests {
     }
 
     /// The batched right-hand side (the tape run over several points at once, the last
-    /// chunk padded) gives exactly the pointwise values and Jacobians, dense and sparse.
+    /// lanes padded, more points than one chunk of outputs) gives exactly the pointwise values
+    /// and Jacobians, dense and sparse.
     #[test]
     fn batched_rhs_gives_the_pointwise_values() {
         let src =
@@ -696,7 +682,7 @@ mod tests {
         let mut fns = CompiledBvp::new(&c.arena, &d.bvp).expect("compiles");
         let (n, k) = (fns.n(), fns.k());
         let nnz = fns.sparsity().expect("a pattern").rhs.nnz();
-        let pts = 2 * LANES + 3;
+        let pts = 256 + crate::numeric::LANES + 3;
         let s: Vec<f64> = (0..pts).map(|p| p as f64 / pts as f64).collect();
         let y: Vec<f64> = (0..pts * n).map(|i| (0.37 * i as f64).sin() * (1.0 + i as f64 / 7.0)).collect();
         let q: Vec<f64> = (0..k).map(|c| 3.5 + c as f64).collect();

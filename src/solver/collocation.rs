@@ -145,7 +145,7 @@ const SPARSE_RATIO: usize = 20;
 enum Factor {
     Sparse(Box<Lu<usize, f64>>),
     /// The factors are in `System::band`.
-    Banded,
+    Abd,
 }
 
 impl System {
@@ -178,7 +178,7 @@ impl System {
             y_in: Vec::new(),
             f_in: Vec::new(),
             j_in: if six { vec![0.0; 3 * (m - 1) * n * n] } else { Vec::new() },
-            k_in: if order == Order::Six { vec![0.0; 3 * (m - 1) * n * k] } else { Vec::new() },
+            k_in: if six { vec![0.0; 3 * (m - 1) * n * k] } else { Vec::new() },
             bc_ja: if dense { vec![0.0; (n + k) * n] } else { Vec::new() },
             bc_jb: if dense { vec![0.0; (n + k) * n] } else { Vec::new() },
             bc_jq: vec![0.0; (n + k) * k],
@@ -456,13 +456,14 @@ impl System {
                 }
             }
             let (p0, p1) = (points.start, points.end);
-            let ks = &mut self.k_in[p0 * nk..p1 * nk];
             let jacs = match (jac, &mut self.sparse) {
                 (false, _) => None,
                 (true, Some(sp)) => {
                     Some((&mut sp.jst[p0 * nnz..p1 * nnz], &mut sp.kst[p0 * nk..p1 * nk], true))
                 }
-                (true, None) => Some((&mut self.j_in[p0 * nn..p1 * nn], ks, false)),
+                (true, None) => {
+                    Some((&mut self.j_in[p0 * nn..p1 * nn], &mut self.k_in[p0 * nk..p1 * nk], false))
+                }
             };
             let (sv, yv) = (&self.s_in[p0..p1], &self.y_in[p0 * n..p1 * n]);
             if let Some(p) = batch(fns, sv, yv, q, &mut self.f_in[p0 * n..p1 * n], jacs) {
@@ -690,7 +691,7 @@ impl System {
                 self.failed_pivot = Some(col);
                 return Err(Status::Singular);
             }
-            return Ok(Factor::Banded);
+            return Ok(Factor::Abd);
         }
         if self.symbolic.is_none() {
             let dim = self.dim();
@@ -778,7 +779,7 @@ impl System {
                 let dim = out.len();
                 lu.solve_in_place(faer::MatMut::from_column_major_slice_mut(out, dim, 1));
             }
-            Factor::Banded => {
+            Factor::Abd => {
                 let (n, k, m) = (self.n, self.k, self.m);
                 let w = n + k;
                 let (Some(layout), Some(band)) = (&self.banded, &mut self.band) else {
@@ -893,7 +894,6 @@ impl System {
             }
             let Some(f) = &lu else { break };
             let mut alpha = fraction_to_bound(&x[mn..], &step[mn..], &floors);
-            trial.copy_from_slice(&x);
             let mut trial_cost = f64::INFINITY;
             for t in 0..=BACKTRACKS {
                 for (j, v) in trial.iter_mut().enumerate() {

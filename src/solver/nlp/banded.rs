@@ -364,7 +364,7 @@ mod tests {
     }
     /// The chain with a duration T in every coupling row and in the Hessian of every stage
     /// variable: T becomes a border row, the band stays about two stages, and the inertia and
-    /// the solve match a dense eigen-decomposition and residual.
+    /// the solve are those of the dense matrix.
     #[test]
     fn a_variable_coupled_to_every_stage_is_a_border() {
         let stages = 40;
@@ -397,25 +397,11 @@ mod tests {
         solver.analyse(&pattern).unwrap();
         assert_eq!(solver.border_size(), 1);
         assert!(solver.bandwidth() <= 10, "bandwidth {}", solver.bandwidth());
-        let dim = nw + m;
-        let mut dense = nalgebra::DMatrix::<f64>::zeros(dim, dim);
-        for c in 0..dim {
-            let range = pattern.col_ptr[c]..pattern.col_ptr[c + 1];
-            for (&r, &a) in pattern.row_idx[range.clone()].iter().zip(&values[range]) {
-                dense[(r, c)] = a;
-                dense[(c, r)] = a;
-            }
-        }
-        let eigen = dense.symmetric_eigen().eigenvalues;
-        let inertia = solver.factor(&pattern, &values).unwrap();
-        assert_eq!(inertia.positive, eigen.iter().filter(|&&e| e > 0.0).count());
-        assert_eq!(inertia.negative, eigen.iter().filter(|&&e| e < 0.0).count());
-        let b: Vec<f64> = (0..dim).map(|i| (0.3 * i as f64).cos()).collect();
-        let mut x = b.clone();
-        solver.solve(&mut x);
-        let mut kx = vec![0.0; dim];
-        pattern.multiply(&values, &x, &mut kx);
-        let err = kx.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(err < 1e-9, "residual {err}");
+        crate::solver::nlp::kkt::tests::assert_factors_like_dense(
+            &mut solver,
+            &pattern,
+            &values,
+            "chain with T",
+        );
     }
 }

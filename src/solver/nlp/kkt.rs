@@ -279,7 +279,7 @@ impl KktSolver for SparseLdlt {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A random symmetric KKT-shaped matrix, its inertia by dense eigenvalues as the oracle.
@@ -321,7 +321,18 @@ mod tests {
         for (i, &s) in pattern.diagonal.iter().enumerate() {
             values[s] += if i < nw { 2.0 * rand() } else { -1e-3 };
         }
-        let dim = nw + m;
+        assert_factors_like_dense(solver, &pattern, &values, &format!("seed {seed}"));
+    }
+
+    /// `solver` on the matrix `values` of `pattern`: its inertia is the dense eigenvalues'
+    /// signs and its solve leaves a residual below 1e-8.
+    pub(crate) fn assert_factors_like_dense(
+        solver: &mut dyn KktSolver,
+        pattern: &KktPattern,
+        values: &[f64],
+        what: &str,
+    ) {
+        let dim = pattern.dim;
         let mut dense = nalgebra::DMatrix::<f64>::zeros(dim, dim);
         for c in 0..dim {
             let range = pattern.col_ptr[c]..pattern.col_ptr[c + 1];
@@ -330,22 +341,22 @@ mod tests {
                 dense[(c, r)] = a;
             }
         }
-        let eigen = dense.clone().symmetric_eigen().eigenvalues;
+        let eigen = dense.symmetric_eigen().eigenvalues;
         let expected = Inertia {
             positive: eigen.iter().filter(|&&e| e > 0.0).count(),
             negative: eigen.iter().filter(|&&e| e < 0.0).count(),
             zero: 0,
         };
-        solver.analyse(&pattern).unwrap();
-        let inertia = solver.factor(&pattern, &values).unwrap();
-        assert_eq!(inertia, expected, "seed {seed}");
+        solver.analyse(pattern).unwrap();
+        let inertia = solver.factor(pattern, values).unwrap();
+        assert_eq!(inertia, expected, "{what}");
         let b: Vec<f64> = (0..dim).map(|i| (i as f64).sin()).collect();
         let mut x = b.clone();
         solver.solve(&mut x);
         let mut kx = vec![0.0; dim];
-        pattern.multiply(&values, &x, &mut kx);
+        pattern.multiply(values, &x, &mut kx);
         let err = kx.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(err < 1e-8, "residual {err}, seed {seed}");
+        assert!(err < 1e-8, "residual {err}, {what}");
     }
 
     pub(super) fn check_banded(seed: u64) {
