@@ -1,6 +1,6 @@
 //! Solve times for the examples and a scaling series (`cargo bench --bench solve`).
 
-use ocp::solve::{SolveOptions, solve_ocp};
+use ocp::solve::{Method, SolveOptions, solve_ocp};
 use ocp::{Compiled, CompiledOcp, Order};
 
 fn main() {
@@ -33,6 +33,17 @@ fn pendulum(bencher: divan::Bencher, tol: f64) {
 fn example(bencher: divan::Bencher, name: &str) {
     let c = compiled(name);
     let opts = SolveOptions::default();
+    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().cost);
+}
+
+/// The direct method from no guess lines on one mesh of 49 intervals (tol 1e-3: no
+/// refinement), as `bench/compare_casadi.sh` runs it; the whole solve with its start,
+/// verification and minimum-principle check.
+#[divan::bench(args = ["pendulum_noguess", "brachistochrone", "bryson_denham", "orbit_raising", "goddard"], sample_count = 10)]
+fn direct(bencher: divan::Bencher, name: &str) {
+    let c = compiled(name);
+    let mut opts = options(1e-3);
+    opts.set_method(Method::Direct).set_nodes(50).unwrap();
     bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().cost);
 }
 

@@ -178,9 +178,21 @@ pub(crate) fn solve(
         let x0 = match warm.take() {
             Some(x) => x,
             None => {
-                let x0 = start(&arena, p, &d, &t, &values, &mut dynamics, opts.init(), use_guesses);
-                // The tf this run started from (a restart from the default start replaces it).
-                start_duration = d.free_tf.then(|| x0[t.duration_index()]);
+                let (x0, default_duration) = consistent_start(
+                    &arena,
+                    p,
+                    &d,
+                    &mut t,
+                    &values,
+                    &mut dynamics,
+                    opts,
+                    use_guesses,
+                    &mut log,
+                );
+                // The tf this run would start from before the scan chooses one: a drift far
+                // from it is checked for an infimum at tf → ∞ even where the scan followed
+                // the falling cost (a restart from the default start replaces it).
+                start_duration = default_duration;
                 x0
             }
         };
@@ -725,6 +737,107 @@ fn number(v: f64) -> String {
     }
 }
 
+/// Durations tried for a free tf without a guess: powers of two from 2⁻¹⁰ to 2¹⁰ (of the
+/// time unit), searched from 1 towards the better neighbour.
+const DURATION_EXPONENTS: std::ops::RangeInclusive<i32> = -10..=10;
+
+/// Intervals of the mesh the candidate durations are compared on.
+const SCAN_INTERVALS: usize = 16;
+
+/// The start of a cold solve: [`start`], then projected onto the linearised equalities
+/// ([`nlp::Projector`], tf held) so that the interior-point method starts consistent with
+/// the dynamics. A free tf that is neither guessed nor taken from `--init` is chosen among
+/// powers of two ([`DURATION_EXPONENTS`]) on a coarse mesh: from 1, doubling or halving
+/// while the projected start gets better (one that reaches the equalities, to 1e-6 of the
+/// violation it started from, beats one that does not; then the lower objective, or the
+/// lower violation). Also returns the duration the start had before that choice.
+#[allow(clippy::too_many_arguments)]
+fn consistent_start(
+    arena: &Arena,
+    p: &Ocp,
+    d: &DirectDerivation,
+    t: &mut Transcription,
+    values: &FxHashMap<Sym, f64>,
+    dynamics: &mut Dynamics,
+    opts: &SolveOptions,
+    use_guesses: bool,
+    log: &mut Vec<String>,
+) -> (Vec<f64>, Option<f64>) {
+    let init = opts.init();
+    let mut x0 = start(arena, p, d, t, values, dynamics, init, use_guesses, None);
+    let default_duration = d.free_tf.then(|| x0[t.duration_index()]);
+    if init.is_some() {
+        return (x0, default_duration);
+    }
+    let held: Vec<usize> = d.free_tf.then(|| t.duration_index()).into_iter().collect();
+    let params = nlp::ProjectParams::default();
+    let mut projector = nlp::Projector::new(t, &held);
+    let guessed = use_guesses && p.guesses.iter().any(|g| g.target == GuessTarget::FinalTime);
+    let chosen = if d.free_tf && !guessed {
+        scan_duration(arena, p, d, t, values, dynamics, use_guesses)
+    } else {
+        None
+    };
+    let mut what = String::new();
+    if let Some((exponent, score)) = chosen {
+        x0 = start(arena, p, d, t, values, dynamics, None, use_guesses, Some(2f64.powi(exponent)));
+        what = format!("tf - t0 = 2^{exponent} chosen ({score}); ");
+    }
+    let r = projector.project(t, &mut x0, &params);
+    log.push(format!(
+        "start: {what}projected onto the linearised equalities in {} steps, violation {:.2e} -> {:.2e}",
+        r.steps, r.before, r.after
+    ));
+    (x0, default_duration)
+}
+
+/// The exponent of the duration [`consistent_start`] starts from, and how its projected
+/// start scored; `None` when no candidate could be evaluated.
+fn scan_duration(
+    arena: &Arena,
+    p: &Ocp,
+    d: &DirectDerivation,
+    t: &Transcription,
+    values: &FxHashMap<Sym, f64>,
+    dynamics: &mut Dynamics,
+    use_guesses: bool,
+) -> Option<(i32, String)> {
+    // The shape of the objective over tf does not need the fine mesh's accuracy.
+    let intervals = t.intervals().min(SCAN_INTERVALS);
+    let tau: Vec<f64> = (0..=intervals).map(|k| k as f64 / intervals as f64).collect();
+    let mut coarse = Transcription::new(arena, d, tau).ok()?;
+    let mut projector = nlp::Projector::new(&coarse, &[coarse.duration_index()]);
+    let params = nlp::ProjectParams::default();
+    // (reaches the equalities, objective or violation): lower is better, feasible first.
+    let mut score = |exponent: i32| -> Option<(bool, f64)> {
+        let mut x =
+            start(arena, p, d, &coarse, values, dynamics, None, use_guesses, Some(2f64.powi(exponent)));
+        let r = projector.project(&mut coarse, &mut x, &params);
+        let feasible = r.after <= 1e-6 * r.before.max(1.0);
+        let v = if feasible { nlp::Problem::objective(&mut coarse, &x) } else { r.after };
+        v.is_finite().then_some((feasible, v))
+    };
+    let better = |a: Option<(bool, f64)>, b: Option<(bool, f64)>| match (a, b) {
+        (Some(_), None) => true,
+        (Some((fa, va)), Some((fb, vb))) => (fa && !fb) || (fa == fb && va < vb),
+        _ => false,
+    };
+    let mut best = (0, score(0));
+    let up = score(1);
+    let down = score(-1);
+    let (mut k, step, mut next) = if better(down, up) { (-1, -1, down) } else { (1, 1, up) };
+    while better(next, best.1) {
+        best = (k, next);
+        k += step;
+        if !DURATION_EXPONENTS.contains(&k) {
+            break;
+        }
+        next = score(k);
+    }
+    let (exponent, (feasible, v)) = (best.0, best.1?);
+    Some((exponent, if feasible { format!("objective {v:.6e}") } else { format!("violation {v:.2e}") }))
+}
+
 /// The starting point: `guess` lines where given; else controls at the middle of their
 /// bounds (or 0), states between their boundary values, and a state fixed only at t0
 /// integrated forward under the guessed controls (a constant guess such as a speed 0 can
@@ -739,6 +852,7 @@ fn start(
     dynamics: &mut Dynamics,
     init: Option<&Initial>,
     use_guesses: bool,
+    duration: Option<f64>,
 ) -> Vec<f64> {
     let guesses: FxHashMap<&GuessTarget, ExprId> =
         p.guesses.iter().filter(|_| use_guesses).map(|g| (&g.target, g.expr)).collect();
@@ -759,6 +873,7 @@ fn start(
         eval(arena, e, &env).filter(|v| v.is_finite())
     };
     let duration = match &p.tf {
+        FinalTime::Free { .. } if duration.is_some() => duration.unwrap_or(1.0),
         FinalTime::Free { .. } if init.is_some() => {
             init.map_or(1.0, |i| i.final_time() - p.t0_value).max(1e-3)
         }

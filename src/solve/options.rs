@@ -8,7 +8,8 @@ use std::fmt;
 /// Which family of methods solves an optimal control problem.
 #[derive(Copy, Clone, Debug, Default, PartialEq, Eq)]
 pub enum Method {
-    /// The best method that applies (today: the indirect method).
+    /// The indirect method from the file's guess when it ends certified; otherwise the
+    /// direct method, then an indirect polish from its solution.
     #[default]
     Auto,
     /// Pontryagin's conditions as a BVP, by collocation.

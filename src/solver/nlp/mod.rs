@@ -19,12 +19,14 @@ mod banded;
 mod ipm;
 pub mod kkt;
 mod model;
+mod project;
 mod restoration;
 
 use std::fmt;
 
 pub use banded::BandedLdlt;
 pub use kkt::{Inertia, KktError, KktPattern, KktSolver, SparseLdlt};
+pub use project::{ProjectParams, Projection, Projector};
 
 /// Bounds at or beyond this magnitude are absent (IPOPT's `nlp_lower_bound_inf`).
 pub const INFINITY: f64 = 1e19;
