@@ -194,6 +194,22 @@ fn minimum_time_double_integrator() {
     assert!((u(0.5) - 1.0).abs() < 1e-3 && (u(1.5) + 1.0).abs() < 1e-3);
 }
 
+/// The same over distance 1000: tf* = 2√1000 = 63.2456 (on 49 intervals within the mesh's
+/// error for the switch). Near the solution the KKT matrix's tiny δc met a zero pivot in
+/// the second-order test, which once called this minimum `not_minimum`; the free tf is
+/// found from the default start (chosen among powers of two).
+#[test]
+fn minimum_time_over_a_long_distance() {
+    let s = solve(
+        "time t in [0, tf]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = u\nminimize tf\n\
+         x(0) = 0, v(0) = 0\nx(tf) = 1000, v(tf) = 0\n",
+        Method::Direct,
+    );
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    let exact = 2.0 * 1000f64.sqrt();
+    assert!((s.final_time - exact).abs() < 1e-3 * exact, "tf = {}", s.final_time);
+}
+
 /// The lecture's pendulum without guess lines: tf = 3.64737303386, J = 2630.87712197
 /// (the indirect solution to 1e-10); Hermite–Simpson on 49 intervals is within its
 /// discretisation error.
@@ -208,6 +224,15 @@ fn pendulum_from_no_guess() {
     assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
     assert!((s.final_time - 3.64737303386).abs() < 1e-5, "tf = {}", s.final_time);
     assert!((s.cost - 2630.87712197).abs() / 2630.87712197 < 1e-6, "J = {}", s.cost);
+    // From the projected start at the chosen tf (4) the first mesh takes 6 iterations; from
+    // the interpolated start at tf = 1 it took 77 (tf collapsed to its bound first).
+    let nlp = s.report.nlp().expect("an NLP run");
+    assert!(nlp.iterations <= 30, "{} iterations: {:?}", nlp.iterations, s.report.log());
+    assert!(
+        s.report.log().iter().any(|l| l.starts_with("start: tf - t0 = 2^2 chosen")),
+        "{:?}",
+        s.report.log()
+    );
 }
 
 /// A target out of reach: |u| <= 1 for one time unit cannot move the cart by 10.

@@ -193,6 +193,7 @@ pub(crate) fn solve(
                 // from it is checked for an infimum at tf → ∞ even where the scan followed
                 // the falling cost (a restart from the default start replaces it).
                 start_duration = default_duration;
+                observer.event(&crate::solver::Event::Stage(log.last().map_or("", String::as_str)));
                 x0
             }
         };

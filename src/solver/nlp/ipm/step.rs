@@ -137,8 +137,16 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
         self.model.hessian(&self.w[..n], 1.0, &self.y, &mut self.hess);
         let expected = Inertia { positive: self.model.nw, negative: self.model.m, zero: 0 };
         let scale = self.hess.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-        self.assemble(shift * 1e-8 * scale, 1e-8 * self.mu.powf(0.25));
-        kkt.factor(&self.pattern, &self.values) == Ok(expected)
+        // δc as in the steps; where that small a value meets an exact cancellation (a zero
+        // pivot, not an inertia) a larger one decides: it only makes the test stricter
+        // (the constraint rows enter the reduced Hessian as Jᵀ J / δc).
+        for delta_c in [1e-8 * self.mu.powf(0.25), 1e-8, 1e-6] {
+            self.assemble(shift * 1e-8 * scale, delta_c);
+            if let Ok(inertia) = kkt.factor(&self.pattern, &self.values) {
+                return inertia == expected;
+            }
+        }
+        false
     }
 
     /// Solves `K·sol = rhs` with up to two steps of iterative refinement.
