@@ -254,6 +254,20 @@ fn refusals_name_the_rule_and_failures_report_no_numbers() {
     let text = stdout(&ocp(&["solve", f.to_str().unwrap()]));
     assert!(!text.contains("max residual") && !text.contains("cost J"), "{text}");
     assert!(j["message"].as_str().unwrap().contains("`p_x`"));
+    // The direct method from a start outside log's domain: no NLP errors were measured.
+    let f = dir.join("log.ocp");
+    std::fs::write(
+        &f,
+        "time t in [0, 1]\nstate x\ncontrol u\nx' = log(x)\nminimize integral(u^2)\nx(0) = -1\n",
+    )
+    .unwrap();
+    let o = ocp(&["solve", f.to_str().unwrap(), "--method", "direct", "--json"]);
+    assert_eq!(o.status.code(), Some(1));
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["nlp"]["status"], "non_finite");
+    assert!(j["nlp"]["constraint_violation"].is_null() && j["nlp"]["dual_infeasibility"].is_null(), "{j}");
+    let text = stdout(&ocp(&["solve", f.to_str().unwrap(), "--method", "direct"]));
+    assert!(!text.contains("constraint violation"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

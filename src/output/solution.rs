@@ -123,11 +123,13 @@ pub fn summary_text(s: &OcpSolution) -> String {
                 "nlp              {} after {} iterations (all passes): {} variables, {} constraints",
                 r.status, r.iterations, r.variables, r.constraints
             );
-            let _ = writeln!(
-                o,
-                "                 constraint violation {:.3e}, dual infeasibility {:.3e}, complementarity {:.3e}",
-                r.errors.primal, r.errors.dual, r.errors.complementarity
-            );
+            if r.errors_measured() {
+                let _ = writeln!(
+                    o,
+                    "                 constraint violation {:.3e}, dual infeasibility {:.3e}, complementarity {:.3e}",
+                    r.errors.primal, r.errors.dual, r.errors.complementarity
+                );
+            }
         }
     }
     if let Some(p) = &s.polish {
@@ -209,9 +211,9 @@ pub fn summary_json(s: &OcpSolution) -> Value {
                 "mesh_passes": r.mesh_passes,
                 "mesh_error": r.mesh_error,
                 "objective": r.objective,
-                "constraint_violation": r.errors.primal,
-                "dual_infeasibility": r.errors.dual,
-                "complementarity": r.errors.complementarity,
+                "constraint_violation": r.errors_measured().then_some(r.errors.primal),
+                "dual_infeasibility": r.errors_measured().then_some(r.errors.dual),
+                "complementarity": r.errors_measured().then_some(r.errors.complementarity),
                 "barrier": r.barrier,
                 "violated_constraints": match &r.status { crate::solver::nlp::Status::Infeasible { violated } => json!(violated), _ => Value::Null },
             }),

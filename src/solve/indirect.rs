@@ -81,6 +81,14 @@ pub struct NlpRun {
     pub log: Vec<String>,
 }
 
+impl NlpRun {
+    /// Whether `errors` were measured at an iterate: not when the start itself could not
+    /// be evaluated (`non_finite` before the first iteration), where they are placeholders.
+    pub fn errors_measured(&self) -> bool {
+        !(self.status == crate::solver::nlp::Status::NonFinite && self.iterations == 0)
+    }
+}
+
 impl SolverRun {
     /// What was tried, in words.
     pub fn log(&self) -> &[String] {
