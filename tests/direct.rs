@@ -177,14 +177,18 @@ fn bryson_denham_by_auto() {
     assert!((integral - 18.0).abs() < 0.05 * 18.0, "∫μ = {integral}");
 }
 
+/// The double integrator's minimum time with |u| <= 1, rest to rest over `distance`.
+fn minimum_time_over(distance: f64) -> String {
+    format!(
+        "time t in [0, tf]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = u\nminimize tf\n\
+         x(0) = 0, v(0) = 0\nx(tf) = {distance}, v(tf) = 0\n"
+    )
+}
+
 /// Minimum time, |u| <= 1, rest to rest over distance 1: tf* = 2, u = +1 then −1.
 #[test]
 fn minimum_time_double_integrator() {
-    let s = solve(
-        "time t in [0, tf]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = u\nminimize tf\n\
-         x(0) = 0, v(0) = 0\nx(tf) = 1, v(tf) = 0\n",
-        Method::Direct,
-    );
+    let s = solve(&minimum_time_over(1.0), Method::Direct);
     assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
     assert!((s.final_time - 2.0).abs() < 1e-3, "tf = {}", s.final_time);
     let u = |t: f64| {
@@ -200,11 +204,7 @@ fn minimum_time_double_integrator() {
 /// found from the default start (chosen among powers of two).
 #[test]
 fn minimum_time_over_a_long_distance() {
-    let s = solve(
-        "time t in [0, tf]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = u\nminimize tf\n\
-         x(0) = 0, v(0) = 0\nx(tf) = 1000, v(tf) = 0\n",
-        Method::Direct,
-    );
+    let s = solve(&minimum_time_over(1000.0), Method::Direct);
     assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
     let exact = 2.0 * 1000f64.sqrt();
     assert!((s.final_time - exact).abs() < 1e-3 * exact, "tf = {}", s.final_time);

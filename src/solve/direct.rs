@@ -842,7 +842,8 @@ fn scan_duration(
 /// The starting point: `guess` lines where given; else controls at the middle of their
 /// bounds (or 0), states between their boundary values, and a state fixed only at t0
 /// integrated forward under the guessed controls (a constant guess such as a speed 0 can
-/// make the Jacobian vanish where the speed multiplies the control); tf = 1 unless guessed.
+/// make the Jacobian vanish where the speed multiplies the control). A free tf − t0 is
+/// `duration` when given, else from `--init` or `guess tf`, else 1.
 #[allow(clippy::too_many_arguments)]
 fn start(
     arena: &Arena,
@@ -873,17 +874,15 @@ fn start(
         };
         eval(arena, e, &env).filter(|v| v.is_finite())
     };
-    let duration = match &p.tf {
-        FinalTime::Free { .. } if duration.is_some() => duration.unwrap_or(1.0),
-        FinalTime::Free { .. } if init.is_some() => {
-            init.map_or(1.0, |i| i.final_time() - p.t0_value).max(1e-3)
-        }
-        FinalTime::Free { .. } => guesses
+    let duration = match (&p.tf, duration, init) {
+        (FinalTime::Free { .. }, Some(given), _) => given,
+        (FinalTime::Free { .. }, None, Some(i)) => (i.final_time() - p.t0_value).max(1e-3),
+        (FinalTime::Free { .. }, None, None) => guesses
             .get(&GuessTarget::FinalTime)
             .and_then(|&e| at(e, p.t0_value, p.t0_value + 1.0))
             .map_or(1.0, |tf| tf - p.t0_value)
             .max(1e-3),
-        FinalTime::Fixed { value, .. } => value - p.t0_value,
+        (FinalTime::Fixed { value, .. }, _, _) => value - p.t0_value,
     };
     let tf = p.t0_value + duration;
     let (n, m) = (d.n, d.m);
