@@ -118,11 +118,27 @@ impl Transcription {
         einputs.extend(&d.endpoint.multipliers);
         let eh: Vec<_> = d.endpoint.hessian.iter().map(|e| e.2).collect();
         let end_hessian = Tape::compile(arena, &einputs, &d.constants, &eh)?;
-        let regs = [&point_values, &point_jacobian, &point_hessian, &end_values, &end_jacobian, &end_hessian]
-            .iter()
-            .map(|t| t.n_registers())
-            .max()
-            .unwrap_or(0);
+        let tapes = [point_values, point_jacobian, point_hessian, end_values, end_jacobian, end_hessian];
+        Ok(Self::build(d, tapes, tau))
+    }
+
+    /// The same derivation on another mesh, its tapes copied rather than compiled again
+    /// (a mesh pass, the duration scan's coarse mesh).
+    pub fn with_mesh(&self, d: &DirectDerivation, tau: Vec<f64>) -> Self {
+        let tapes = [
+            self.point_values.clone(),
+            self.point_jacobian.clone(),
+            self.point_hessian.clone(),
+            self.end_values.clone(),
+            self.end_jacobian.clone(),
+            self.end_hessian.clone(),
+        ];
+        Self::build(d, tapes, tau)
+    }
+
+    fn build(d: &DirectDerivation, tapes: [Tape; 6], tau: Vec<f64>) -> Self {
+        let regs = tapes.iter().map(|t| t.n_registers()).max().unwrap_or(0);
+        let [point_values, point_jacobian, point_hessian, end_values, end_jacobian, end_hessian] = tapes;
         let intervals = tau.len() - 1;
         let points = 2 * intervals + 1;
         let n_manifolds = d.endpoint.outputs.len() - 1;
@@ -166,7 +182,7 @@ impl Transcription {
         };
         t.build_patterns();
         t.build_bounds(d);
-        Ok(t)
+        t
     }
 
     pub fn intervals(&self) -> usize {

@@ -173,12 +173,16 @@ pub(crate) fn solve(
     let mut start_duration: Option<f64> = None;
     // Solve, estimate the error of the continuous solution on each interval, refine where it
     // exceeds --tol, and solve again from the last solution.
+    // The tapes, compiled once; each mesh pass copies them.
+    let tapes = Transcription::new(&arena, &d, tau.clone())?;
     let (t, report, mesh) = loop {
-        let mut t = Transcription::new(&arena, &d, tau.clone())?;
+        let mut t = tapes.with_mesh(&d, tau.clone());
+        // The projection's KKT solver, already analysed for this mesh's NLP.
+        let mut analysed = None;
         let x0 = match warm.take() {
             Some(x) => x,
             None => {
-                let (x0, default_duration) = consistent_start(
+                let (x0, default_duration, projector) = consistent_start(
                     &arena,
                     p,
                     &d,
@@ -193,12 +197,17 @@ pub(crate) fn solve(
                 // from it is checked for an infimum at tf → ∞ even where the scan followed
                 // the falling cost (a restart from the default start replaces it).
                 start_duration = default_duration;
+                analysed = projector;
                 observer.event(&crate::solver::Event::Stage(log.last().map_or("", String::as_str)));
                 x0
             }
         };
-        let mut report = nlp::solve(&mut t, &Start { x: x0, multipliers: None }, &options, observer)
-            .map_err(|e| SolveError::Evaluation(e.0))?;
+        let start = Start { x: x0, multipliers: None };
+        let mut report = match analysed.as_mut() {
+            Some(projector) => nlp::solve_with(&mut t, &start, &options, projector.kkt_solver(), observer),
+            None => nlp::solve(&mut t, &start, &options, observer),
+        }
+        .map_err(|e| SolveError::Evaluation(e.0))?;
         iterations += report.iterations;
         passes += 1;
         let pass = passes;
@@ -259,7 +268,7 @@ pub(crate) fn solve(
     let intervals = t.intervals();
     let runaway = match start_duration {
         Some(start) if report.status.success() && matches!(mesh, Mesh::Converged(_)) => {
-            horizon_runs_away(&arena, &d, &t, &report, start, &options, &mut log)?
+            horizon_runs_away(&d, &t, &report, start, &options, &mut log)?
         }
         _ => false,
     };
@@ -415,7 +424,6 @@ const DRIFT_CHECKED: f64 = 10.0;
 /// relative, above the NLP's own tolerance) says the cost falls or stays flat as tf grows (an infimum at tf → ∞, e.g. an energy
 /// cost with a free horizon and nothing charging for time).
 fn horizon_runs_away(
-    arena: &Arena,
     d: &DirectDerivation,
     t: &Transcription,
     report: &nlp::Report,
@@ -428,7 +436,7 @@ fn horizon_runs_away(
         return Ok(false);
     }
     let longer = 1.5 * duration;
-    let mut pinned = Transcription::new(arena, d, t.mesh().to_vec())?;
+    let mut pinned = t.with_mesh(d, t.mesh().to_vec());
     pinned.pin_duration(longer);
     let mut x = report.x.clone();
     x[t.duration_index()] = longer;
@@ -751,7 +759,8 @@ const SCAN_INTERVALS: usize = 16;
 /// powers of two ([`DURATION_EXPONENTS`]) on a coarse mesh: from 1, doubling or halving
 /// while the projected start gets better (one that reaches the equalities, to 1e-6 of the
 /// violation it started from, beats one that does not; then the lower objective, or the
-/// lower violation). Also returns the duration the start had before that choice.
+/// lower violation). Also returns the duration the start had before that choice, and the
+/// projector (its KKT solver analysed for this transcription's NLP).
 #[allow(clippy::too_many_arguments)]
 fn consistent_start(
     arena: &Arena,
@@ -763,16 +772,16 @@ fn consistent_start(
     opts: &SolveOptions,
     use_guesses: bool,
     log: &mut Vec<String>,
-) -> (Vec<f64>, Option<f64>) {
+) -> (Vec<f64>, Option<f64>, Option<nlp::Projector>) {
     let init = opts.init();
     let mut x0 = start(arena, p, d, t, values, dynamics, init, use_guesses, None);
     let default_duration = d.free_tf.then(|| x0[t.duration_index()]);
     if init.is_some() {
-        return (x0, default_duration);
+        return (x0, default_duration, None);
     }
     let held: Vec<usize> = d.free_tf.then(|| t.duration_index()).into_iter().collect();
     let params = nlp::ProjectParams::default();
-    let mut projector = nlp::Projector::new(t, &held);
+    let mut projector = nlp::Projector::sharing(t, &held);
     let guessed = use_guesses && p.guesses.iter().any(|g| g.target == GuessTarget::FinalTime);
     let chosen = if d.free_tf && !guessed {
         scan_duration(arena, p, d, t, values, dynamics, use_guesses)
@@ -789,7 +798,7 @@ fn consistent_start(
         "start: {what}projected onto the linearised equalities in {} steps, violation {:.2e} -> {:.2e}",
         r.steps, r.before, r.after
     ));
-    (x0, default_duration)
+    (x0, default_duration, Some(projector))
 }
 
 /// The exponent of the duration [`consistent_start`] starts from, and how its projected
@@ -806,7 +815,7 @@ fn scan_duration(
     // The shape of the objective over tf does not need the fine mesh's accuracy.
     let intervals = t.intervals().min(SCAN_INTERVALS);
     let tau: Vec<f64> = (0..=intervals).map(|k| k as f64 / intervals as f64).collect();
-    let mut coarse = Transcription::new(arena, d, tau).ok()?;
+    let mut coarse = t.with_mesh(d, tau);
     let mut projector = nlp::Projector::new(&coarse, &[coarse.duration_index()]);
     let params = nlp::ProjectParams::default();
     // (reaches the equalities, objective or violation): lower is better, feasible first.

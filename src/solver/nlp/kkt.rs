@@ -128,7 +128,8 @@ pub enum KktError {
 }
 
 /// A factorisation of the KKT matrix that reports its inertia. The method calls
-/// [`analyse`](KktSolver::analyse) once per pattern, then `factor` and `solve` per iteration.
+/// [`analyse`](KktSolver::analyse) once per solve, then `factor` and `solve` per iteration;
+/// a solver may keep its analysis when the pattern is the one it analysed last.
 pub trait KktSolver {
     fn analyse(&mut self, pattern: &KktPattern) -> Result<(), KktError>;
     fn factor(&mut self, pattern: &KktPattern, values: &[f64]) -> Result<Inertia, KktError>;
@@ -144,6 +145,9 @@ pub trait KktSolver {
 /// every ordering then factors stably (Vanderbei 1995).
 pub struct SparseLdlt {
     symbolic: Option<SymbolicCholesky<usize>>,
+    /// The structure `symbolic` was computed for (`col_ptr`, `row_idx`): analysing the
+    /// same pattern again reuses it.
+    analysed: (Vec<usize>, Vec<usize>),
     l_values: Vec<f64>,
     work: MemBuffer,
     threshold: SupernodalThreshold,
@@ -161,6 +165,7 @@ impl SparseLdlt {
     pub fn new(threshold: SupernodalThreshold) -> Self {
         SparseLdlt {
             symbolic: None,
+            analysed: (Vec::new(), Vec::new()),
             l_values: Vec::new(),
             work: MemBuffer::new(faer::dyn_stack::StackReq::empty()),
             threshold,
@@ -192,6 +197,12 @@ impl SparseLdlt {
 
 impl KktSolver for SparseLdlt {
     fn analyse(&mut self, pattern: &KktPattern) -> Result<(), KktError> {
+        if self.symbolic.is_some() && self.analysed.0 == pattern.col_ptr && self.analysed.1 == pattern.row_idx
+        {
+            self.factored = false;
+            return Ok(());
+        }
+        self.symbolic = None;
         let structure = SymbolicSparseColMatRef::new_checked(
             pattern.dim,
             pattern.dim,
@@ -210,6 +221,7 @@ impl KktSolver for SparseLdlt {
         self.work = MemBuffer::try_new(req).map_err(|_| KktError::Analysis)?;
         self.l_values = vec![0.0; symbolic.len_val()];
         self.symbolic = Some(symbolic);
+        self.analysed = (pattern.col_ptr.clone(), pattern.row_idx.clone());
         self.factored = false;
         Ok(())
     }
@@ -367,6 +379,15 @@ pub(crate) mod tests {
     fn inertia_and_solve_match_dense_simplicial() {
         for seed in 0..30 {
             check(SupernodalThreshold::FORCE_SIMPLICIAL, seed);
+        }
+    }
+
+    /// One solver through changing patterns: an analysis is reused only for its own pattern.
+    #[test]
+    fn an_analysis_is_reused_only_for_the_same_pattern() {
+        let mut solver = SparseLdlt::default();
+        for seed in [3, 3, 4, 3, 4, 4] {
+            check_with(&mut solver, seed);
         }
     }
 

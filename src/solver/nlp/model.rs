@@ -4,7 +4,7 @@
 // Parallel arrays (w, its bounds) are indexed together throughout.
 #![allow(clippy::needless_range_loop)]
 
-use super::{INFINITY, InvalidProblem, Problem};
+use super::{INFINITY, InvalidProblem, KktPattern, Problem};
 
 pub(super) const KAPPA_D: f64 = 1e-5;
 const BOUND_RELAX: f64 = 1e-8;
@@ -41,6 +41,36 @@ pub(super) fn finite_bound(b: f64) -> bool {
     b.abs() < INFINITY
 }
 
+/// A slack per two-sided row, numbered after the `n` variables in row order; and the
+/// number of primal variables `w = (x, s)`.
+pub(super) fn slacks(n: usize, g_l: &[f64], g_u: &[f64]) -> (Vec<Option<usize>>, usize) {
+    let mut nw = n;
+    let slack_of_row = g_l
+        .iter()
+        .zip(g_u)
+        .map(|(l, u)| {
+            (l != u).then(|| {
+                nw += 1;
+                nw - 1
+            })
+        })
+        .collect();
+    (slack_of_row, nw)
+}
+
+/// The iteration's KKT pattern. The start's projection builds the same one, so that one
+/// symbolic analysis serves both.
+pub(super) fn kkt_pattern(
+    nw: usize,
+    hess: &[(usize, usize)],
+    jac: &[(usize, usize)],
+    slack_of_row: &[Option<usize>],
+) -> KktPattern {
+    let slacks: Vec<(usize, usize)> =
+        slack_of_row.iter().enumerate().filter_map(|(j, s)| s.map(|k| (j, k))).collect();
+    KktPattern::new(nw, slack_of_row.len(), hess, jac, &slacks)
+}
+
 impl<'p, P: Problem + ?Sized> Model<'p, P> {
     pub fn new(p: &'p mut P, x0: &[f64]) -> Result<Self, InvalidProblem> {
         let (n, m) = p.dimensions();
@@ -71,14 +101,7 @@ impl<'p, P: Problem + ?Sized> Model<'p, P> {
         if let Some(&(r, c)) = hess_pattern.iter().find(|&&(r, c)| r >= n || c >= n) {
             return Err(InvalidProblem(format!("Hessian entry ({r}, {c}) outside {n}×{n}")));
         }
-        let mut slack_of_row = vec![None; m];
-        let mut nw = n;
-        for j in 0..m {
-            if g_l[j] != g_u[j] {
-                slack_of_row[j] = Some(nw);
-                nw += 1;
-            }
-        }
+        let (slack_of_row, nw) = slacks(n, &g_l, &g_u);
         let fixed: Vec<bool> = (0..nw).map(|i| i < n && x_l[i] == x_u[i]).collect();
         Ok(Model {
             p,

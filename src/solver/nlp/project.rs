@@ -12,6 +12,7 @@
 //! guess where the constraints allow and makes it consistent where they do not.
 
 use super::kkt::{KktPattern, KktSolver, SparseLdlt};
+use super::model::{kkt_pattern, slacks};
 use super::{INFINITY, Problem};
 
 /// Limits of the projection.
@@ -43,15 +44,20 @@ pub struct Projection {
 
 /// The projection's fixed part for one problem: which rows are equalities, which
 /// variables move, the pattern of the system and its analysis (shared by every start
-/// projected, as a factorisation's symbolic part).
+/// projected, as a factorisation's symbolic part). The pattern is the interior point's
+/// KKT pattern (inequality rows and slacks inert), without the Hessian's entries
+/// ([`new`](Projector::new)) or with them ([`sharing`](Projector::sharing)): then the
+/// analysis also serves the solve that follows ([`kkt_solver`](Projector::kkt_solver)),
+/// at the price of the Hessian's fill in each projection step.
 pub struct Projector {
     n: usize,
+    nw: usize,
     x_l: Vec<f64>,
     x_u: Vec<f64>,
     g_l: Vec<f64>,
     free: Vec<bool>,
-    /// The equality rows, in order.
-    rows: Vec<usize>,
+    /// Per constraint row: an equality.
+    equality: Vec<bool>,
     /// Entries of the problem's Jacobian pattern in an equality row and a free column.
     kept: Vec<usize>,
     jacobian_len: usize,
@@ -63,6 +69,16 @@ pub struct Projector {
 impl Projector {
     /// The variables in `held`, and those with equal bounds, do not move.
     pub fn new(problem: &dyn Problem, held: &[usize]) -> Self {
+        Self::build(problem, held, false)
+    }
+
+    /// As [`new`](Projector::new), on the interior point's own pattern: for a start that
+    /// is solved next, with [`kkt_solver`](Projector::kkt_solver).
+    pub fn sharing(problem: &dyn Problem, held: &[usize]) -> Self {
+        Self::build(problem, held, true)
+    }
+
+    fn build(problem: &dyn Problem, held: &[usize], with_hessian: bool) -> Self {
         let (n, m) = problem.dimensions();
         let (mut x_l, mut x_u, mut g_l, mut g_u) = (vec![0.0; n], vec![0.0; n], vec![0.0; m], vec![0.0; m]);
         problem.bounds(&mut x_l, &mut x_u, &mut g_l, &mut g_u);
@@ -70,22 +86,40 @@ impl Projector {
         for &i in held {
             free[i] = false;
         }
-        let mut row_of = vec![usize::MAX; m];
-        let mut rows = Vec::new();
-        for j in 0..m {
-            if g_l[j] == g_u[j] && g_l[j].abs() < INFINITY {
-                row_of[j] = rows.len();
-                rows.push(j);
-            }
-        }
-        let full = problem.jacobian_pattern();
-        let kept: Vec<usize> =
-            (0..full.len()).filter(|&e| row_of[full[e].0] != usize::MAX && free[full[e].1]).collect();
-        let entries: Vec<(usize, usize)> = kept.iter().map(|&e| (row_of[full[e].0], full[e].1)).collect();
-        let pattern = KktPattern::new(n, rows.len(), &[], &entries, &[]);
+        let equality: Vec<bool> = (0..m).map(|j| g_l[j] == g_u[j] && g_l[j].abs() < INFINITY).collect();
+        let jacobian = problem.jacobian_pattern();
+        let kept: Vec<usize> = (0..jacobian.len())
+            .filter(|&e| {
+                let (r, c) = jacobian[e];
+                r < m && c < n && equality[r] && free[c]
+            })
+            .collect();
+        let (slack_of_row, nw) = slacks(n, &g_l, &g_u);
+        let hessian = if with_hessian { problem.hessian_pattern() } else { Vec::new() };
+        let pattern = kkt_pattern(nw, &hessian, &jacobian, &slack_of_row);
         let mut kkt = SparseLdlt::default();
         let analysed = kkt.analyse(&pattern).is_ok();
-        Projector { n, x_l, x_u, g_l, free, rows, kept, jacobian_len: full.len(), pattern, kkt, analysed }
+        Projector {
+            n,
+            nw,
+            x_l,
+            x_u,
+            g_l,
+            free,
+            equality,
+            kept,
+            jacobian_len: jacobian.len(),
+            pattern,
+            kkt,
+            analysed,
+        }
+    }
+
+    /// The KKT solver. Built by [`sharing`](Projector::sharing), it is analysed for the
+    /// interior point's pattern of this problem: given to [`solve_with`](super::solve_with)
+    /// it spares the solve its own analysis.
+    pub fn kkt_solver(&mut self) -> &mut SparseLdlt {
+        &mut self.kkt
     }
 
     fn clamp(&self, x: &mut [f64]) {
@@ -102,7 +136,7 @@ impl Projector {
     /// The largest equality violation at `x` (`g` receives the constraint values).
     fn violation(&self, problem: &mut dyn Problem, x: &[f64], g: &mut [f64]) -> f64 {
         problem.constraints(x, g);
-        self.rows.iter().fold(0.0f64, |a, &j| {
+        (0..g.len()).filter(|&j| self.equality[j]).fold(0.0f64, |a, j| {
             let v = (g[j] - self.g_l[j]).abs();
             if v.is_finite() && a.is_finite() { a.max(v) } else { f64::INFINITY }
         })
@@ -116,17 +150,17 @@ impl Projector {
         x: &mut [f64],
         params: &ProjectParams,
     ) -> Projection {
-        let (n, me) = (self.n, self.rows.len());
+        let (n, nw, m) = (self.n, self.nw, self.g_l.len());
         self.clamp(x);
         let mut g = vec![0.0; self.g_l.len()];
         let before = self.violation(problem, x, &mut g);
         let mut report = Projection { steps: 0, before, after: before };
-        if me == 0 || !before.is_finite() || before <= params.tol || !self.analysed {
+        if !self.equality.contains(&true) || !before.is_finite() || before <= params.tol || !self.analysed {
             return report;
         }
         let mut jac = vec![0.0; self.jacobian_len];
         let mut values = vec![0.0; self.pattern.nnz()];
-        let mut step = vec![0.0; n + me];
+        let mut step = vec![0.0; nw + m];
         let mut trial = vec![0.0; n];
         let mut current = before;
         for _ in 0..params.max_steps {
@@ -135,22 +169,23 @@ impl Projector {
                 break;
             }
             // g holds the constraint values at x (its last evaluation was there).
-            step[..n].fill(0.0);
-            for (r, &j) in self.rows.iter().enumerate() {
-                step[n + r] = -(g[j] - self.g_l[j]);
+            step.fill(0.0);
+            for j in (0..m).filter(|&j| self.equality[j]) {
+                step[nw + j] = -(g[j] - self.g_l[j]);
             }
             let mut factored = false;
             let mut delta = 1e-10;
             while delta <= 1e-2 {
                 values.fill(0.0);
-                for (k, &e) in self.kept.iter().enumerate() {
-                    values[self.pattern.jacobian[k]] += jac[e];
+                // Hessian and slack slots stay 0; an inequality row's multiplier is 0.
+                for &e in &self.kept {
+                    values[self.pattern.jacobian[e]] += jac[e];
                 }
-                for i in 0..n {
+                for i in 0..nw {
                     values[self.pattern.diagonal[i]] = 1.0;
                 }
-                for r in 0..me {
-                    values[self.pattern.diagonal[n + r]] = -delta;
+                for j in 0..m {
+                    values[self.pattern.diagonal[nw + j]] = if self.equality[j] { -delta } else { -1.0 };
                 }
                 if self.kkt.factor(&self.pattern, &values).is_ok() {
                     factored = true;
@@ -258,5 +293,24 @@ mod tests {
         let r = Projector::new(&Toy, &[1, 2]).project(&mut Toy, &mut x, &ProjectParams::default());
         assert_eq!((x[1], x[2]), (1.0, 3.0));
         assert!(r.after <= r.before && (r.after - 3.0).abs() <= 1e-9, "{r:?}");
+    }
+
+    #[test]
+    fn a_sharing_projector_projects_alike_and_its_analysis_serves_the_solve() {
+        let params = ProjectParams::default();
+        let (mut a, mut b) = (vec![1.0, 1.0, 3.0], vec![1.0, 1.0, 3.0]);
+        let ra = Projector::new(&Toy, &[]).project(&mut Toy, &mut a, &params);
+        let mut sharing = Projector::sharing(&Toy, &[]);
+        let rb = sharing.project(&mut Toy, &mut b, &params);
+        assert_eq!(ra.steps, rb.steps);
+        assert!(a.iter().zip(&b).all(|(u, v)| (u - v).abs() <= 1e-12), "{a:?} {b:?}");
+        let start = crate::solver::nlp::Start { x: b, multipliers: None };
+        let options = crate::solver::nlp::Options::default();
+        let shared =
+            crate::solver::nlp::solve_with(&mut Toy, &start, &options, sharing.kkt_solver(), &mut ())
+                .unwrap();
+        let fresh = crate::solver::nlp::solve(&mut Toy, &start, &options, &mut ()).unwrap();
+        assert_eq!(shared.status, crate::solver::nlp::Status::Optimal);
+        assert_eq!((shared.iterations, shared.x.clone()), (fresh.iterations, fresh.x.clone()));
     }
 }

@@ -9,7 +9,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::kkt::{Inertia, KktPattern, KktSolver};
-use super::model::{KAPPA_D, Model, finite_bound, push_inside};
+use super::model::{KAPPA_D, Model, finite_bound, kkt_pattern, push_inside};
 use super::restoration;
 use super::{
     Barrier, Errors, InvalidProblem, Iteration, Multipliers, Options, Problem, Report, Start, Status,
@@ -148,8 +148,7 @@ pub(super) fn solve<P: Problem + ?Sized>(
     }
     let push = if warm.is_some() { options.bound_push.min(1e-3) } else { options.bound_push };
     model.set_scaling(&x0, options.scaling);
-    let slacks: Vec<(usize, usize)> = (0..m).filter_map(|j| model.slack_of_row[j].map(|k| (j, k))).collect();
-    let pattern = KktPattern::new(nw, m, &model.hess_pattern, &model.jac_pattern, &slacks);
+    let pattern = kkt_pattern(nw, &model.hess_pattern, &model.jac_pattern, &model.slack_of_row);
     let analysis = kkt.analyse(&pattern);
     let (nj, nh) = (model.jac_pattern.len(), model.hess_pattern.len());
     let dim = nw + m;
