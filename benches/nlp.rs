@@ -49,6 +49,11 @@ fn pendulum_sparse_ldlt(bencher: divan::Bencher, stages: usize) {
 }
 
 #[divan::bench(args = [1_000, 10_000, 100_000], sample_count = 5)]
+fn pendulum_up_looking_ldlt(bencher: divan::Bencher, stages: usize) {
+    ten_iterations(bencher, stages, || Box::new(nlp::UpLookingLdlt::new()));
+}
+
+#[divan::bench(args = [1_000, 10_000, 100_000], sample_count = 5)]
 fn pendulum_banded_ldlt(bencher: divan::Bencher, stages: usize) {
     ten_iterations(bencher, stages, || Box::new(nlp::BandedLdlt::new()));
 }

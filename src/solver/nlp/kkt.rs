@@ -299,7 +299,7 @@ pub(crate) mod tests {
         check_with(&mut SparseLdlt::new(threshold), seed);
     }
 
-    fn check_with(solver: &mut dyn KktSolver, seed: u64) {
+    pub(crate) fn check_with(solver: &mut dyn KktSolver, seed: u64) {
         let mut state = seed;
         let mut rand = || {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

@@ -18,6 +18,7 @@
 mod banded;
 mod ipm;
 pub mod kkt;
+mod ldl;
 mod model;
 mod project;
 mod restoration;
@@ -26,6 +27,7 @@ use std::fmt;
 
 pub use banded::BandedLdlt;
 pub use kkt::{Inertia, KktError, KktPattern, KktSolver, SparseLdlt};
+pub use ldl::UpLookingLdlt;
 pub use project::{ProjectParams, Projection, Projector};
 
 /// Bounds at or beyond this magnitude are absent (IPOPT's `nlp_lower_bound_inf`).
@@ -236,14 +238,20 @@ impl fmt::Display for InvalidProblem {
     }
 }
 
-/// Solves with the general sparse KKT solver.
+/// Solves with the default sparse KKT solver ([`default_kkt`]).
 pub fn solve(
     problem: &mut dyn Problem,
     start: &Start,
     options: &Options,
     observer: &mut dyn super::Observer,
 ) -> Result<Report, InvalidProblem> {
-    solve_with(problem, start, options, &mut SparseLdlt::default(), observer)
+    solve_with(problem, start, options, default_kkt().as_mut(), observer)
+}
+
+/// The KKT solver [`solve`] uses: the up-looking LDLᵀ, faster than faer's simplicial one on
+/// every transcription and HS problem measured (README).
+pub fn default_kkt() -> Box<dyn KktSolver> {
+    Box::new(UpLookingLdlt::new())
 }
 
 /// Solves with a given KKT solver (a structure-exploiting one for transcribed problems).

@@ -11,7 +11,7 @@
 //! then spends most of its iterations recovering. The least-change projection keeps the
 //! guess where the constraints allow and makes it consistent where they do not.
 
-use super::kkt::{KktPattern, KktSolver, SparseLdlt};
+use super::kkt::{KktPattern, KktSolver};
 use super::model::{kkt_pattern, slacks};
 use super::{INFINITY, Problem};
 
@@ -62,7 +62,7 @@ pub struct Projector {
     kept: Vec<usize>,
     jacobian_len: usize,
     pattern: KktPattern,
-    kkt: SparseLdlt,
+    kkt: Box<dyn KktSolver>,
     analysed: bool,
 }
 
@@ -97,7 +97,7 @@ impl Projector {
         let (slack_of_row, nw) = slacks(n, &g_l, &g_u);
         let hessian = if with_hessian { problem.hessian_pattern() } else { Vec::new() };
         let pattern = kkt_pattern(nw, &hessian, &jacobian, &slack_of_row);
-        let mut kkt = SparseLdlt::default();
+        let mut kkt = super::default_kkt();
         let analysed = kkt.analyse(&pattern).is_ok();
         Projector {
             n,
@@ -118,8 +118,8 @@ impl Projector {
     /// The KKT solver. Built by [`sharing`](Projector::sharing), it is analysed for the
     /// interior point's pattern of this problem: given to [`solve_with`](super::solve_with)
     /// it spares the solve its own analysis.
-    pub fn kkt_solver(&mut self) -> &mut SparseLdlt {
-        &mut self.kkt
+    pub fn kkt_solver(&mut self) -> &mut dyn KktSolver {
+        self.kkt.as_mut()
     }
 
     fn clamp(&self, x: &mut [f64]) {

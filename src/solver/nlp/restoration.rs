@@ -13,7 +13,7 @@
 
 use super::ipm::{self, Filter};
 use super::model::Model;
-use super::{Options, Problem, SparseLdlt, Start};
+use super::{Options, Problem, Start};
 use crate::solver::Observer;
 
 const RHO: f64 = 1000.0;
@@ -197,7 +197,7 @@ pub(super) fn restore<P: Problem + ?Sized>(
             &mut resto,
             &Start { x: start, multipliers: None },
             &inner,
-            &mut SparseLdlt::default(),
+            super::default_kkt().as_mut(),
             observer,
             Some(&mut hook),
             true,
