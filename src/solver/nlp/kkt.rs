@@ -48,24 +48,41 @@ impl KktPattern {
         slacks: &[(usize, usize)],
     ) -> Self {
         let dim = nw + m;
-        let mut entries: Vec<(usize, usize)> =
-            Vec::with_capacity(dim + hessian.len() + jacobian.len() + slacks.len());
         let lower = |(r, c): (usize, usize)| if r >= c { (c, r) } else { (r, c) };
-        // Stored as (col, row), sorted, for the column-compressed layout.
-        entries.extend((0..dim).map(|i| (i, i)));
-        entries.extend(hessian.iter().map(|&e| lower(e)));
-        entries.extend(jacobian.iter().map(|&(r, c)| (c, nw + r)));
-        entries.extend(slacks.iter().map(|&(r, c)| (c, nw + r)));
-        entries.sort_unstable();
-        entries.dedup();
-        let mut col_ptr = vec![0; dim + 1];
-        let mut row_idx = Vec::with_capacity(entries.len());
-        for &(c, r) in &entries {
-            col_ptr[c + 1] += 1;
-            row_idx.push(r);
+        // (col, row) of every entry, the diagonal included, bucketed by column (a counting
+        // sort: linear in the entries), then each short column sorted and deduplicated.
+        let entries = || {
+            (0..dim)
+                .map(|i| (i, i))
+                .chain(hessian.iter().map(|&e| lower(e)))
+                .chain(jacobian.iter().map(|&(r, c)| (c, nw + r)))
+                .chain(slacks.iter().map(|&(r, c)| (c, nw + r)))
+        };
+        let mut start = vec![0usize; dim + 1];
+        for (c, _) in entries() {
+            start[c + 1] += 1;
         }
         for c in 0..dim {
-            col_ptr[c + 1] += col_ptr[c];
+            start[c + 1] += start[c];
+        }
+        let mut next = start.clone();
+        let mut bucket = vec![0usize; start[dim]];
+        for (c, r) in entries() {
+            bucket[next[c]] = r;
+            next[c] += 1;
+        }
+        let mut col_ptr = vec![0; dim + 1];
+        let mut row_idx = Vec::with_capacity(bucket.len());
+        for c in 0..dim {
+            let column = &mut bucket[start[c]..start[c + 1]];
+            column.sort_unstable();
+            let before = row_idx.len();
+            for &r in column.iter() {
+                if row_idx.len() == before || row_idx.last() != Some(&r) {
+                    row_idx.push(r);
+                }
+            }
+            col_ptr[c + 1] = row_idx.len();
         }
         let slot = |c: usize, r: usize| {
             let column = &row_idx[col_ptr[c]..col_ptr[c + 1]];
