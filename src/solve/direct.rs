@@ -171,10 +171,10 @@ pub(crate) fn solve(
     let mut use_guesses = true;
     let periodic = periodic_controls(&arena, p, &values);
     let mut start_duration: Option<f64> = None;
-    // Solve, estimate the error of the continuous solution on each interval, refine where it
-    // exceeds --tol, and solve again from the last solution.
     // The tapes, compiled once; each mesh pass copies them.
     let tapes = Transcription::new(&arena, &d, tau.clone())?;
+    // Solve, estimate the error of the continuous solution on each interval, refine where it
+    // exceeds --tol, and solve again from the last solution.
     let (t, report, mesh) = loop {
         let mut t = tapes.with_mesh(&d, tau.clone());
         // The projection's KKT solver, already analysed for this mesh's NLP.
