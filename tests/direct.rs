@@ -400,3 +400,46 @@ fn constant_state_guesses_keep_the_boundary_values() {
     assert!(!s.report.log().iter().any(|l| l.contains("default start")), "{:?}", s.report.log());
     assert!((s.cost - 2630.87712197).abs() < 1e-3, "J = {}", s.cost);
 }
+
+/// The intervals of each mesh pass, from the log.
+fn meshes(s: &OcpSolution) -> Vec<usize> {
+    let log = s.report.log();
+    let passes = log.iter().filter_map(|l| l.strip_prefix("mesh pass ")).filter_map(|l| l.split(": ").nth(1));
+    passes.map(|l| l.split(' ').next().unwrap().parse().unwrap()).collect()
+}
+
+fn solve_on(src: &str, nodes: usize, tol: f64) -> OcpSolution {
+    let Some(Compiled::Ocp(c)) = compile(src).0 else { panic!("not an optimal control problem") };
+    let mut opts = SolveOptions::default();
+    opts.set_method(Method::Direct);
+    opts.set_nodes(nodes).unwrap();
+    opts.set_tol(tol).unwrap();
+    solve_ocp(&c, &opts, &mut ()).expect("solves")
+}
+
+/// From a mesh finer than it needs, Bryson–Denham's unconstrained arcs (a cubic x, exact
+/// for Hermite–Simpson) are coarsened while the boundary arc keeps its points: fewer
+/// intervals, the error estimate within tol, the constraint held, J* = 4.
+#[test]
+fn a_fine_mesh_is_coarsened_where_it_is_calm() {
+    let s = solve_on(BRYSON_DENHAM, 300, 1e-9);
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    let passes = meshes(&s);
+    assert_eq!(passes[0], 299);
+    assert!(*passes.last().unwrap() < 200, "{passes:?}");
+    assert!((s.cost - 4.0).abs() < 1e-6, "J = {}", s.cost);
+    assert!(s.trajectory.rows.iter().all(|r| r[0] <= 1.0 / 9.0 + 1e-7));
+    let [c] = s.constraints.as_slice() else { panic!("{:?}", s.constraints) };
+    let [arc] = c.arcs.as_slice() else { panic!("{:?}", c.arcs) };
+    assert!((arc.from - 1.0 / 3.0).abs() <= 0.01 && (arc.to - 2.0 / 3.0).abs() <= 0.01, "{arc:?}");
+}
+
+/// A bang-bang control: its mesh is refined around the switch, never coarsened.
+#[test]
+fn a_bang_bang_mesh_is_never_coarsened() {
+    let s = solve_on(&minimum_time_over(1.0), 300, 1e-11);
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    let passes = meshes(&s);
+    assert!(passes.len() > 1 && passes.windows(2).all(|w| w[1] >= w[0]), "{passes:?}");
+    assert!((s.final_time - 2.0).abs() < 1e-5, "tf = {}", s.final_time);
+}

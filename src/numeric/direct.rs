@@ -242,10 +242,24 @@ impl Transcription {
         }
     }
 
-    /// Row of the first path constraint at point `p`.
     /// The first constraint row of point `p`'s path constraints.
     pub fn path_row(&self, p: usize) -> usize {
         2 * self.n * self.intervals() + self.n_path * p
+    }
+
+    /// Whether an inequality holds point `p` at `x` (`g` its constraint values): a state or
+    /// control at one of its bounds, or a path constraint at a bound or an equality, within
+    /// `1e-6 (1 + |bound|)`. Variables fixed by the boundary conditions do not count.
+    pub fn held(&self, p: usize, x: &[f64], g: &[f64]) -> bool {
+        let near = |v: f64, lo: f64, hi: f64| {
+            let close = |b: f64| b.is_finite() && (v - b).abs() <= 1e-6 * (1.0 + b.abs());
+            lo < hi && (close(lo) || close(hi))
+        };
+        let b = &self.bounds;
+        let vars = p * self.width()..(p + 1) * self.width();
+        let rows = self.path_row(p)..self.path_row(p) + self.n_path;
+        vars.into_iter().any(|v| near(x[v], b.x_l[v], b.x_u[v]))
+            || rows.into_iter().any(|r| b.g_l[r] == b.g_u[r] || near(g[r], b.g_l[r], b.g_u[r]))
     }
 
     fn build_patterns(&mut self) {

@@ -98,17 +98,78 @@ fn interval_errors(t: &mut Transcription, d: &DirectDerivation, x: &[f64]) -> Ve
         .collect()
 }
 
-/// The mesh with each interval whose error exceeds `tol` split in 2 to 5 equal parts (the
-/// error falls like h⁴).
-fn refine(tau: &[f64], errors: &[f64], tol: f64) -> Vec<f64> {
+/// The next mesh: each interval whose error exceeds `tol` split in 2 to 5 equal parts (the
+/// error falls like h⁴), and two neighbours within `tol` that `mergeable` allows (by their
+/// first interval) merged into one where the merged interval's error, predicted as growing
+/// like h⁵ (faster than the h⁴ the split assumes, so both guesses err on the safe side),
+/// stays within a tenth of `tol`.
+fn refine(tau: &[f64], errors: &[f64], tol: f64, mergeable: impl Fn(usize) -> bool) -> Vec<f64> {
     let mut out = vec![tau[0]];
-    for (k, &e) in errors.iter().enumerate() {
-        let parts = if e > tol { ((e / tol).powf(0.25).ceil() as usize).clamp(2, 5) } else { 1 };
-        for j in 1..=parts {
-            out.push(tau[k] + (tau[k + 1] - tau[k]) * j as f64 / parts as f64);
+    let mut k = 0;
+    while k < errors.len() {
+        let e = errors[k];
+        if e > tol {
+            let parts = ((e / tol).powf(0.25).ceil() as usize).clamp(2, 5);
+            for j in 1..=parts {
+                out.push(tau[k] + (tau[k + 1] - tau[k]) * j as f64 / parts as f64);
+            }
+            k += 1;
+            continue;
         }
+        if let Some(&next) = errors.get(k + 1) {
+            let (a, b) = (tau[k + 1] - tau[k], tau[k + 2] - tau[k + 1]);
+            let grown = |e: f64, h: f64| e * ((a + b) / h).powi(5);
+            if next <= tol && grown(e, a).max(grown(next, b)) <= 0.1 * tol && mergeable(k) {
+                out.push(tau[k + 2]);
+                k += 2;
+                continue;
+            }
+        }
+        out.push(tau[k + 1]);
+        k += 1;
     }
     out
+}
+
+/// Whether the mesh may be coarsened: not when a control enters linearly (no ∂²/∂u² in the
+/// point Hessian's pattern), for such a control has singular arcs wherever it is off its
+/// bounds, and the mesh keeps their points.
+fn may_coarsen(d: &DirectDerivation) -> bool {
+    (d.n..d.n + d.m).all(|c| d.point.hessian.iter().any(|e| (e.0, e.1) == (c, c)))
+}
+
+/// Whether intervals `k` and `k + 1` may become one: no inequality holds any of their points
+/// or their neighbours' (an arc on a bound or a path constraint keeps its points, and its
+/// junctions their neighbourhood), and each control's quadratic
+/// through their three nodes meets it at their two midpoints within √tol (1 + its largest
+/// magnitude, `scales`), so a jump or a kink of the control keeps its node.
+fn smooth_pair(
+    t: &Transcription,
+    d: &DirectDerivation,
+    x: &[f64],
+    g: &[f64],
+    scales: &[f64],
+    k: usize,
+    tol: f64,
+) -> bool {
+    if (2 * k.saturating_sub(1)..=(2 * k + 6).min(t.points() - 1)).any(|p| t.held(p, x, g)) {
+        return false;
+    }
+    let width = d.n + d.m;
+    let tau = t.mesh();
+    let sc = (tau[k + 1] - tau[k]) / (tau[k + 2] - tau[k]);
+    let through = |u0: f64, uc: f64, u1: f64, s: f64| {
+        u0 * (s - sc) * (s - 1.0) / sc
+            + uc * s * (s - 1.0) / (sc * (sc - 1.0))
+            + u1 * s * (s - sc) / (1.0 - sc)
+    };
+    scales.iter().enumerate().all(|(j, &scale)| {
+        let u = |p: usize| x[p * width + d.n + j];
+        let (u0, uc, u1) = (u(2 * k), u(2 * k + 2), u(2 * k + 4));
+        [(0.5 * sc, 2 * k + 1), (0.5 * (sc + 1.0), 2 * k + 3)]
+            .iter()
+            .all(|&(s, p)| (through(u0, uc, u1, s) - u(p)).abs() <= tol.sqrt() * scale)
+    })
 }
 
 /// Every interval split in two.
@@ -171,6 +232,7 @@ pub(crate) fn solve(
     let mut use_guesses = true;
     let periodic = periodic_controls(&arena, p, &values);
     let mut start_duration: Option<f64> = None;
+    let coarsen = may_coarsen(&d);
     // The tapes, compiled once; each mesh pass copies them.
     let tapes = Transcription::new(&arena, &d, tau.clone())?;
     // Solve, estimate the error of the continuous solution on each interval, refine where it
@@ -258,7 +320,12 @@ pub(crate) fn solve(
         if pass == MAX_PASSES {
             break (t, report, Mesh::Passes(worst));
         }
-        let refined = refine(&tau, &errors, opts.tol());
+        let scales: Vec<f64> = (0..d.m)
+            .map(|j| 1.0 + (0..t.points()).map(|p| report.x[p * width + d.n + j].abs()).fold(0.0, f64::max))
+            .collect();
+        let (x, g) = (&report.x, &report.constraints);
+        let mergeable = |k| coarsen && smooth_pair(&t, &d, x, g, &scales, k, opts.tol());
+        let refined = refine(&tau, &errors, opts.tol(), mergeable);
         if refined.len() - 1 > opts.max_nodes() {
             break (t, report, Mesh::Nodes(worst));
         }
@@ -987,4 +1054,57 @@ fn start(
         x[t.duration_index()] = duration;
     }
     x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{may_coarsen, refine};
+    use crate::{Compiled, compile, direct::derive_direct};
+
+    #[test]
+    fn only_controls_with_curvature_allow_coarsening() {
+        let with = |controls: &str, dynamics: &str, cost: &str| {
+            let src = format!(
+                "time t in [0, 1]\nstate x, v\ncontrol {controls}\nx' = v\nv' = {dynamics}\n\
+                 minimize integral({cost})\nx(0) = 0, v(0) = 0\nx(1) = 1\n"
+            );
+            let Some(Compiled::Ocp(mut c)) = compile(&src).0 else { panic!("{src}") };
+            may_coarsen(&derive_direct(&c.problem, &mut c.arena).unwrap())
+        };
+        assert!(with("u", "u", "u^2"));
+        assert!(with("u", "sin(u)", "x^2"), "curvature from the dynamics");
+        assert!(!with("u in [-1, 1]", "u", "x^2"), "linear: singular arcs");
+        assert!(!with("u, w", "u + w", "u^2"), "one of two controls linear");
+    }
+
+    fn uniform(intervals: usize) -> Vec<f64> {
+        (0..=intervals).map(|k| k as f64 / intervals as f64).collect()
+    }
+
+    #[test]
+    fn an_interval_over_tol_is_split_by_its_excess() {
+        let tau = uniform(3);
+        // 16× tol → 2 parts (the error falls like h⁴); 10⁴× tol → 5 parts at most.
+        let out = refine(&tau, &[1e-9, 16e-6, 1e-2], 1e-6, |_| false);
+        assert_eq!(out.len() - 1, 1 + 2 + 5);
+        assert!(out.windows(2).all(|w| w[1] > w[0]));
+        assert_eq!((out[0], *out.last().unwrap()), (0.0, 1.0));
+    }
+
+    #[test]
+    fn calm_neighbours_are_merged_when_allowed() {
+        let tau = uniform(6);
+        // Merged, an interval's error grows like (2h/h)⁵ = 32×: 3e-9 → ~1e-7 is within
+        // tol/10, 1e-8 → 3.2e-7 is not.
+        let calm = [3e-9, 3e-9, 1e-8, 1e-8, 3e-9, 3e-9];
+        let out = refine(&tau, &calm, 1e-6, |_| true);
+        let expected = [0.0, 2.0 / 6.0, 3.0 / 6.0, 4.0 / 6.0, 1.0];
+        assert_eq!(out.len(), expected.len(), "{out:?}");
+        assert!(out.iter().zip(expected).all(|(a, b)| (a - b).abs() < 1e-15), "{out:?}");
+        // Refused by the caller (an active bound, a kink of the control): kept.
+        assert_eq!(refine(&tau, &calm, 1e-6, |k| k != 0).len(), expected.len() + 1);
+        // A neighbour over tol is split, never merged.
+        let out = refine(&tau, &[3e-9, 2e-6, 3e-9, 3e-9, 3e-9, 3e-9], 1e-6, |_| true);
+        assert_eq!(out.len() - 1, 1 + 2 + 2);
+    }
 }
