@@ -233,12 +233,14 @@ pub(crate) fn solve(
     let periodic = periodic_controls(&arena, p, &values);
     let mut start_duration: Option<f64> = None;
     let coarsen = may_coarsen(&d);
-    // The tapes, compiled once; each mesh pass copies them.
-    let tapes = Transcription::new(&arena, &d, tau.clone())?;
+    // The tapes are compiled once, for the first mesh; each new mesh copies them.
+    let mut t = Transcription::new(&arena, &d, tau.clone())?;
     // Solve, estimate the error of the continuous solution on each interval, refine where it
     // exceeds --tol, and solve again from the last solution.
-    let (t, report, mesh) = loop {
-        let mut t = tapes.with_mesh(&d, tau.clone());
+    let (report, mesh) = loop {
+        if t.mesh() != tau.as_slice() {
+            t = t.with_mesh(&d, tau.clone());
+        }
         // The projection's KKT solver, already analysed for this mesh's NLP.
         let mut analysed = None;
         let x0 = match warm.take() {
@@ -303,7 +305,7 @@ pub(crate) fn solve(
                 tau = halve(t.mesh());
                 continue;
             }
-            break (t, report, Mesh::NotSolved);
+            break (report, Mesh::NotSolved);
         }
         let errors = interval_errors(&mut t, &d, &report.x);
         let worst = errors.iter().fold(0.0f64, |a, &e| a.max(e));
@@ -315,10 +317,10 @@ pub(crate) fn solve(
         ));
         observer.event(&crate::solver::Event::Stage(log.last().map_or("", String::as_str)));
         if worst <= opts.tol() {
-            break (t, report, Mesh::Converged(worst));
+            break (report, Mesh::Converged(worst));
         }
         if pass == MAX_PASSES {
-            break (t, report, Mesh::Passes(worst));
+            break (report, Mesh::Passes(worst));
         }
         let scales: Vec<f64> = (0..d.m)
             .map(|j| 1.0 + (0..t.points()).map(|p| report.x[p * width + d.n + j].abs()).fold(0.0, f64::max))
@@ -327,7 +329,7 @@ pub(crate) fn solve(
         let mergeable = |k| coarsen && smooth_pair(&t, &d, x, g, &scales, k, opts.tol());
         let refined = refine(&tau, &errors, opts.tol(), mergeable);
         if refined.len() - 1 > opts.max_nodes() {
-            break (t, report, Mesh::Nodes(worst));
+            break (report, Mesh::Nodes(worst));
         }
         warm = Some(resample(&t, &d, &report.x, &refined));
         tau = refined;
