@@ -154,6 +154,25 @@ pub trait KktSolver {
     fn solve(&mut self, rhs: &mut [f64]);
 }
 
+/// The structure a solver last analysed, so that analysing the same pattern again (the
+/// projection's, then the iteration's) reuses the analysis.
+#[derive(Default)]
+pub(super) struct Analysed(Option<(Vec<usize>, Vec<usize>)>);
+
+impl Analysed {
+    pub fn of(pattern: &KktPattern) -> Self {
+        Analysed(Some((pattern.col_ptr.clone(), pattern.row_idx.clone())))
+    }
+
+    pub fn matches(&self, pattern: &KktPattern) -> bool {
+        self.0.as_ref().is_some_and(|(c, r)| *c == pattern.col_ptr && *r == pattern.row_idx)
+    }
+
+    pub fn is_none(&self) -> bool {
+        self.0.is_none()
+    }
+}
+
 /// General sparse LDLᵀ (faer, AMD ordering, no pivoting), for any pattern.
 ///
 /// faer has no pivoted sparse LDLᵀ that reports inertia; an unpivoted LDLᵀ is a congruence,
@@ -162,9 +181,8 @@ pub trait KktSolver {
 /// every ordering then factors stably (Vanderbei 1995).
 pub struct SparseLdlt {
     symbolic: Option<SymbolicCholesky<usize>>,
-    /// The structure `symbolic` was computed for (`col_ptr`, `row_idx`): analysing the
-    /// same pattern again reuses it.
-    analysed: (Vec<usize>, Vec<usize>),
+    /// The structure `symbolic` was computed for.
+    analysed: Analysed,
     l_values: Vec<f64>,
     work: MemBuffer,
     threshold: SupernodalThreshold,
@@ -182,7 +200,7 @@ impl SparseLdlt {
     pub fn new(threshold: SupernodalThreshold) -> Self {
         SparseLdlt {
             symbolic: None,
-            analysed: (Vec::new(), Vec::new()),
+            analysed: Analysed::default(),
             l_values: Vec::new(),
             work: MemBuffer::new(faer::dyn_stack::StackReq::empty()),
             threshold,
@@ -214,12 +232,12 @@ impl SparseLdlt {
 
 impl KktSolver for SparseLdlt {
     fn analyse(&mut self, pattern: &KktPattern) -> Result<(), KktError> {
-        if self.symbolic.is_some() && self.analysed.0 == pattern.col_ptr && self.analysed.1 == pattern.row_idx
-        {
+        if self.symbolic.is_some() && self.analysed.matches(pattern) {
             self.factored = false;
             return Ok(());
         }
         self.symbolic = None;
+        self.analysed = Analysed::default();
         let structure = SymbolicSparseColMatRef::new_checked(
             pattern.dim,
             pattern.dim,
@@ -238,7 +256,7 @@ impl KktSolver for SparseLdlt {
         self.work = MemBuffer::try_new(req).map_err(|_| KktError::Analysis)?;
         self.l_values = vec![0.0; symbolic.len_val()];
         self.symbolic = Some(symbolic);
-        self.analysed = (pattern.col_ptr.clone(), pattern.row_idx.clone());
+        self.analysed = Analysed::of(pattern);
         self.factored = false;
         Ok(())
     }

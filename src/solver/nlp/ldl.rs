@@ -11,7 +11,7 @@ use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::SymbolicSparseColMatRef;
 use faer::sparse::linalg::amd;
 
-use super::kkt::{Inertia, KktError, KktPattern, KktSolver};
+use super::kkt::{Analysed, Inertia, KktError, KktPattern, KktSolver};
 
 #[derive(Default)]
 pub struct UpLookingLdlt {
@@ -33,8 +33,7 @@ pub struct UpLookingLdlt {
     l_val: Vec<f64>,
     d: Vec<f64>,
     y: Vec<f64>,
-    /// The pattern analysed (`col_ptr`, `row_idx`).
-    analysed: Option<(Vec<usize>, Vec<usize>)>,
+    analysed: Analysed,
     factored: bool,
 }
 
@@ -51,14 +50,11 @@ impl UpLookingLdlt {
 
 impl KktSolver for UpLookingLdlt {
     fn analyse(&mut self, pattern: &KktPattern) -> Result<(), KktError> {
-        if let Some((c, r)) = &self.analysed
-            && *c == pattern.col_ptr
-            && *r == pattern.row_idx
-        {
+        if self.analysed.matches(pattern) {
             self.factored = false;
             return Ok(());
         }
-        self.analysed = None;
+        self.analysed = Analysed::default();
         self.factored = false;
         let n = pattern.dim;
         let structure = SymbolicSparseColMatRef::new_checked(n, n, &pattern.col_ptr, None, &pattern.row_idx);
@@ -172,7 +168,7 @@ impl KktSolver for UpLookingLdlt {
             l_row,
             d: vec![0.0; n],
             y: vec![0.0; n],
-            analysed: Some((pattern.col_ptr.clone(), pattern.row_idx.clone())),
+            analysed: Analysed::of(pattern),
             factored: false,
         };
         Ok(())
