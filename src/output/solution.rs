@@ -1,6 +1,6 @@
 //! Presentation of a solve: the human summary, the JSON summary, the trajectory as CSV/JSON.
 
-use crate::solve::{MinimumPrinciple, OcpSolution, SolveStatus, SolverRun, StaticSolution, hint};
+use crate::solve::{MinimumPrinciple, OcpSolution, SolveStatus, SolverRun, StaticSolution};
 use crate::solver::Status;
 use serde_json::{Value, json};
 use std::fmt::Write;
@@ -169,7 +169,7 @@ pub fn summary_text(s: &OcpSolution) -> String {
         );
     }
     if !s.succeeded() {
-        let _ = writeln!(o, "hint             {}", hint(&s.status));
+        let _ = writeln!(o, "hint             {}", s.hint());
         for line in s.report.log() {
             let _ = writeln!(o, "tried            {line}");
         }
@@ -224,7 +224,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "status": s.status.name(),
         "success": s.succeeded(),
         "message": match &s.status { SolveStatus::Failed(Status::NonFinite(at)) => format!("non-finite value in {at}"), _ => String::new() },
-        "hint": hint(&s.status),
+        "hint": s.hint(),
         "final_time": solved(s.final_time),
         "cost": solved(s.cost),
         "parameters": s.parameters.iter().map(|(n, v)| (n.clone(), solved(*v))).collect::<serde_json::Map<_, _>>(),

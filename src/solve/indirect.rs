@@ -118,6 +118,19 @@ impl OcpSolution {
     pub fn succeeded(&self) -> bool {
         self.status.succeeded()
     }
+
+    /// What to try next ([`hint`]), told more precisely where the solution says more: a
+    /// direct solution that fails its re-integration on a suspected singular arc is the
+    /// collocation ringing there, which a finer mesh or a tighter tolerance does not cure.
+    pub fn hint(&self) -> &'static str {
+        if self.status == SolveStatus::Unverified
+            && self.method == super::Method::Direct
+            && self.minimum_principle.singular_arc
+        {
+            return "the dynamics re-integrated with the solved control do not reproduce the solved states on a suspected singular arc (see the verification lines): collocation rings there, and a finer mesh or a tighter --tol does not cure it; `--method auto` (the default) tries the indirect method, which smooths such a law";
+        }
+        hint(&self.status)
+    }
 }
 
 pub(crate) fn solve(
