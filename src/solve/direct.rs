@@ -142,17 +142,18 @@ fn may_coarsen(d: &DirectDerivation) -> bool {
 /// or their neighbours' (an arc on a bound or a path constraint keeps its points, and its
 /// junctions their neighbourhood), and each control's quadratic
 /// through their three nodes meets it at their two midpoints within √tol (1 + its largest
-/// magnitude, `scales`), so a jump or a kink of the control keeps its node.
+/// magnitude, `scales`), so a jump or a kink of the control keeps its node. `held`: per
+/// point, [`Transcription::held`].
 fn smooth_pair(
     t: &Transcription,
     d: &DirectDerivation,
     x: &[f64],
-    g: &[f64],
+    held: &[bool],
     scales: &[f64],
     k: usize,
     tol: f64,
 ) -> bool {
-    if (2 * k.saturating_sub(1)..=(2 * k + 6).min(t.points() - 1)).any(|p| t.held(p, x, g)) {
+    if held[2 * k.saturating_sub(1)..=(2 * k + 6).min(held.len() - 1)].contains(&true) {
         return false;
     }
     let width = d.n + d.m;
@@ -322,12 +323,16 @@ pub(crate) fn solve(
         if pass == MAX_PASSES {
             break (report, Mesh::Passes(worst));
         }
-        let scales: Vec<f64> = (0..d.m)
-            .map(|j| 1.0 + (0..t.points()).map(|p| report.x[p * width + d.n + j].abs()).fold(0.0, f64::max))
-            .collect();
-        let (x, g) = (&report.x, &report.constraints);
-        let mergeable = |k| coarsen && smooth_pair(&t, &d, x, g, &scales, k, opts.tol());
-        let refined = refine(&tau, &errors, opts.tol(), mergeable);
+        let refined = if coarsen {
+            let x = &report.x;
+            let held: Vec<bool> = (0..t.points()).map(|p| t.held(p, x, &report.constraints)).collect();
+            let scales: Vec<f64> = (0..d.m)
+                .map(|j| 1.0 + (0..t.points()).map(|p| x[p * width + d.n + j].abs()).fold(0.0, f64::max))
+                .collect();
+            refine(&tau, &errors, opts.tol(), |k| smooth_pair(&t, &d, x, &held, &scales, k, opts.tol()))
+        } else {
+            refine(&tau, &errors, opts.tol(), |_| false)
+        };
         if refined.len() - 1 > opts.max_nodes() {
             break (report, Mesh::Nodes(worst));
         }

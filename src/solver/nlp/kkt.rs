@@ -232,7 +232,7 @@ impl SparseLdlt {
 
 impl KktSolver for SparseLdlt {
     fn analyse(&mut self, pattern: &KktPattern) -> Result<(), KktError> {
-        if self.symbolic.is_some() && self.analysed.matches(pattern) {
+        if self.analysed.matches(pattern) {
             self.factored = false;
             return Ok(());
         }
