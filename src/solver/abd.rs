@@ -17,6 +17,28 @@
 //! about half the multiply-adds of the band's `kl·(kl+ku)` per column, in loops that
 //! vectorise.
 
+/// Calls `$call` compiled for the block width `$w` when it is small (the loops over a
+/// block's columns then have constant bounds and unroll), else for any width.
+macro_rules! by_width {
+    ($w:expr, $self:ident.$f:ident($($arg:expr),*)) => {
+        match $w {
+            1 => $self.$f::<1>($($arg),*),
+            2 => $self.$f::<2>($($arg),*),
+            3 => $self.$f::<3>($($arg),*),
+            4 => $self.$f::<4>($($arg),*),
+            5 => $self.$f::<5>($($arg),*),
+            6 => $self.$f::<6>($($arg),*),
+            7 => $self.$f::<7>($($arg),*),
+            8 => $self.$f::<8>($($arg),*),
+            9 => $self.$f::<9>($($arg),*),
+            10 => $self.$f::<10>($($arg),*),
+            11 => $self.$f::<11>($($arg),*),
+            12 => $self.$f::<12>($($arg),*),
+            _ => $self.$f::<0>($($arg),*),
+        }
+    };
+}
+
 /// A factored (or to be factored) ABD matrix of `m` column blocks of width `w`.
 #[derive(Clone, Debug)]
 pub struct Abd {
@@ -30,8 +52,9 @@ pub struct Abd {
     /// The multipliers again, by panel and pivot column, contiguous over the rows below the
     /// pivot (the forward solve's axpy; in the panel they are a strided column).
     lower: Vec<f64>,
-    /// The forward solve's panel right-hand side (caller-owned scratch, kept).
-    seg: Vec<f64>,
+    /// The reciprocal of each pivot: the solves multiply, as a division's latency would
+    /// sit on the back substitution's serial chain.
+    inverse: Vec<f64>,
 }
 
 impl Abd {
@@ -45,7 +68,7 @@ impl Abd {
             panels: vec![0.0; m * rows * 2 * w],
             piv: vec![0; m * w],
             lower: vec![0.0; m * w * rows],
-            seg: vec![0.0; rows],
+            inverse: vec![0.0; m * w],
         }
     }
 
@@ -82,6 +105,13 @@ impl Abd {
         Some(panel * panel_len + local_row * 2 * w + c)
     }
 
+    /// Row `r < w` of panel `j`'s own rows (interval j's, after the nl carried): its `2w`
+    /// entries on blocks j and j+1. For the last panel only the first `w` are its entries.
+    pub fn block_row(&mut self, j: usize, r: usize) -> &mut [f64] {
+        let (stride, start) = (2 * self.w, j * self.panel_len() + (self.nl + r) * 2 * self.w);
+        &mut self.panels[start..start + stride]
+    }
+
     pub fn add(&mut self, slot: usize, v: f64) {
         self.panels[slot] += v;
     }
@@ -93,7 +123,12 @@ impl Abd {
 
     /// Factors in place; `Err(j)` if column `j` of the whole matrix has no non-zero pivot.
     pub fn factor(&mut self) -> Result<(), usize> {
-        let (m, w, nl) = (self.m, self.w, self.nl);
+        by_width!(self.w, self.factor_as())
+    }
+
+    /// [`Abd::factor`] for blocks of width `W` (0: any width, read from `self`).
+    fn factor_as<const W: usize>(&mut self) -> Result<(), usize> {
+        let (m, w, nl) = (self.m, if W == 0 { self.w } else { W }, self.nl);
         let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
         for j in 0..m {
             let last = j == m - 1;
@@ -122,11 +157,12 @@ impl Abd {
                 }
                 let (head, tail) = panel.split_at_mut((c + 1) * stride);
                 let pivot_row = &head[c * stride..c * stride + pcols];
-                let d = pivot_row[c];
+                let inv = 1.0 / pivot_row[c];
+                self.inverse[j * w + c] = inv;
                 let lower = &mut self.lower[(j * w + c) * rows..(j * w + c + 1) * rows];
                 for r in 0..prows - c - 1 {
                     let row = &mut tail[r * stride..r * stride + pcols];
-                    let l = row[c] / d;
+                    let l = row[c] * inv;
                     row[c] = l;
                     lower[c + 1 + r] = l;
                     if l != 0.0 {
@@ -153,38 +189,26 @@ impl Abd {
 
     /// Solves `A x = b` in place with the factors (`b` in the matrix's row order; `x` by
     /// column block).
-    pub fn solve(&mut self, b: &mut [f64]) {
-        let (m, w, nl) = (self.m, self.w, self.nl);
+    pub fn solve(&self, b: &mut [f64]) {
+        by_width!(self.w, self.solve_as(b))
+    }
+
+    fn solve_as<const W: usize>(&self, b: &mut [f64]) {
+        let (m, w) = (self.m, if W == 0 { self.w } else { W });
         let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
-        // Forward: panel j's right-hand side is the nl carried values then interval j's w
-        // (the last panel: the carried values then the right conditions).
-        let seg = &mut self.seg;
+        // Forward, in place: panel j's rows (the nl carried, then interval j's w) are
+        // b[jw .. jw + nl + w], as the left conditions come first. Its first w rows end as
+        // y of block j; the nl after them, carried, are the first rows of panel j+1.
         for j in 0..m {
-            let last = j == m - 1;
-            let prows = if last { w } else { rows };
-            // The carried values are already in seg[..nl], moved there by panel j−1.
-            if j == 0 {
-                seg[..prows].copy_from_slice(&b[..prows]);
-            } else {
-                seg[nl..prows].copy_from_slice(&b[nl + j * w..nl + j * w + prows - nl]);
-            }
+            let prows = if j == m - 1 { w } else { rows };
+            let seg = &mut b[j * w..j * w + prows];
             for c in 0..w {
-                let p = self.piv[j * w + c];
-                if p != c {
-                    seg.swap(c, p);
-                }
+                seg.swap(c, self.piv[j * w + c]);
                 let v = seg[c];
-                if v != 0.0 {
-                    let lower = &self.lower[(j * w + c) * rows..(j * w + c + 1) * rows];
-                    for (x, l) in seg[c + 1..prows].iter_mut().zip(&lower[c + 1..prows]) {
-                        *x -= l * v;
-                    }
+                let at = (j * w + c) * rows;
+                for (x, l) in seg[c + 1..].iter_mut().zip(&self.lower[at + c + 1..at + prows]) {
+                    *x -= l * v;
                 }
-            }
-            // Pivot rows' values: y of block j, kept in b's block j slots.
-            b[j * w..(j + 1) * w].copy_from_slice(&seg[..w]);
-            if !last {
-                seg.copy_within(w..rows, 0);
             }
         }
         // Back substitution, block m−1 first: U_j x_j + V_j x_{j+1} = y_j.
@@ -194,16 +218,19 @@ impl Abd {
             let (head, tail) = b.split_at_mut((j + 1) * w);
             let xj = &mut head[j * w..];
             let next = if last { &[][..] } else { &tail[..w] };
+            let inverse = &self.inverse[j * w..(j + 1) * w];
             for c in (0..w).rev() {
                 let row = &panel[c * stride..(c + 1) * stride];
                 let mut v = xj[c];
-                for (u, x) in row[c + 1..w].iter().zip(&xj[c + 1..]) {
-                    v -= u * x;
-                }
                 for (u, x) in row[w..].iter().zip(next) {
                     v -= u * x;
                 }
-                xj[c] = v / row[c];
+                // The value just computed (x[c+1]) enters last: the chain from one
+                // unknown to the next is one multiply-add, not the whole row.
+                for i in (c + 1..w).rev() {
+                    v -= row[i] * xj[i];
+                }
+                xj[c] = v * inverse[c];
             }
         }
     }

@@ -125,8 +125,9 @@ pub(super) mod mirk6 {
 /// `q_{i+1} - q_i = 0` per interval) and rows ordered left conditions, intervals, right
 /// conditions: almost block diagonal (banded, with `kl`, `ku` its band).
 struct BandLayout {
-    /// ABD slot of each Jacobian value, in pattern order.
-    slots: Vec<usize>,
+    /// ABD slot of each boundary-row value, in pattern order (`usize::MAX`: off the
+    /// structure). The interval rows' slots are in closed form ([`Abd::block_row`]).
+    bc_slots: Vec<usize>,
     /// Slots of the continuity entries (-1, +1).
     continuity: Vec<(usize, f64)>,
     /// New row of each old residual row.
@@ -227,20 +228,7 @@ impl System {
                 n_l + (m - 1) * w + ri - 1
             };
         }
-        let mut slots = Vec::with_capacity((m - 1) * n * (2 * n + k) + w * (2 * n + k));
-        // The interval rows (most of the pattern) in closed form: row a of interval i is row
-        // nl + a of panel i, whose columns are blocks i (y_i, q) and i + 1 (y_{i+1}).
-        let panel = (n_l + w) * 2 * w;
-        for i in 0..m - 1 {
-            for a in 0..n {
-                let base = i * panel + (n_l + a) * 2 * w;
-                for b in 0..n {
-                    slots.push(base + b);
-                    slots.push(base + w + b);
-                }
-                slots.extend((0..k).map(|c| base + n + c));
-            }
-        }
+        let mut slots = Vec::with_capacity(w * (2 * n + k));
         self.bc_pattern_each(|r, c| {
             slots.push({
                 let new_row = row_of[r];
@@ -268,7 +256,7 @@ impl System {
                 continuity.push((slot(row, (i + 1) * w + n + c), 1.0));
             }
         }
-        BandLayout { slots, continuity, row_of, kl, ku, nl: n_l }
+        BandLayout { bc_slots: slots, continuity, row_of, kl, ku, nl: n_l }
     }
 
     fn dim(&self) -> usize {
@@ -295,6 +283,14 @@ impl System {
             _ => "sparse",
         };
         MatrixStorage { unknowns: self.dim(), stored_values: stored, form }
+    }
+
+    /// Entries of the Jacobian's pattern.
+    fn pattern_len(&self) -> usize {
+        match &self.sparse {
+            Some(sp) => sp.pairs().len(),
+            None => (self.m - 1) * self.n * (2 * self.n + self.k) + (self.n + self.k) * (2 * self.n + self.k),
+        }
     }
 
     /// The sparsity pattern in the order `jacobian` writes values.
@@ -584,109 +580,171 @@ impl System {
         }
         self.vals.clear();
         self.vals.reserve((m - 1) * n * (2 * n + k) + (n + k) * (2 * n + k));
-        if self.order == Order::Six {
-            for i in 0..m - 1 {
-                for a in 0..n {
-                    for b in 0..n {
-                        self.vals.push(self.blk_a[i * n * n + a * n + b]);
-                        self.vals.push(self.blk_b[i * n * n + a * n + b]);
-                    }
-                    for c in 0..k {
-                        self.vals.push(self.blk_c[i * n * k + a * k + c]);
-                    }
-                }
-            }
-            self.push_bc_values();
-            return;
-        }
-        let mut prod_i = vec![0.0; n * n];
-        let mut prod_j = vec![0.0; n * n];
+        let mut prod = vec![0.0; 2 * n * n];
+        let mut rows = vec![0.0; n * (2 * n + k)];
         for i in 0..m - 1 {
-            let h = self.s[i + 1] - self.s[i];
-            let ji = &self.jn[i * n * n..(i + 1) * n * n];
-            let jj = &self.jn[(i + 1) * n * n..(i + 2) * n * n];
-            let jm = &self.jm[i * n * n..(i + 1) * n * n];
-            let ki = &self.kn[i * n * k..(i + 1) * n * k];
-            let kj = &self.kn[(i + 1) * n * k..(i + 2) * n * k];
-            let km = &self.km[i * n * k..(i + 1) * n * k];
-            // J_m J_i and J_m J_{i+1}, row by row over the non-zeros of J_m: O(nnz·n), not
-            // n³, for the sparse Jacobians of large systems (a chain of lags).
-            prod_i.fill(0.0);
-            prod_j.fill(0.0);
-            for a in 0..n {
-                let (row_i, row_j) = (&mut prod_i[a * n..(a + 1) * n], &mut prod_j[a * n..(a + 1) * n]);
-                for c in 0..n {
-                    let w = jm[a * n + c];
-                    if w == 0.0 {
-                        continue;
-                    }
-                    let (ci, cj) = (&ji[c * n..(c + 1) * n], &jj[c * n..(c + 1) * n]);
-                    for b in 0..n {
-                        row_i[b] += w * ci[b];
-                        row_j[b] += w * cj[b];
-                    }
-                }
-            }
-            for a in 0..n {
-                for b in 0..n {
-                    let id = if a == b { 1.0 } else { 0.0 };
-                    let dy_i = -id
-                        - h / 6.0 * (ji[a * n + b] + 2.0 * jm[a * n + b])
-                        - h * h / 12.0 * prod_i[a * n + b];
-                    let dy_j = id - h / 6.0 * (jj[a * n + b] + 2.0 * jm[a * n + b])
-                        + h * h / 12.0 * prod_j[a * n + b];
-                    self.vals.push(dy_i);
-                    self.vals.push(dy_j);
-                }
-                for c in 0..k {
-                    let mut jmk = 0.0;
-                    for b in 0..n {
-                        jmk += jm[a * n + b] * (ki[b * k + c] - kj[b * k + c]);
-                    }
-                    let v = -h / 6.0 * (ki[a * k + c] + kj[a * k + c] + 4.0 * km[a * k + c] + 0.5 * h * jmk);
-                    self.vals.push(v);
-                }
-            }
+            self.interval_rows(i, &mut prod, &mut rows);
+            self.vals.extend_from_slice(&rows);
         }
         self.push_bc_values();
     }
 
-    /// The boundary rows of the Jacobian, in pattern order.
-    fn push_bc_values(&mut self) {
+    /// Interval i's n rows of the (dense) Jacobian in pattern order: per row, the entries
+    /// on y_i and y_{i+1} interleaved, then those on q. `prod` is scratch of 2n² values.
+    fn interval_rows(&self, i: usize, prod: &mut [f64], rows: &mut [f64]) {
         let (n, k) = (self.n, self.k);
-        for a in 0..n + k {
+        let width = 2 * n + k;
+        if self.order == Order::Six {
+            for a in 0..n {
+                let row = &mut rows[a * width..(a + 1) * width];
+                for b in 0..n {
+                    row[2 * b] = self.blk_a[i * n * n + a * n + b];
+                    row[2 * b + 1] = self.blk_b[i * n * n + a * n + b];
+                }
+                row[2 * n..].copy_from_slice(&self.blk_c[(i * n + a) * k..(i * n + a + 1) * k]);
+            }
+            return;
+        }
+        let h = self.s[i + 1] - self.s[i];
+        let ji = &self.jn[i * n * n..(i + 1) * n * n];
+        let jj = &self.jn[(i + 1) * n * n..(i + 2) * n * n];
+        let jm = &self.jm[i * n * n..(i + 1) * n * n];
+        let ki = &self.kn[i * n * k..(i + 1) * n * k];
+        let kj = &self.kn[(i + 1) * n * k..(i + 2) * n * k];
+        let km = &self.km[i * n * k..(i + 1) * n * k];
+        // J_m J_i and J_m J_{i+1}, row by row over the non-zeros of J_m: O(nnz·n), not
+        // n³, for the sparse Jacobians of large systems (a chain of lags).
+        let (prod_i, prod_j) = prod.split_at_mut(n * n);
+        prod_i.fill(0.0);
+        prod_j.fill(0.0);
+        for a in 0..n {
+            let (row_i, row_j) = (&mut prod_i[a * n..(a + 1) * n], &mut prod_j[a * n..(a + 1) * n]);
+            for c in 0..n {
+                let w = jm[a * n + c];
+                if w == 0.0 {
+                    continue;
+                }
+                let (ci, cj) = (&ji[c * n..(c + 1) * n], &jj[c * n..(c + 1) * n]);
+                for b in 0..n {
+                    row_i[b] += w * ci[b];
+                    row_j[b] += w * cj[b];
+                }
+            }
+        }
+        for a in 0..n {
+            let row = &mut rows[a * width..(a + 1) * width];
             for b in 0..n {
-                self.vals.push(self.bc_ja[a * n + b]);
-                self.vals.push(self.bc_jb[a * n + b]);
+                let id = if a == b { 1.0 } else { 0.0 };
+                row[2 * b] =
+                    -id - h / 6.0 * (ji[a * n + b] + 2.0 * jm[a * n + b]) - h * h / 12.0 * prod_i[a * n + b];
+                row[2 * b + 1] =
+                    id - h / 6.0 * (jj[a * n + b] + 2.0 * jm[a * n + b]) + h * h / 12.0 * prod_j[a * n + b];
             }
             for c in 0..k {
-                self.vals.push(self.bc_jq[a * k + c]);
+                let mut jmk = 0.0;
+                for b in 0..n {
+                    jmk += jm[a * n + b] * (ki[b * k + c] - kj[b * k + c]);
+                }
+                row[2 * n + c] =
+                    -h / 6.0 * (ki[a * k + c] + kj[a * k + c] + 4.0 * km[a * k + c] + 0.5 * h * jmk);
             }
         }
     }
 
-    fn factor(&mut self) -> Result<Factor, Status> {
-        if let Some(layout) = &self.banded
-            && self.sparse_enough(layout)
-        {
-            return self.factor_nonzeros();
-        }
-        if let Some(layout) = &self.banded {
-            let (m, w) = (self.m, self.n + self.k);
-            let band = self.band.get_or_insert_with(|| Abd::new(m, w, layout.nl));
-            band.clear();
-            for (&slot, &v) in layout.slots.iter().zip(&self.vals) {
-                if slot == usize::MAX {
-                    if v != 0.0 {
-                        return Err(Status::Singular);
-                    }
-                    continue;
+    /// Whether the Newton matrix goes straight into the ABD storage (after `residual` with
+    /// `jac = true`), skipping the values in pattern order: a dense Jacobian with separated
+    /// conditions, too narrow for the sparse LU to be considered.
+    fn assembles_abd(&self) -> bool {
+        self.banded.is_some() && self.n + self.k < SPARSE_MIN_WIDTH
+    }
+
+    /// Writes the Newton matrix into the ABD storage: the interval rows in closed form (row
+    /// a of interval i is row a of panel i's own rows), the boundary rows through the
+    /// layout's slots. `Err(Some((entry, value)))` names a non-finite entry (by its place in
+    /// pattern order); `Err(None)`: a boundary condition off the separated structure.
+    fn assemble_abd(&mut self) -> Result<(), Option<(usize, f64)>> {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let (w, width) = (n + k, 2 * n + k);
+        let Some(layout) = self.banded.take() else { return Err(None) };
+        let mut band = self.band.take().unwrap_or_else(|| Abd::new(m, w, layout.nl));
+        band.clear();
+        let mut prod = vec![0.0; 2 * n * n];
+        let mut rows = vec![0.0; n * width];
+        let mut bad = None;
+        for i in 0..m - 1 {
+            self.interval_rows(i, &mut prod, &mut rows);
+            if let Some(e) = rows.iter().position(|v| !v.is_finite()) {
+                bad = Some((i * n * width + e, rows[e]));
+                break;
+            }
+            for a in 0..n {
+                let (src, dst) = (&rows[a * width..(a + 1) * width], band.block_row(i, a));
+                for b in 0..n {
+                    dst[b] = src[2 * b];
+                    dst[w + b] = src[2 * b + 1];
                 }
-                band.add(slot, v);
+                dst[n..w].copy_from_slice(&src[2 * n..]);
             }
-            for &(slot, v) in &layout.continuity {
-                band.add(slot, v);
+        }
+        let result = match bad {
+            Some(entry) => Err(Some(entry)),
+            None => {
+                for &(slot, v) in &layout.continuity {
+                    band.add(slot, v);
+                }
+                let first = (m - 1) * n * width;
+                let mut result = Ok(());
+                for (e, (&slot, v)) in layout.bc_slots.iter().zip(self.bc_values()).enumerate() {
+                    if !v.is_finite() {
+                        result = Err(Some((first + e, v)));
+                        break;
+                    }
+                    if slot == usize::MAX {
+                        if v != 0.0 {
+                            result = Err(None);
+                            break;
+                        }
+                        continue;
+                    }
+                    band.add(slot, v);
+                }
+                result
             }
+        };
+        self.banded = Some(layout);
+        self.band = Some(band);
+        result
+    }
+
+    /// The boundary rows of the Jacobian, in pattern order.
+    fn push_bc_values(&mut self) {
+        let values = self.bc_values();
+        self.vals.extend(values);
+    }
+
+    fn bc_values(&self) -> Vec<f64> {
+        let (n, k) = (self.n, self.k);
+        let mut v = Vec::with_capacity((n + k) * (2 * n + k));
+        for a in 0..n + k {
+            for b in 0..n {
+                v.push(self.bc_ja[a * n + b]);
+                v.push(self.bc_jb[a * n + b]);
+            }
+            v.extend_from_slice(&self.bc_jq[a * k..(a + 1) * k]);
+        }
+        v
+    }
+
+    fn factor(&mut self) -> Result<Factor, Status> {
+        if let Some(layout) = &self.banded {
+            if !self.assembles_abd() {
+                // Wide: the values in pattern order decide between the sparse LU and the ABD.
+                if self.sparse_enough(layout) {
+                    return self.factor_nonzeros();
+                }
+                self.assemble_abd().map_err(|_| Status::Singular)?;
+            }
+            let band = self.band.as_mut().ok_or(Status::Singular)?;
             if let Err(col) = band.factor() {
                 self.failed_pivot = Some(col);
                 return Err(Status::Singular);
@@ -862,14 +920,25 @@ impl System {
                     break;
                 }
                 self.residual(fns, &x, &mut res, true).map_err(Status::NonFinite)?;
-                self.jacobian_values();
                 // An overflow in a derivative is not a singular matrix: say which it is.
-                if let Some(j) = self.vals.iter().position(|v| !v.is_finite()) {
+                let overflow = if self.assembles_abd() {
+                    match self.assemble_abd() {
+                        Ok(()) => None,
+                        Err(Some(entry)) => Some(entry),
+                        Err(None) => {
+                            report.log.push(format!("singular Newton matrix: {}", self.singular_detail(fns)));
+                            return Err(Status::Singular);
+                        }
+                    }
+                } else {
+                    self.jacobian_values();
+                    self.vals.iter().position(|v| !v.is_finite()).map(|j| (j, self.vals[j]))
+                };
+                if let Some((j, v)) = overflow {
                     return Err(Status::NonFinite(format!(
-                        "the Jacobian of the collocation equations (entry {} of {} is {}): a derivative overflows at this iterate",
+                        "the Jacobian of the collocation equations (entry {} of {} is {v}): a derivative overflows at this iterate",
                         j + 1,
-                        self.vals.len(),
-                        self.vals[j]
+                        self.pattern_len(),
                     )));
                 }
                 let f = match self.factor() {
@@ -1138,25 +1207,85 @@ mod tests {
         dense
     }
 
-    /// The closed-form slots of the interval rows are the ABD slots of their entries.
+    /// Three states and a parameter, nonlinear, with separated conditions (two at t0).
+    struct Narrow;
+
+    impl Functions for Narrow {
+        fn n(&self) -> usize {
+            3
+        }
+        fn k(&self) -> usize {
+            1
+        }
+        fn rhs(
+            &mut self,
+            s: f64,
+            y: &[f64],
+            q: &[f64],
+            f: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64])>,
+        ) {
+            let g = [y[1] * y[2].cos(), y[0] - y[2] * y[2] + s, y[0] * y[1] + 0.5];
+            for (fi, gi) in f.iter_mut().zip(g) {
+                *fi = q[0] * gi;
+            }
+            if let Some((jz, jq)) = jac {
+                let d = [[0.0, y[2].cos(), -y[1] * y[2].sin()], [1.0, 0.0, -2.0 * y[2]], [y[1], y[0], 0.0]];
+                for a in 0..3 {
+                    for b in 0..3 {
+                        jz[a * 3 + b] = q[0] * d[a][b];
+                    }
+                }
+                jq.copy_from_slice(&g);
+            }
+        }
+        fn bc(
+            &mut self,
+            ya: &[f64],
+            yb: &[f64],
+            q: &[f64],
+            r: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+        ) {
+            r.copy_from_slice(&[ya[0] * ya[1] - 0.3, ya[2] - 0.1, yb[0] + q[0] * yb[1] - 1.0, yb[2] - 0.4]);
+            if let Some((ja, jb, jq)) = jac {
+                ja.fill(0.0);
+                jb.fill(0.0);
+                jq.fill(0.0);
+                ja[0] = ya[1];
+                ja[1] = ya[0];
+                ja[5] = 1.0;
+                jb[6] = 1.0;
+                jb[7] = q[0];
+                jq[2] = yb[1];
+                jb[11] = 1.0;
+            }
+        }
+        fn separated(&self) -> Option<Vec<bool>> {
+            Some(vec![true, true, false, false])
+        }
+    }
+
+    /// The Newton matrix written straight into the ABD storage solves like a dense LU of the
+    /// same matrix in pattern order (both orders, a non-uniform mesh).
     #[test]
-    fn closed_form_slots_match_the_abd_structure() {
-        for (n, k, m, left) in [
-            (2, 1, 5, vec![true, false, false]),
-            (3, 0, 4, vec![true, true, false]),
-            (1, 2, 3, vec![false, true, true]),
-        ] {
-            let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
-            let sys = System::new(n, k, &s, Some(left.clone()), None, Order::Four);
-            let layout = sys.banded.as_ref().expect("separated");
-            let (w, nl) = (n + k, left.iter().filter(|l| **l).count());
-            let mut expected = Vec::new();
-            sys.interval_pattern_each(|r, c| {
-                let (i, a) = (r / n, r % n);
-                let col = if c < m * n { (c / n) * w + c % n } else { i * w + n + (c - m * n) };
-                expected.push(Abd::slot(m, w, nl, nl + i * w + a, col).expect("in the structure"));
-            });
-            assert_eq!(&layout.slots[..expected.len()], &expected[..], "n={n} k={k} m={m}");
+    fn the_directly_assembled_abd_solves_like_the_dense_matrix() {
+        let mut fns = Narrow;
+        let s: Vec<f64> = (0..6).map(|i| (i as f64 / 5.0).powf(1.4)).collect();
+        for order in [Order::Four, Order::Six] {
+            let mut sys = System::new(3, 1, &s, fns.separated(), None, order);
+            assert!(sys.assembles_abd());
+            let dim = sys.dim();
+            let x: Vec<f64> = (0..dim).map(|j| 0.6 * (j as f64 * 0.53).cos() + 0.8).collect();
+            let dense = nalgebra::DMatrix::from_row_slice(dim, dim, &newton_matrix(&mut sys, &mut fns, &x));
+            let r: Vec<f64> = (0..dim).map(|j| (j as f64 * 0.71).sin()).collect();
+            let expected = dense.lu().solve(&nalgebra::DVector::from_column_slice(&r)).expect("regular");
+            sys.assemble_abd().expect("finite and separated");
+            let f = sys.factor().unwrap_or_else(|_| panic!("order {order}: singular"));
+            let mut out = vec![0.0; dim];
+            sys.solve(&f, &r, &mut out);
+            let worst = out.iter().zip(expected.iter()).fold(0.0f64, |w, (a, b)| w.max((a - b).abs()));
+            assert!(worst < 1e-10, "order {order}: the ABD solve differs by {worst:e}");
         }
     }
 
