@@ -132,8 +132,10 @@ impl Abd {
         let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
         for j in 0..m {
             let last = j == m - 1;
-            // The last panel holds the carried rows and the right conditions: w rows, w columns.
-            let (prows, pcols) = if last { (w, w) } else { (rows, stride) };
+            // The last panel holds the carried rows and the right conditions: w rows on w
+            // columns. Its other w columns are zeros, worked on as well: every row operation
+            // then has the same length.
+            let prows = if last { w } else { rows };
             let panel = &mut self.panels[j * len..(j + 1) * len];
             for c in 0..w {
                 let mut p = c;
@@ -153,20 +155,25 @@ impl Abd {
                 // made, as the forward solve applies the interchanges one by one (gbtf2).
                 if p != c {
                     let (head, tail) = panel.split_at_mut(p * stride);
-                    head[c * stride + c..c * stride + pcols].swap_with_slice(&mut tail[c..pcols]);
+                    head[c * stride + c..(c + 1) * stride].swap_with_slice(&mut tail[c..stride]);
                 }
                 let (head, tail) = panel.split_at_mut((c + 1) * stride);
-                let pivot_row = &head[c * stride..c * stride + pcols];
+                let pivot_row = &head[c * stride..(c + 1) * stride];
                 let inv = 1.0 / pivot_row[c];
                 self.inverse[j * w + c] = inv;
                 let lower = &mut self.lower[(j * w + c) * rows..(j * w + c + 1) * rows];
-                for r in 0..prows - c - 1 {
-                    let row = &mut tail[r * stride..r * stride + pcols];
+                // The multipliers go to `lower` only: the panel's entries left of the pivots
+                // are never read again.
+                for (row, l_out) in tail.chunks_exact_mut(stride).zip(&mut lower[c + 1..prows]) {
                     let l = row[c] * inv;
-                    row[c] = l;
-                    lower[c + 1 + r] = l;
+                    *l_out = l;
                     if l != 0.0 {
-                        for (x, &u) in row[c + 1..].iter_mut().zip(&pivot_row[c + 1..]) {
+                        let (left, right) = row.split_at_mut(w);
+                        let (pl, pr) = pivot_row.split_at(w);
+                        for (x, &u) in left[c + 1..].iter_mut().zip(&pl[c + 1..]) {
+                            *x -= l * u;
+                        }
+                        for (x, &u) in right.iter_mut().zip(pr) {
                             *x -= l * u;
                         }
                     }
