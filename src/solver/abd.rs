@@ -17,8 +17,8 @@
 //! about half the multiply-adds of the band's `kl·(kl+ku)` per column, in loops that
 //! vectorise.
 
-/// Calls `$call` compiled for the block width `$w` when it is small (the loops over a
-/// block's columns then have constant bounds and unroll), else for any width.
+/// Calls the method `$f` compiled for the block width `$w` when it is small (the loops over
+/// a block's columns then have constant bounds), else its version for any width (`::<0>`).
 macro_rules! by_width {
     ($w:expr, $self:ident.$f:ident($($arg:expr),*)) => {
         match $w {
@@ -49,8 +49,8 @@ pub struct Abd {
     panels: Vec<f64>,
     /// Per panel and pivot column, the panel row swapped into place.
     piv: Vec<usize>,
-    /// The multipliers again, by panel and pivot column, contiguous over the rows below the
-    /// pivot (the forward solve's axpy; in the panel they are a strided column).
+    /// The multipliers, by panel and pivot column, contiguous over the rows below the pivot
+    /// (the forward solve's axpy); the panels' entries left of the pivots are left stale.
     lower: Vec<f64>,
     /// The reciprocal of each pivot: the solves multiply, as a division's latency would
     /// sit on the back substitution's serial chain.
