@@ -105,6 +105,11 @@ impl Abd {
         Some(panel * panel_len + local_row * 2 * w + c)
     }
 
+    /// Values kept: the panels, the multipliers and the pivots' reciprocals.
+    pub fn stored_values(&self) -> usize {
+        self.panels.len() + self.lower.len() + self.inverse.len()
+    }
+
     /// Row `r < w` of panel `j`'s own rows (interval j's, after the nl carried): its `2w`
     /// entries on blocks j and j+1. For the last panel only the first `w` are its entries.
     pub fn block_row(&mut self, j: usize, r: usize) -> &mut [f64] {

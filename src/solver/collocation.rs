@@ -275,9 +275,8 @@ impl System {
                 stored += sp.stored_values();
                 "structural"
             }
-            (None, Some(b)) if !self.factored_sparse => {
-                let w = self.n + self.k;
-                stored += self.m * (b.nl + w) * 2 * w;
+            (None, Some(_)) if !self.factored_sparse => {
+                stored += self.band.as_ref().map_or(0, Abd::stored_values);
                 "almost_block_diagonal"
             }
             _ => "sparse",
@@ -285,11 +284,13 @@ impl System {
         MatrixStorage { unknowns: self.dim(), stored_values: stored, form }
     }
 
-    /// Entries of the Jacobian's pattern.
+    /// Entries of the Jacobian's pattern (after a Jacobian).
     fn pattern_len(&self) -> usize {
-        match &self.sparse {
-            Some(sp) => sp.pairs().len(),
-            None => (self.m - 1) * self.n * (2 * self.n + self.k) + (self.n + self.k) * (2 * self.n + self.k),
+        let (n, k) = (self.n, self.k);
+        if self.assembles_abd() {
+            (self.m - 1) * n * (2 * n + k) + (n + k) * (2 * n + k)
+        } else {
+            self.vals.len()
         }
     }
 
@@ -660,11 +661,14 @@ impl System {
 
     /// Writes the Newton matrix into the ABD storage: the interval rows in closed form (row
     /// a of interval i is row a of panel i's own rows), the boundary rows through the
-    /// layout's slots. `Err(Some((entry, value)))` names a non-finite entry (by its place in
-    /// pattern order); `Err(None)`: a boundary condition off the separated structure.
+    /// layout's slots. The interval rows are computed here, or read from the values in
+    /// pattern order when those were made (a wide system, for the sparse-LU test).
+    /// `Err(Some((entry, value)))` names a non-finite entry (by its place in pattern order);
+    /// `Err(None)`: a boundary condition off the separated structure.
     fn assemble_abd(&mut self) -> Result<(), Option<(usize, f64)>> {
         let (n, k, m) = (self.n, self.k, self.m);
         let (w, width) = (n + k, 2 * n + k);
+        let made = !self.assembles_abd();
         let Some(layout) = self.banded.take() else { return Err(None) };
         let mut band = self.band.take().unwrap_or_else(|| Abd::new(m, w, layout.nl));
         band.clear();
@@ -672,13 +676,18 @@ impl System {
         let mut rows = vec![0.0; n * width];
         let mut bad = None;
         for i in 0..m - 1 {
-            self.interval_rows(i, &mut prod, &mut rows);
-            if let Some(e) = rows.iter().position(|v| !v.is_finite()) {
-                bad = Some((i * n * width + e, rows[e]));
+            let interval: &[f64] = if made {
+                &self.vals[i * n * width..(i + 1) * n * width]
+            } else {
+                self.interval_rows(i, &mut prod, &mut rows);
+                &rows
+            };
+            if let Some(e) = interval.iter().position(|v| !v.is_finite()) {
+                bad = Some((i * n * width + e, interval[e]));
                 break;
             }
             for a in 0..n {
-                let (src, dst) = (&rows[a * width..(a + 1) * width], band.block_row(i, a));
+                let (src, dst) = (&interval[a * width..(a + 1) * width], band.block_row(i, a));
                 for b in 0..n {
                     dst[b] = src[2 * b];
                     dst[w + b] = src[2 * b + 1];
@@ -1207,12 +1216,24 @@ mod tests {
         dense
     }
 
-    /// Three states and a parameter, nonlinear, with separated conditions (two at t0).
-    struct Narrow;
+    /// `n` states coupled all to all, nonlinearly, scaled by a parameter; separated
+    /// conditions, the first half of the states fixed at t0.
+    struct Coupled {
+        n: usize,
+    }
 
-    impl Functions for Narrow {
+    impl Coupled {
+        fn c(a: usize, b: usize) -> f64 {
+            ((a + 2 * b) % 5) as f64 * 0.1 - 0.2
+        }
+        fn g(&self, s: f64, y: &[f64], a: usize) -> f64 {
+            (0..self.n).map(|b| Self::c(a, b) * y[b]).sum::<f64>() + 0.3 * y[a].sin() + s
+        }
+    }
+
+    impl Functions for Coupled {
         fn n(&self) -> usize {
-            3
+            self.n
         }
         fn k(&self) -> usize {
             1
@@ -1225,18 +1246,18 @@ mod tests {
             f: &mut [f64],
             jac: Option<(&mut [f64], &mut [f64])>,
         ) {
-            let g = [y[1] * y[2].cos(), y[0] - y[2] * y[2] + s, y[0] * y[1] + 0.5];
-            for (fi, gi) in f.iter_mut().zip(g) {
-                *fi = q[0] * gi;
+            let n = self.n;
+            for (a, fa) in f.iter_mut().enumerate() {
+                *fa = q[0] * self.g(s, y, a);
             }
             if let Some((jz, jq)) = jac {
-                let d = [[0.0, y[2].cos(), -y[1] * y[2].sin()], [1.0, 0.0, -2.0 * y[2]], [y[1], y[0], 0.0]];
-                for a in 0..3 {
-                    for b in 0..3 {
-                        jz[a * 3 + b] = q[0] * d[a][b];
+                for a in 0..n {
+                    for b in 0..n {
+                        let d = if a == b { 0.3 * y[a].cos() } else { 0.0 };
+                        jz[a * n + b] = q[0] * (Self::c(a, b) + d);
                     }
+                    jq[a] = self.g(s, y, a);
                 }
-                jq.copy_from_slice(&g);
             }
         }
         fn bc(
@@ -1247,45 +1268,60 @@ mod tests {
             r: &mut [f64],
             jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
         ) {
-            r.copy_from_slice(&[ya[0] * ya[1] - 0.3, ya[2] - 0.1, yb[0] + q[0] * yb[1] - 1.0, yb[2] - 0.4]);
+            let (n, left) = (self.n, self.n / 2 + 1);
+            for a in 0..n {
+                r[a] = if a < left { ya[a] * ya[a] - 0.1 * a as f64 } else { yb[a] + 0.2 };
+            }
+            r[n] = q[0] * yb[0] - 1.0;
             if let Some((ja, jb, jq)) = jac {
                 ja.fill(0.0);
                 jb.fill(0.0);
                 jq.fill(0.0);
-                ja[0] = ya[1];
-                ja[1] = ya[0];
-                ja[5] = 1.0;
-                jb[6] = 1.0;
-                jb[7] = q[0];
-                jq[2] = yb[1];
-                jb[11] = 1.0;
+                for a in 0..n {
+                    if a < left {
+                        ja[a * n + a] = 2.0 * ya[a];
+                    } else {
+                        jb[a * n + a] = 1.0;
+                    }
+                }
+                jb[n * n] = q[0];
+                jq[n] = yb[0];
             }
         }
         fn separated(&self) -> Option<Vec<bool>> {
-            Some(vec![true, true, false, false])
+            Some((0..=self.n).map(|a| a < self.n / 2 + 1).collect())
         }
     }
 
-    /// The Newton matrix written straight into the ABD storage solves like a dense LU of the
-    /// same matrix in pattern order (both orders, a non-uniform mesh).
+    /// The Newton matrix in the ABD storage (written directly for 3 states; from the values
+    /// in pattern order for 25, too wide for the direct path but not sparse) solves like a
+    /// dense LU of the same matrix in pattern order, for both orders on a non-uniform mesh.
     #[test]
-    fn the_directly_assembled_abd_solves_like_the_dense_matrix() {
-        let mut fns = Narrow;
+    fn the_abd_newton_matrix_solves_like_the_dense_matrix() {
         let s: Vec<f64> = (0..6).map(|i| (i as f64 / 5.0).powf(1.4)).collect();
-        for order in [Order::Four, Order::Six] {
-            let mut sys = System::new(3, 1, &s, fns.separated(), None, order);
-            assert!(sys.assembles_abd());
-            let dim = sys.dim();
-            let x: Vec<f64> = (0..dim).map(|j| 0.6 * (j as f64 * 0.53).cos() + 0.8).collect();
-            let dense = nalgebra::DMatrix::from_row_slice(dim, dim, &newton_matrix(&mut sys, &mut fns, &x));
-            let r: Vec<f64> = (0..dim).map(|j| (j as f64 * 0.71).sin()).collect();
-            let expected = dense.lu().solve(&nalgebra::DVector::from_column_slice(&r)).expect("regular");
-            sys.assemble_abd().expect("finite and separated");
-            let f = sys.factor().unwrap_or_else(|_| panic!("order {order}: singular"));
-            let mut out = vec![0.0; dim];
-            sys.solve(&f, &r, &mut out);
-            let worst = out.iter().zip(expected.iter()).fold(0.0f64, |w, (a, b)| w.max((a - b).abs()));
-            assert!(worst < 1e-10, "order {order}: the ABD solve differs by {worst:e}");
+        for (n, direct) in [(3, true), (25, false)] {
+            let mut fns = Coupled { n };
+            for order in [Order::Four, Order::Six] {
+                let mut sys = System::new(n, 1, &s, fns.separated(), None, order);
+                assert_eq!(sys.assembles_abd(), direct, "n = {n}");
+                let dim = sys.dim();
+                let x: Vec<f64> = (0..dim).map(|j| 0.6 * (j as f64 * 0.53).cos() + 0.8).collect();
+                let dense =
+                    nalgebra::DMatrix::from_row_slice(dim, dim, &newton_matrix(&mut sys, &mut fns, &x));
+                let r: Vec<f64> = (0..dim).map(|j| (j as f64 * 0.71).sin()).collect();
+                let expected = dense.lu().solve(&nalgebra::DVector::from_column_slice(&r)).expect("regular");
+                if direct {
+                    // Nothing of the pattern-order values may be used.
+                    sys.vals.clear();
+                    sys.assemble_abd().expect("finite and separated");
+                }
+                let f = sys.factor().unwrap_or_else(|_| panic!("n = {n}, order {order}: singular"));
+                assert!(matches!(f, Factor::Abd), "n = {n}: factored by the ABD LU");
+                let mut out = vec![0.0; dim];
+                sys.solve(&f, &r, &mut out);
+                let worst = out.iter().zip(expected.iter()).fold(0.0f64, |w, (a, b)| w.max((a - b).abs()));
+                assert!(worst < 1e-9, "n = {n}, order {order}: the ABD solve differs by {worst:e}");
+            }
         }
     }
 
