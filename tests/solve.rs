@@ -420,14 +420,18 @@ fn the_reintegration_agrees_on_stiff_and_unstable_right_answers() {
     );
     assert_eq!(stiff.status, SolveStatus::Converged);
     assert_eq!(stiff.verification.integrator, Some(ocp::solve::Integrator::TrBdf2));
-    assert!(stiff.verification.agrees() && stiff.verification.reintegration_miss < 1e-8);
+    // Clearly within (below 1% of the allowed miss) at the re-integration's first tolerance.
+    let clear = |v: &ocp::solve::Verification| {
+        v.agrees() && v.reintegration_miss < 1e-2 * v.allowed_miss && v.reintegration_rtol == 1e-8
+    };
+    assert!(clear(&stiff.verification), "{:?}", stiff.verification);
     // x' = 20x + u from 1 to 0 on [0, 1]: J = 40/(1 - exp(-40)).
     let unstable = solve_source(
         "time t in [0, 1]\nstate x\ncontrol u\nx' = 20*x + u\nminimize integral(u^2)\nx(0) = 1, x(1) = 0\n",
     );
     assert_eq!(unstable.status, SolveStatus::Converged);
     assert!(rel(unstable.cost, 40.0) < 1e-6, "J = {}", unstable.cost);
-    assert!(unstable.verification.agrees() && unstable.verification.reintegration_miss < 1e-6);
+    assert!(clear(&unstable.verification), "{:?}", unstable.verification);
 }
 
 /// A non-finite value is traced to its cause: here the algebraic control has no root of

@@ -10,4 +10,4 @@ mod tape;
 
 pub use bvp::CompiledBvp;
 pub use direct::Transcription;
-pub use tape::{LANES, LaneScratch, Lanes, Tape, TapeError};
+pub use tape::{LANES, LaneScratch, Lanes, Split, Tape, TapeError};

@@ -79,6 +79,13 @@ pub struct Tape {
     n_inputs: usize,
 }
 
+/// A [`Tape`] cut by [`Tape::split`].
+#[derive(Clone, Debug)]
+pub struct Split {
+    pub fixed: Tape,
+    pub rest: Tape,
+}
+
 /// Points evaluated together by [`Tape::eval_lanes`]: each instruction runs over this many
 /// values, which amortises its dispatch and lets the arithmetic vectorise.
 pub const LANES: usize = 8;
@@ -284,6 +291,102 @@ impl Tape {
         self.ops.len()
     }
 
+    /// The tape cut in two for many evaluations that differ only in the inputs `varying`:
+    /// `fixed` computes, from all the inputs, every value that does not depend on them and
+    /// that the rest needs; `rest` takes `[varying inputs (in the order given), fixed's
+    /// outputs]` and gives this tape's outputs. Whatever `fixed` computes then costs once,
+    /// not once per evaluation.
+    pub fn split(&self, varying: &[usize]) -> Split {
+        let (ni, nc) = (self.n_inputs, self.consts.len());
+        let base = ni + nc;
+        // Which registers depend on a varying input.
+        let mut moves = vec![false; self.n_registers()];
+        for &i in varying {
+            moves[i] = true;
+        }
+        for (j, op) in self.ops.iter().enumerate() {
+            let mut any = false;
+            op.map(|r| any |= moves[r as usize]);
+            moves[base + j] = any;
+        }
+        // Fixed registers the rest reads (inputs and instruction results; constants stay
+        // constants): they become `fixed`'s outputs and `rest`'s inputs after the varying.
+        let mut live: Vec<u32> = Vec::new();
+        let mut live_at: FxHashMap<u32, u32> = FxHashMap::default();
+        let mut need = |r: u32, live: &mut Vec<u32>| {
+            let k = r as usize;
+            if !moves[k] && !(ni..base).contains(&k) && !live_at.contains_key(&r) {
+                live_at.insert(r, (varying.len() + live.len()) as u32);
+                live.push(r);
+            }
+        };
+        for (j, op) in self.ops.iter().enumerate() {
+            if moves[base + j] {
+                op.map(|r| need(r, &mut live));
+            }
+        }
+        for &o in &self.outputs {
+            need(o, &mut live);
+        }
+        // `fixed`: the same register file, the varying instructions left out (their
+        // registers are never read by the fixed ones).
+        let mut fixed_reg = vec![0u32; self.n_registers()];
+        let mut fixed_ops = Vec::new();
+        for (k, slot) in fixed_reg.iter_mut().enumerate().take(base) {
+            *slot = k as u32;
+        }
+        for (j, op) in self.ops.iter().enumerate() {
+            if !moves[base + j] {
+                fixed_reg[base + j] = (base + fixed_ops.len()) as u32;
+                fixed_ops.push(op.map(|r| fixed_reg[r as usize]));
+            }
+        }
+        let fixed = Tape {
+            ops: fixed_ops,
+            consts: self.consts.clone(),
+            outputs: live.iter().map(|&r| fixed_reg[r as usize]).collect(),
+            n_inputs: ni,
+        };
+        // `rest`: inputs [varying, live], then the constants it uses, then the varying
+        // instructions.
+        let rest_inputs = (varying.len() + live.len()) as u32;
+        let mut rest_reg: FxHashMap<u32, u32> = live_at;
+        for (k, &i) in varying.iter().enumerate() {
+            rest_reg.insert(i as u32, k as u32);
+        }
+        let mut consts = Vec::new();
+        let mut use_const = |r: u32, rest_reg: &mut FxHashMap<u32, u32>| {
+            if (ni..base).contains(&(r as usize)) && !rest_reg.contains_key(&r) {
+                rest_reg.insert(r, rest_inputs + consts.len() as u32);
+                consts.push(self.consts[r as usize - ni]);
+            }
+        };
+        for (j, op) in self.ops.iter().enumerate() {
+            if moves[base + j] {
+                op.map(|r| use_const(r, &mut rest_reg));
+            }
+        }
+        for &o in &self.outputs {
+            use_const(o, &mut rest_reg);
+        }
+        let rest_base = rest_inputs + consts.len() as u32;
+        let mut rest_ops = Vec::new();
+        for (j, op) in self.ops.iter().enumerate() {
+            if moves[base + j] {
+                let mapped = op.map(|r| rest_reg[&r]);
+                rest_reg.insert((base + j) as u32, rest_base + rest_ops.len() as u32);
+                rest_ops.push(mapped);
+            }
+        }
+        let rest = Tape {
+            ops: rest_ops,
+            consts,
+            outputs: self.outputs.iter().map(|r| rest_reg[r]).collect(),
+            n_inputs: rest_inputs as usize,
+        };
+        Split { fixed, rest }
+    }
+
     /// Evaluates every output. `regs` must hold `n_registers()` values (caller-owned scratch).
     pub fn eval(&self, inputs: &[f64], regs: &mut [f64], out: &mut [f64]) {
         let (ni, base) = (self.n_inputs, self.n_inputs + self.consts.len());
@@ -459,6 +562,29 @@ mod tests {
                     sout[o]
                 );
             }
+        }
+    }
+
+    #[test]
+    fn a_split_tape_gives_the_whole_tapes_values_and_repeats_only_what_varies() {
+        let mut a = Arena::new();
+        let srcs = ["x*sin(y)^2 + u*cos(y) + u^2", "exp(y)*2", "u", "x + 1", "3"];
+        let exprs: Vec<ExprId> = srcs.iter().map(|s| lower_free(s, &mut a).unwrap()).collect();
+        let syms: Vec<Sym> = ["x", "u", "y"].iter().map(|n| a.symbol(n)).collect();
+        let tape = Tape::compile(&a, &syms, &FxHashMap::default(), &exprs).unwrap();
+        let Split { fixed, rest } = tape.split(&[1]);
+        // What varies with u: cos(y)*u, u^2 and the two sums; sin, cos, exp and x + 1 are fixed.
+        assert_eq!(rest.n_instructions(), 4, "{rest:?}");
+        assert_eq!(fixed.n_instructions() + rest.n_instructions(), tape.n_instructions());
+        let (mut r0, mut o0) = (vec![0.0; tape.n_registers()], vec![0.0; srcs.len()]);
+        let (mut r1, mut live) = (vec![0.0; fixed.n_registers()], vec![0.0; fixed.n_outputs()]);
+        let (mut r2, mut o2) = (vec![0.0; rest.n_registers()], vec![0.0; srcs.len()]);
+        for pt in [[0.7, -1.2, 1.3], [2.0, 0.5, -0.4]] {
+            tape.eval(&pt, &mut r0, &mut o0);
+            fixed.eval(&pt, &mut r1, &mut live);
+            let input: Vec<f64> = std::iter::once(pt[1]).chain(live.iter().copied()).collect();
+            rest.eval(&input, &mut r2, &mut o2);
+            assert_eq!(o0, o2, "at {pt:?}");
         }
     }
 

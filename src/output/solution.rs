@@ -138,7 +138,9 @@ pub fn summary_text(s: &OcpSolution) -> String {
     let _ = writeln!(o, "solve time       {:.3} ms", s.solve_seconds * 1e3);
     if s.status.solved() {
         let v = &s.verification;
-        let by = v.integrator.map_or(String::new(), |i| format!(" ({})", i.name()));
+        let by = v
+            .integrator
+            .map_or(String::new(), |i| format!(" ({}, rtol {:.0e})", i.name(), v.reintegration_rtol));
         let _ = writeln!(
             o,
             "verification     states re-integrated{by} on 16 segments: largest miss {:.3e} (allowed {:.1e})",
@@ -220,6 +222,33 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         ),
     };
     let field = |k: &str| collocation.get(k).cloned().unwrap_or(Value::Null);
+    // A failed iterate is not verified: nothing to report.
+    let verification = if !s.status.solved() {
+        Value::Null
+    } else {
+        json!({
+            "reintegration_miss": v.reintegration_miss,
+            "integrator": v.integrator.map(|i| i.name()),
+            "reintegration_rtol": v.reintegration_rtol,
+            "allowed_miss": v.allowed_miss,
+            "agrees": v.agrees(),
+            "hamiltonian_drift": v.hamiltonian_drift,
+            "free_time_condition": v.free_time_condition,
+            "minimum_principle": {
+                "holds": mp.holds(),
+                "checked_nodes": mp.checked,
+                "not_checked_nodes": mp.not_checked,
+                "violations": mp.violations,
+                "worst_margin": mp.worst_margin,
+                "worst_time": mp.worst_time,
+                "better_control": mp.better_control,
+                "violation_span": mp.violation_span.map(|(a, b)| [a, b]),
+                "switching_zero_span": mp.singular_span.map(|(a, b)| [a, b]),
+                "singular_arc_suspected": mp.singular_arc,
+                "scan": mp.scan,
+            },
+        })
+    };
     json!({
         "status": s.status.name(),
         "success": s.succeeded(),
@@ -243,27 +272,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "nonsmooth": s.nonsmooth,
         "smoothing": s.smoothing,
         // A failed iterate is not verified: nothing to report.
-        "verification": if !s.status.solved() { Value::Null } else { json!({
-            "reintegration_miss": v.reintegration_miss,
-            "integrator": v.integrator.map(|i| i.name()),
-            "allowed_miss": v.allowed_miss,
-            "agrees": v.agrees(),
-            "hamiltonian_drift": v.hamiltonian_drift,
-            "free_time_condition": v.free_time_condition,
-            "minimum_principle": {
-                "holds": mp.holds(),
-                "checked_nodes": mp.checked,
-                "not_checked_nodes": mp.not_checked,
-                "violations": mp.violations,
-                "worst_margin": mp.worst_margin,
-                "worst_time": mp.worst_time,
-                "better_control": mp.better_control,
-                "violation_span": mp.violation_span.map(|(a, b)| [a, b]),
-                "switching_zero_span": mp.singular_span.map(|(a, b)| [a, b]),
-                "singular_arc_suspected": mp.singular_arc,
-                "scan": mp.scan,
-            },
-        }) },
+        "verification": verification,
         "path_constraints": s.constraints.iter().map(|c| json!({
             "constraint": c.constraint,
             "multiplier": c.column,

@@ -361,12 +361,15 @@ pub(crate) fn solve(
     let cost = sign * report.objective;
 
     let scale = states.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-    let (miss, integrator) =
-        reintegrate(&mut dynamics, &times, &states, &controls, &d.control_bounds, final_time);
+    let allowed_miss = verify::allowed_miss(opts.tol(), scale);
+    let (miss, integrator, rtol) = verify::reintegrated(opts.tol(), allowed_miss, |rtol| {
+        reintegrate(&mut dynamics, &times, &states, &controls, &d.control_bounds, final_time, rtol)
+    });
     let verification = Verification {
         reintegration_miss: miss,
         integrator,
-        allowed_miss: verify::allowed_miss(opts.tol(), scale),
+        reintegration_rtol: rtol,
+        allowed_miss,
         hamiltonian_drift: None,
         free_time_condition: None,
     };
@@ -696,6 +699,7 @@ fn reintegrate(
     controls: &[Vec<f64>],
     bounds: &[(f64, f64)],
     tf: f64,
+    rtol: f64,
 ) -> (f64, Option<Integrator>) {
     verify::over_segments(times.len().div_ceil(2), |a, b| {
         let mut control = |t: f64, u: &mut [f64]| {
@@ -710,6 +714,7 @@ fn reintegrate(
             (times[2 * a], times[2 * b]),
             &states[2 * b],
             tf,
+            rtol,
             &mut control,
         )
     })

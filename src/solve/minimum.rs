@@ -14,7 +14,7 @@
 use super::SolveError;
 use crate::derive::{Derivation, LawKind};
 use crate::model::{FinalTime, Ocp};
-use crate::numeric::{LaneScratch, Tape};
+use crate::numeric::{LaneScratch, Split, Tape};
 use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 
@@ -75,9 +75,15 @@ pub(crate) struct Hamiltonian {
     input: Vec<f64>,
     /// Where the controls start in the input.
     u_at: usize,
-    /// Scratch of `h_many`: the evaluator's lanes and every candidate's outputs.
+    /// H alone, cut at the controls: `scan.fixed` runs once per point (`at`), `scan.rest`
+    /// once per candidate control, from `[u, live]`.
+    scan: Split,
+    fixed_regs: Vec<f64>,
+    live: Vec<f64>,
+    /// Scratch of `h_many`: the evaluator's lanes; of `scan`: the candidates and their H.
     lanes: LaneScratch,
-    many: Vec<f64>,
+    cands: Vec<f64>,
+    values: Vec<f64>,
 }
 
 impl Hamiltonian {
@@ -103,15 +109,22 @@ impl Hamiltonian {
             }
         }
         let tape = Tape::compile(&arena, &inputs, values, &outs)?;
+        let m = p.controls.len();
+        let scan =
+            Tape::compile(&arena, &inputs, values, &outs[..1])?.split(&(u_at..u_at + m).collect::<Vec<_>>());
         Ok(Hamiltonian {
             regs: vec![0.0; tape.n_registers()],
             out: vec![0.0; tape.n_outputs()],
             input: vec![0.0; inputs.len()],
-            m: p.controls.len(),
+            m,
             tape,
             u_at,
+            fixed_regs: vec![0.0; scan.fixed.n_registers()],
+            live: vec![0.0; scan.fixed.n_outputs()],
+            scan,
             lanes: LaneScratch::default(),
-            many: Vec::new(),
+            cands: Vec::new(),
+            values: Vec::new(),
         })
     }
 
@@ -123,6 +136,8 @@ impl Hamiltonian {
             let last = self.input.len() - 1;
             self.input[last] = tf;
         }
+        // The controls' slots hold the last point's: `fixed` does not read them.
+        self.scan.fixed.eval(&self.input, &mut self.fixed_regs, &mut self.live);
     }
 
     fn h(&mut self, u: &[f64]) -> f64 {
@@ -134,17 +149,16 @@ impl Hamiltonian {
     /// H at the point set by `at` for every control in `us` (m values each), into `out`, the
     /// candidates evaluated together; `hessian` still refers to the last `h`.
     fn h_many(&mut self, us: &[f64], out: &mut Vec<f64>) {
-        let (m, at, no) = (self.m, self.u_at, self.tape.n_outputs());
+        let m = self.m;
         let count = us.len() / m.max(1);
-        self.many.resize(count * no, 0.0);
-        let base = &self.input;
-        let input = |c: usize, buf: &mut [f64]| {
-            buf.copy_from_slice(base);
-            buf[at..at + m].copy_from_slice(&us[c * m..(c + 1) * m]);
-        };
-        self.tape.eval_points(count, &mut self.lanes, input, &mut self.many);
         out.clear();
-        out.extend((0..count).map(|c| self.many[c * no]));
+        out.resize(count, 0.0);
+        let live = &self.live;
+        let input = |c: usize, buf: &mut [f64]| {
+            buf[..m].copy_from_slice(&us[c * m..(c + 1) * m]);
+            buf[m..].copy_from_slice(live);
+        };
+        self.scan.rest.eval_points(count, &mut self.lanes, input, out);
     }
 
     /// ∂²H/∂u² at the last point evaluated (row-major m×m).
@@ -304,7 +318,8 @@ fn grid(r: &Range, center: f64, k: usize, steps: usize) -> f64 {
 fn scan(h: &mut Hamiltonian, u: &[f64], ranges: &[Range]) -> (Vec<f64>, f64) {
     let m = u.len();
     // The candidates in scan order, evaluated together; the first strictly lowest wins.
-    let mut cands = Vec::new();
+    let mut cands = std::mem::take(&mut h.cands);
+    cands.clear();
     if m == 2 {
         for a in 0..GRID_2D {
             for b in 0..GRID_2D {
@@ -323,7 +338,7 @@ fn scan(h: &mut Hamiltonian, u: &[f64], ranges: &[Range]) -> (Vec<f64>, f64) {
     }
     let mut best = u.to_vec();
     let mut h_best = h.h(u);
-    let mut values = Vec::new();
+    let mut values = std::mem::take(&mut h.values);
     h.h_many(&cands, &mut values);
     for (c, &hv) in values.iter().enumerate() {
         if hv < h_best {
@@ -331,6 +346,8 @@ fn scan(h: &mut Hamiltonian, u: &[f64], ranges: &[Range]) -> (Vec<f64>, f64) {
             best.copy_from_slice(&cands[c * m..(c + 1) * m]);
         }
     }
+    h.cands = cands;
+    h.values = values;
     (best, h_best)
 }
 

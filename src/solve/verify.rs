@@ -18,6 +18,8 @@ pub struct Verification {
     pub reintegration_miss: f64,
     /// The integrator that did it.
     pub integrator: Option<Integrator>,
+    /// Its relative (and absolute) tolerance.
+    pub reintegration_rtol: f64,
     /// The largest miss that still verifies the solution (see [`allowed_miss`]).
     pub allowed_miss: f64,
     /// For autonomous problems: max |H(t) - H(t0)| along the solution.
@@ -33,9 +35,15 @@ pub(crate) fn verify(
     tol: f64,
 ) -> Verification {
     let Solved { arena, p, d, sol, ref clock, values } = *solved;
-    let (reintegration_miss, integrator) = match Dynamics::new(arena, p, values) {
-        Ok(mut dynamics) => reintegrate(sol, point, &mut dynamics, clock, p.states.len()),
-        Err(_) => (f64::NAN, None),
+    let scale = (0..sol.nodes())
+        .flat_map(|i| sol.at(i)[..p.states.len()].iter().copied())
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    let allowed_miss = allowed_miss(tol, scale);
+    let (reintegration_miss, integrator, reintegration_rtol) = match Dynamics::new(arena, p, values) {
+        Ok(mut dynamics) => reintegrated(tol, allowed_miss, |rtol| {
+            reintegrate(sol, point, &mut dynamics, clock, p.states.len(), rtol)
+        }),
+        Err(_) => (f64::NAN, None, f64::NAN),
     };
     let autonomous = !arena.depends_on(d.hamiltonian, &[p.time]);
     let h = &nodes.hamiltonian;
@@ -47,11 +55,14 @@ pub(crate) fn verify(
             fns.bc(sol.at(0), sol.at(sol.nodes() - 1), &sol.q, &mut r, None);
             r[j]
         });
-    let scale = (0..sol.nodes())
-        .flat_map(|i| sol.at(i)[..p.states.len()].iter().copied())
-        .fold(0.0f64, |a, v| a.max(v.abs()));
-    let allowed_miss = allowed_miss(tol, scale);
-    Verification { reintegration_miss, integrator, allowed_miss, hamiltonian_drift, free_time_condition }
+    Verification {
+        reintegration_miss,
+        integrator,
+        reintegration_rtol,
+        allowed_miss,
+        hamiltonian_drift,
+        free_time_condition,
+    }
 }
 
 /// What an independent re-integration may miss by on a solution computed to `tol`: the
@@ -60,6 +71,27 @@ pub(crate) fn verify(
 /// trajectory the dynamics do not produce.
 pub(crate) fn allowed_miss(tol: f64, scale: f64) -> f64 {
     (1e3 * tol).max(1e-6) * (1.0 + scale)
+}
+
+/// The re-integration at the tolerance a solve to `tol` needs, and again at the tightest
+/// (1e-10) when the miss is not clearly within `allowed` (more than 1% of it, or NaN): the
+/// first run's own error then cannot decide the verdict. The first tolerance is 1e-5 of
+/// the allowed miss relative to the states' size, between 1e-10 and 1e-7 (Tsit45 takes
+/// about `rtol^(-1/5)` steps: 1e-10 everywhere costs 2.5–4× the steps for nothing).
+/// Returns the miss, the integrator and the tolerance of the run reported.
+pub(crate) fn reintegrated(
+    tol: f64,
+    allowed: f64,
+    mut run: impl FnMut(f64) -> (f64, Option<Integrator>),
+) -> (f64, Option<Integrator>, f64) {
+    const TIGHTEST: f64 = 1e-10;
+    let rtol = (1e-5 * (1e3 * tol).max(1e-6)).clamp(TIGHTEST, 1e-7);
+    let (miss, integrator) = run(rtol);
+    if miss <= 1e-2 * allowed || rtol == TIGHTEST {
+        return (miss, integrator, rtol);
+    }
+    let (miss, integrator) = run(TIGHTEST);
+    (miss, integrator, TIGHTEST)
 }
 
 impl Verification {
@@ -162,8 +194,9 @@ fn reintegrate(
     dynamics: &mut Dynamics,
     clock: &Clock,
     nx: usize,
+    rtol: f64,
 ) -> (f64, Option<Integrator>) {
-    over_segments(sol.nodes(), |a, b| segment(sol, point, dynamics, clock, nx, a, b))
+    over_segments(sol.nodes(), |a, b| segment(sol, point, dynamics, clock, nx, rtol, a, b))
 }
 
 /// [`SEGMENTS`] pieces of `nodes` mesh nodes, each integrated by `segment(a, b)`: the
@@ -201,6 +234,7 @@ fn segment(
     dynamics: &mut Dynamics,
     clock: &Clock,
     nx: usize,
+    rtol: f64,
     a: usize,
     b: usize,
 ) -> (f64, Option<Integrator>) {
@@ -219,17 +253,20 @@ fn segment(
         spline.eval(si, &mut z, None);
         u.copy_from_slice(point.eval(clock, si, &z, &sol.q).controls);
     };
-    integrate(dynamics, &sol.at(a)[..nx], (t0, t1), &sol.at(b)[..nx], clock.tf, &mut control)
+    integrate(dynamics, &sol.at(a)[..nx], (t0, t1), &sol.at(b)[..nx], clock.tf, rtol, &mut control)
 }
 
 /// The dynamics under an open-loop control from `x0` over `(t0, t1)`: the largest miss of
-/// `end` there, and the integrator that finished (Tsit45, else TR-BDF2), or NaN.
+/// `end` there, and the integrator that finished (Tsit45, else TR-BDF2), or NaN. `rtol` is
+/// also the absolute tolerance.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn integrate(
     dynamics: &mut Dynamics,
     x0: &[f64],
     (t0, t1): (f64, f64),
     end: &[f64],
     tf: f64,
+    rtol: f64,
     control: &mut dyn FnMut(f64, &mut [f64]),
 ) -> (f64, Option<Integrator>) {
     use diffsol::{NalgebraLU, NalgebraMat, OdeBuilder, OdeSolverMethod, OdeSolverStopReason, Vector};
@@ -250,8 +287,8 @@ pub(crate) fn integrate(
     let Ok(problem) = OdeBuilder::<NalgebraMat<f64>>::new()
         .t0(t0)
         .h0((t1 - t0) / 100.0)
-        .rtol(1e-10)
-        .atol([1e-10])
+        .rtol(rtol)
+        .atol([rtol])
         .rhs_implicit(|x, _p, t, y| f(x, t, y), |x, _p, t, v, y| jv(x, t, v, y))
         .init(|_p, _t, y| y.copy_from_slice(&x0), nx)
         .build()
@@ -319,10 +356,39 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_miss_not_clearly_within_is_measured_again_at_the_tightest_tolerance() {
+        // An integration error of 1e6·rtol: at tol 1e-6 (first rtol 1e-8) 1e-2, not clearly
+        // within 1e-3, so it runs again at 1e-10 and reports that run.
+        let mut runs = Vec::new();
+        let mut run = |rtol: f64| {
+            runs.push(rtol);
+            (1e6 * rtol, Some(Integrator::Tsit45))
+        };
+        assert_eq!(reintegrated(1e-6, 1e-3, &mut run), (1e-4, Some(Integrator::Tsit45), 1e-10));
+        assert_eq!(runs, [1e-8, 1e-10]);
+        // Clearly within: one run, at the first tolerance (1e-7 at most, for tol 1e-3).
+        runs.clear();
+        let mut run = |rtol: f64| {
+            runs.push(rtol);
+            (rtol, Some(Integrator::Tsit45))
+        };
+        assert_eq!(reintegrated(1e-3, 1.0, &mut run).2, 1e-7);
+        assert_eq!(runs, [1e-7]);
+        // A run that did not finish is tried again.
+        let mut calls = 0;
+        let (miss, _, rtol) = reintegrated(1e-6, 1e-3, |_| {
+            calls += 1;
+            (f64::NAN, None)
+        });
+        assert!(miss.is_nan() && rtol == 1e-10 && calls == 2);
+    }
+
+    #[test]
     fn a_miss_beyond_the_allowance_does_not_verify() {
         let v = |miss: f64, allowed: f64| Verification {
             reintegration_miss: miss,
             integrator: Some(Integrator::Tsit45),
+            reintegration_rtol: 1e-10,
             allowed_miss: allowed,
             hamiltonian_drift: None,
             free_time_condition: None,
