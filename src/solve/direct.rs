@@ -223,7 +223,6 @@ pub(crate) fn solve(
     let mut tau: Vec<f64> = (0..=intervals).map(|k| k as f64 / intervals as f64).collect();
     let values = d.constants.clone();
     let mut dynamics = Dynamics::new(&arena, p, &values)?;
-    let timer = Instant::now();
     let options = nlp::Options::default();
     let mut log = Vec::new();
     let mut warm: Option<Vec<f64>> = None;
@@ -236,6 +235,9 @@ pub(crate) fn solve(
     let coarsen = may_coarsen(&d);
     // The tapes are compiled once, for the first mesh; each new mesh copies them.
     let mut t = Transcription::new(&arena, &d, tau.clone())?;
+    // As for the indirect method, the solve's time starts with the tapes compiled (the
+    // symbolic set-up is not the solve).
+    let timer = Instant::now();
     // Solve, estimate the error of the continuous solution on each interval, refine where it
     // exceeds --tol, and solve again from the last solution.
     let (report, mesh) = loop {

@@ -50,7 +50,8 @@ impl KktPattern {
         let dim = nw + m;
         let lower = |(r, c): (usize, usize)| if r >= c { (c, r) } else { (r, c) };
         // (col, row) of every entry, the diagonal included, bucketed by column (a counting
-        // sort: linear in the entries), then each short column sorted and deduplicated.
+        // sort: linear in the entries) as `row << 32 | entry`; each short column sorted,
+        // so that equal rows are adjacent and every entry learns its slot on the way.
         let entries = || {
             (0..dim)
                 .map(|i| (i, i))
@@ -58,6 +59,7 @@ impl KktPattern {
                 .chain(jacobian.iter().map(|&(r, c)| (c, nw + r)))
                 .chain(slacks.iter().map(|&(r, c)| (c, nw + r)))
         };
+        let count = dim + hessian.len() + jacobian.len() + slacks.len();
         let mut start = vec![0usize; dim + 1];
         for (c, _) in entries() {
             start[c + 1] += 1;
@@ -66,38 +68,33 @@ impl KktPattern {
             start[c + 1] += start[c];
         }
         let mut next = start.clone();
-        let mut bucket = vec![0usize; start[dim]];
-        for (c, r) in entries() {
-            bucket[next[c]] = r;
+        let mut bucket = vec![0u64; count];
+        for (e, (c, r)) in entries().enumerate() {
+            bucket[next[c]] = (r as u64) << 32 | e as u64;
             next[c] += 1;
         }
         let mut col_ptr = vec![0; dim + 1];
-        let mut row_idx = Vec::with_capacity(bucket.len());
+        let mut row_idx = Vec::with_capacity(count);
+        let mut slot_of = vec![0usize; count];
         for c in 0..dim {
             let column = &mut bucket[start[c]..start[c + 1]];
             column.sort_unstable();
-            let before = row_idx.len();
-            for &r in column.iter() {
-                if row_idx.len() == before || row_idx.last() != Some(&r) {
-                    row_idx.push(r);
+            let mut last = u64::MAX;
+            for &key in column.iter() {
+                let r = key >> 32;
+                if r != last {
+                    row_idx.push(r as usize);
+                    last = r;
                 }
+                slot_of[(key & 0xffff_ffff) as usize] = row_idx.len() - 1;
             }
             col_ptr[c + 1] = row_idx.len();
         }
-        let slot = |c: usize, r: usize| {
-            let column = &row_idx[col_ptr[c]..col_ptr[c + 1]];
-            col_ptr[c] + column.binary_search(&r).expect("entry in the pattern")
-        };
-        let hessian_slots = hessian
-            .iter()
-            .map(|&e| {
-                let (c, r) = lower(e);
-                slot(c, r)
-            })
-            .collect();
-        let jacobian_slots = jacobian.iter().map(|&(r, c)| slot(c, nw + r)).collect();
-        let slack_slots = slacks.iter().map(|&(r, c)| slot(c, nw + r)).collect();
-        let diagonal = (0..dim).map(|i| slot(i, i)).collect();
+        let (diagonal, rest) = slot_of.split_at(dim);
+        let (hessian_slots, rest) = rest.split_at(hessian.len());
+        let (jacobian_slots, slack_slots) = rest.split_at(jacobian.len());
+        let (hessian_slots, jacobian_slots, slack_slots, diagonal) =
+            (hessian_slots.to_vec(), jacobian_slots.to_vec(), slack_slots.to_vec(), diagonal.to_vec());
         KktPattern {
             dim,
             col_ptr,
