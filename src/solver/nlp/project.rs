@@ -27,8 +27,10 @@ pub struct ProjectParams {
 }
 
 impl Default for ProjectParams {
+    /// A start for the interior point needs no more than 1e-6: one Gauss–Newton step (a
+    /// factorisation) less than 1e-9, with the same iterations after it on every example.
     fn default() -> Self {
-        ProjectParams { max_steps: 5, tol: 1e-9, max_halvings: 4 }
+        ProjectParams { max_steps: 5, tol: 1e-6, max_halvings: 4 }
     }
 }
 
@@ -233,6 +235,8 @@ impl Projector {
 mod tests {
     use super::*;
 
+    const TIGHT: ProjectParams = ProjectParams { max_steps: 5, tol: 1e-9, max_halvings: 4 };
+
     /// min x0 + x1 + x2 s.t. x0·x1 = 2, x1 − x2 = 1, 0 ≤ x2 ≤ 10.
     struct Toy;
 
@@ -273,14 +277,14 @@ mod tests {
     #[test]
     fn the_start_moves_onto_the_equalities_and_held_variables_stay() {
         let mut x = vec![1.0, 1.0, 3.0];
-        let r = Projector::new(&Toy, &[]).project(&mut Toy, &mut x, &ProjectParams::default());
+        let r = Projector::new(&Toy, &[]).project(&mut Toy, &mut x, &TIGHT);
         assert!(r.before >= 2.0 && r.after <= 1e-9, "{r:?}");
         assert!((x[0] * x[1] - 2.0).abs() <= 1e-9 && (x[1] - x[2] - 1.0).abs() <= 1e-9, "{x:?}");
         assert!((0.0..=10.0).contains(&x[2]));
 
         // x1 held at 1: x2 = 0 (at its bound), x0 = 2.
         let mut x = vec![1.0, 1.0, 3.0];
-        let r = Projector::new(&Toy, &[1]).project(&mut Toy, &mut x, &ProjectParams::default());
+        let r = Projector::new(&Toy, &[1]).project(&mut Toy, &mut x, &TIGHT);
         assert_eq!(x[1], 1.0);
         assert!(r.after <= 1e-9 && (x[0] - 2.0).abs() <= 1e-9 && x[2].abs() <= 1e-9, "{x:?} {r:?}");
     }
@@ -290,7 +294,7 @@ mod tests {
         // x2 held at 3 and x1 = 1 + x2 forced: x1 = 4, x0 = 1/2; then hold x1 too: no move
         // can satisfy x1 − x2 = 1 and the violation stays (not increased).
         let mut x = vec![1.0, 1.0, 3.0];
-        let r = Projector::new(&Toy, &[1, 2]).project(&mut Toy, &mut x, &ProjectParams::default());
+        let r = Projector::new(&Toy, &[1, 2]).project(&mut Toy, &mut x, &TIGHT);
         assert_eq!((x[1], x[2]), (1.0, 3.0));
         assert!(r.after <= r.before && (r.after - 3.0).abs() <= 1e-9, "{r:?}");
     }
