@@ -115,16 +115,12 @@ impl KktPattern {
         out.fill(0.0);
         for c in 0..self.dim {
             let range = self.col_ptr[c]..self.col_ptr[c + 1];
-            let (rows, vals) = (&self.row_idx[range.clone()], &values[range]);
-            // Every column starts with its diagonal (rows sorted, the diagonal always kept).
-            debug_assert_eq!(rows[0], c);
-            let vc = v[c];
-            let mut acc = vals[0] * vc;
-            for (&r, &a) in rows[1..].iter().zip(&vals[1..]) {
-                out[r] += a * vc;
-                acc += a * v[r];
+            for (&r, &a) in self.row_idx[range.clone()].iter().zip(&values[range]) {
+                out[r] += a * v[c];
+                if r != c {
+                    out[c] += a * v[r];
+                }
             }
-            out[c] += acc;
         }
     }
 }
