@@ -75,7 +75,7 @@ pub(crate) struct Hamiltonian {
     input: Vec<f64>,
     /// Where the controls start in the input.
     u_at: usize,
-    /// H alone, cut at the controls: `scan.fixed` runs once per point (`at`), `scan.rest`
+    /// H alone, cut at the controls: `scan.fixed` runs once per scanned point, `scan.rest`
     /// once per candidate control, from `[u, live]`.
     scan: Split,
     fixed_regs: Vec<f64>,
@@ -136,8 +136,6 @@ impl Hamiltonian {
             let last = self.input.len() - 1;
             self.input[last] = tf;
         }
-        // The controls' slots hold the last point's: `fixed` does not read them.
-        self.scan.fixed.eval(&self.input, &mut self.fixed_regs, &mut self.live);
     }
 
     fn h(&mut self, u: &[f64]) -> f64 {
@@ -149,6 +147,9 @@ impl Hamiltonian {
     /// H at the point set by `at` for every control in `us` (m values each), into `out`, the
     /// candidates evaluated together; `hessian` still refers to the last `h`.
     fn h_many(&mut self, us: &[f64], out: &mut Vec<f64>) {
+        // Once per point, here rather than in `at`: beyond MAX_SCANNED most nodes are not
+        // scanned. The controls' slots hold the last `h`'s: `fixed` does not read them.
+        self.scan.fixed.eval(&self.input, &mut self.fixed_regs, &mut self.live);
         let m = self.m;
         let count = us.len() / m.max(1);
         out.clear();
