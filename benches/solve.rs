@@ -57,6 +57,17 @@ fn scaling(bencher: divan::Bencher, nodes: usize) {
     bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().report.collocation().map(|r| r.solution.nodes()));
 }
 
+/// The free-time double integrator from its default guess on N uniform nodes, as
+/// `ocp solve --nodes N --max-nodes 200000 examples/double_integrator.ocp` (issue 14's
+/// scaling case): from 1024 nodes on, Newton starts from the coarse meshes' solution.
+#[divan::bench(args = [1_000, 10_000, 100_000], sample_count = 5)]
+fn double_integrator_nodes(bencher: divan::Bencher, nodes: usize) {
+    let c = compiled("double_integrator");
+    let mut opts = SolveOptions::default();
+    opts.set_max_nodes(200_000).unwrap().set_nodes(nodes).unwrap();
+    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().cost);
+}
+
 /// One Newton iteration (Jacobian assembly, factorisation, damped step) on the pendulum's
 /// lecture mesh (n = 8 + tf, N = 50), plus the one residual estimate of the mesh pass.
 #[divan::bench(args = [Order::Four, Order::Six], sample_count = 50)]

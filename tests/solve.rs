@@ -456,3 +456,22 @@ fn an_inflection_of_h_is_not_a_minimum() {
     let s = solve_source("time t in [0, 1]\nstate x\ncontrol u\nx' = u\nminimize integral(u^3)\nx(0) = 0\n");
     assert_eq!(s.status, SolveStatus::NotMinimum, "J = {}", s.cost);
 }
+
+/// A large first mesh starts from the solution on every 8th node: the lecture pendulum on
+/// 4000 nodes from its guess, to the same extremal, with nearly all Newton work on the
+/// coarse mesh and certified as any solve.
+#[test]
+fn a_large_first_mesh_is_started_from_a_coarse_mesh() {
+    let mut opts = options(1e-6);
+    opts.set_nodes(4000).unwrap();
+    let s = solve_ocp(&ocp_problem("pendulum"), &opts).unwrap();
+    assert_eq!(s.status, SolveStatus::Converged);
+    assert!((s.final_time - 3.64737303386).abs() < 1e-6, "tf = {}", s.final_time);
+    assert!((s.cost - 2630.87712197).abs() < 1e-3, "J = {}", s.cost);
+    let r = s.report.collocation().unwrap();
+    let levels: Vec<usize> = r.coarse_start.iter().map(|l| l.nodes).collect();
+    assert_eq!(levels, [501], "nodes 0, 8, …, 3992 and the last");
+    let fine = r.newton_iterations - r.coarse_start[0].newton_iterations;
+    assert!(fine <= 3, "{fine} Newton iterations on the 4000-node mesh: {:?}", r.log);
+    assert!(s.minimum_principle.holds());
+}

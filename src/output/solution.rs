@@ -102,7 +102,14 @@ pub fn summary_text(s: &OcpSolution) -> String {
             let from = if s.polished { " (polished from the direct solution)" } else { "" };
             let _ = writeln!(o, "method           {}{from}, {}", s.method.name(), s.order.describe());
             let _ =
-                writeln!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
+                write!(o, "newton           {} iterations, {} Jacobians", r.newton_iterations, r.jacobians);
+            if !r.coarse_start.is_empty() {
+                let on: usize = r.coarse_start.iter().map(|l| l.newton_iterations).sum();
+                let nodes: Vec<String> = r.coarse_start.iter().map(|l| l.nodes.to_string()).collect();
+                let _ =
+                    write!(o, " ({on} of them on the coarse start's meshes of {} nodes)", nodes.join(", "));
+            }
+            let _ = writeln!(o);
             let _ = writeln!(o, "mesh             {} passes, {} nodes", r.mesh_passes, r.solution.nodes());
             // Infinite when Newton stopped before the last mesh's residuals were computed.
             if r.max_residual.is_finite() {
@@ -191,6 +198,11 @@ pub fn summary_json(s: &OcpSolution) -> Value {
                 "jacobians": r.jacobians,
                 "mesh_passes": r.mesh_passes,
                 "mesh_nodes": r.solution.nodes(),
+                "coarse_start": r.coarse_start.iter().map(|l| json!({
+                    "nodes": l.nodes,
+                    "newton_iterations": l.newton_iterations,
+                    "jacobians": l.jacobians,
+                })).collect::<Vec<_>>(),
                 "max_residual": r.max_residual,
                 "bc_residual": r.bc_residual,
                 "newton_matrix": {
@@ -261,6 +273,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "jacobians": field("jacobians"),
         "mesh_passes": field("mesh_passes"),
         "mesh_nodes": field("mesh_nodes"),
+        "coarse_start": field("coarse_start"),
         "max_residual": field("max_residual"),
         "bc_residual": field("bc_residual"),
         "newton_matrix": field("newton_matrix"),

@@ -187,7 +187,10 @@ fn solve_from(
     let values: FxHashMap<Sym, f64> = bvp.constants.iter().copied().collect();
     let mut fns = CompiledBvp::new(arena, bvp)?;
     fns.seed_algebraic(algebraic);
-    let solver_opts = opts.solver_options();
+    let mut solver_opts = opts.solver_options();
+    // A cold guess may start from a coarse mesh's solution; a direct solution to polish
+    // is a better start than any coarse mesh gives.
+    solver_opts.coarse_start = homotopy;
     let timer = Instant::now();
     let (mut report, mut smoothing) = solve_bvp(arena, d, &mut fns, begin.clone(), &solver_opts, observer)?;
     // At roundoff the tolerance, not the start, is what failed: no homotopy helps.
@@ -269,7 +272,7 @@ fn with_homotopy(
         return Ok((first, smoothing));
     };
     observer.event(&Event::Stage("the problem itself, from the homotopy's solution"));
-    let (mut again, eps) = solve_bvp(arena, d, fns, from, opts, observer)?;
+    let (mut again, eps) = solve_bvp(arena, d, fns, from, &warm(opts), observer)?;
     log.push(format!("the problem from the homotopy's solution: {}", again.status.name()));
     if again.status != Status::Converged {
         first.log.append(&mut log);
@@ -332,6 +335,12 @@ fn run(
     }
 }
 
+/// `opts` for a start that is the solution of a nearby problem (a continuation step), which
+/// no coarse mesh's solution improves.
+fn warm(opts: &Options) -> Options {
+    Options { coarse_start: false, ..opts.clone() }
+}
+
 /// Weights of the control penalty in the homotopy, decreasing.
 const PENALTIES: [f64; 4] = [1.0, 0.1, 0.01, 0.001];
 
@@ -351,6 +360,7 @@ fn homotopy(
     let mut log = Vec::new();
     let mut at = begin;
     let mut reached = None;
+    let mut step_opts = opts.clone();
     for w in PENALTIES {
         let mut pw = p.clone();
         let mut terms = vec![p.running];
@@ -373,7 +383,8 @@ fn homotopy(
         };
         let mut fw = CompiledBvp::new(&arena, &dw.bvp)?;
         observer.event(&Event::Stage(&format!("homotopy: control penalty {w}")));
-        let (mut r, _) = solve_bvp(&arena, &dw, &mut fw, at.clone(), opts, observer)?;
+        let (mut r, _) = solve_bvp(&arena, &dw, &mut fw, at.clone(), &step_opts, observer)?;
+        step_opts = warm(opts);
         log.push(format!("homotopy, control penalty {w}: {}, {} nodes", r.status.name(), r.solution.nodes()));
         if r.status != Status::Converged {
             log.append(&mut r.log);
@@ -438,7 +449,7 @@ fn pinned_then_free(
     };
     observer.event(&Event::Stage("free final time, from the pinned solution"));
     let sol = fixed.solution;
-    let mut free = solver::solve(fns, sol.s, sol.y, sol.q, opts, observer);
+    let mut free = solver::solve(fns, sol.s, sol.y, sol.q, &warm(opts), observer);
     log.push(format!("free tf from it: {}", free.status.name()));
     free.newton_iterations += iterations;
     free.jacobians += jacobians;
@@ -465,11 +476,13 @@ fn continuation(
     let mut best: Option<(Report, f64)> = None;
     let mut at = begin;
     let mut log = Vec::new();
+    let mut step_opts = opts.clone();
     for eps in [1.0, 0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4] {
         let smooth = bvp.smoothed(&mut arena, eps);
         let mut fns = CompiledBvp::new(&arena, &smooth)?;
         observer.event(&Event::Stage(&format!("smoothing eps = {eps:e}")));
-        let mut r = run(&mut fns, free_time, at.clone(), opts, observer);
+        let mut r = run(&mut fns, free_time, at.clone(), &step_opts, observer);
+        step_opts = warm(opts);
         log.push(format!("smoothing eps = {eps:e}: {}, {} nodes", r.status.name(), r.solution.nodes()));
         if r.status != Status::Converged {
             log.append(&mut r.log);
@@ -479,7 +492,7 @@ fn continuation(
         best = Some((r, eps));
     }
     observer.event(&Event::Stage("exact nonsmooth law"));
-    let r = run(exact, free_time, at, opts, observer);
+    let r = run(exact, free_time, at, &step_opts, observer);
     log.push(format!("exact nonsmooth law: {}", r.status.name()));
     let (mut chosen, eps) = match best {
         Some((b, eps)) if r.status != Status::Converged => (b, Some(eps)),

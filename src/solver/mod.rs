@@ -195,6 +195,10 @@ pub struct Options {
     pub max_jacobians: usize,
     pub max_passes: usize,
     pub order: Order,
+    /// On a large first mesh, start Newton from the solution of every
+    /// [`COARSE_RATIO`]-th node's mesh (see [`solve`]). Off when the guess is already a
+    /// solution of a nearby problem (a continuation step), which no coarse mesh improves.
+    pub coarse_start: bool,
 }
 
 /// The collocation method, named by its order.
@@ -269,6 +273,7 @@ impl Default for Options {
             max_jacobians: 12,
             max_passes: 30,
             order: Order::Four,
+            coarse_start: true,
         }
     }
 }
@@ -345,6 +350,17 @@ pub struct Report {
     pub log: Vec<String>,
     /// How the last mesh's Newton matrix was stored.
     pub newton_matrix: MatrixStorage,
+    /// The coarse meshes Newton ran on before the first mesh, coarsest first (see
+    /// [`solve`]); their iterations are in `newton_iterations` and `jacobians` too.
+    pub coarse_start: Vec<CoarseLevel>,
+}
+
+/// One coarse mesh of a start and the Newton work on it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CoarseLevel {
+    pub nodes: usize,
+    pub newton_iterations: usize,
+    pub jacobians: usize,
 }
 
 /// The Newton matrix of one mesh: its size and the values kept for it (the Jacobians at the
@@ -379,10 +395,92 @@ pub fn solve(
         bc_residual: f64::INFINITY,
         log: Vec::new(),
         newton_matrix: MatrixStorage::default(),
+        coarse_start: Vec::new(),
     };
+    let guess = (sol.y.clone(), sol.q.clone());
+    let started = coarse_start(fns, &mut sol, opts, &mut report, observer);
     report.status = mesh_passes(fns, &mut sol, opts, &mut report, observer);
+    let newton_failed =
+        matches!(report.status, Status::NewtonFailed | Status::Singular | Status::NonFinite(_));
+    if started && report.mesh_passes == 1 && newton_failed {
+        // The coarse solution led Newton astray on the first mesh: the caller's guess decides.
+        report.log.push("from the coarse start Newton failed on the first mesh: again from the guess".into());
+        observer.event(&Event::Stage("again from the guess, without the coarse start"));
+        (sol.y, sol.q) = guess;
+        report.coarse_start.clear();
+        report.status = mesh_passes(fns, &mut sol, opts, &mut report, observer);
+    }
     report.solution = sol;
     report
+}
+
+/// First meshes with at least this many nodes get a coarse start.
+pub const COARSE_MIN: usize = 1024;
+/// The coarse mesh keeps every this-many-th node of the first one (and the last).
+pub const COARSE_RATIO: usize = 8;
+
+/// Nested iteration: on a first mesh of `COARSE_MIN` nodes or more, Newton on the mesh of
+/// every `COARSE_RATIO`-th node (itself started the same way), from the guess at those
+/// nodes; its continuous solution at the first mesh's nodes replaces the guess. Newton from
+/// there needs few iterations on the large mesh, where each costs `COARSE_RATIO` times one
+/// on the coarse mesh. The convergence tests on the large mesh are unchanged. Returns
+/// whether the guess was replaced (not when the coarse Newton fails: the guess stays).
+fn coarse_start(
+    fns: &mut dyn Functions,
+    sol: &mut Solution,
+    opts: &Options,
+    report: &mut Report,
+    observer: &mut dyn Observer,
+) -> bool {
+    let (m, n) = (sol.nodes(), sol.n);
+    if !opts.coarse_start || m < COARSE_MIN {
+        return false;
+    }
+    let mut pick: Vec<usize> = (0..m).step_by(COARSE_RATIO).collect();
+    if pick.last() != Some(&(m - 1)) {
+        pick.push(m - 1);
+    }
+    let mut coarse = Solution {
+        s: pick.iter().map(|&i| sol.s[i]).collect(),
+        y: pick.iter().flat_map(|&i| sol.at(i).iter().copied()).collect(),
+        f: vec![0.0; pick.len() * n],
+        q: sol.q.clone(),
+        n,
+        stages: Vec::new(),
+    };
+    coarse_start(fns, &mut coarse, opts, report, observer);
+    observer.event(&Event::Stage(&format!("coarse start: Newton on {} of the {m} nodes", coarse.nodes())));
+    let mut sys = System::new(n, fns.k(), &coarse.s, fns.separated(), fns.sparsity(), opts.order);
+    let (iterations, jacobians) = (report.newton_iterations, report.jacobians);
+    if let Err(status) = sys.newton(fns, &mut coarse, opts, report, observer) {
+        report.log.push(format!(
+            "coarse start on {} nodes: Newton stopped ({}); from the guess",
+            coarse.nodes(),
+            status.name()
+        ));
+        return false;
+    }
+    let spline = coarse.spline();
+    let mut y = vec![0.0; m * n];
+    for (i, &t) in sol.s.iter().enumerate() {
+        spline.eval(t, &mut y[i * n..(i + 1) * n], None);
+    }
+    if y.iter().any(|v| !v.is_finite()) {
+        return false;
+    }
+    sol.y = y;
+    sol.q.clone_from(&coarse.q);
+    let level = CoarseLevel {
+        nodes: coarse.nodes(),
+        newton_iterations: report.newton_iterations - iterations,
+        jacobians: report.jacobians - jacobians,
+    };
+    report.log.push(format!(
+        "coarse start: Newton on {} nodes ({} iterations), interpolated to the {m} nodes",
+        level.nodes, level.newton_iterations
+    ));
+    report.coarse_start.push(level);
+    true
 }
 
 /// Whether refinement stopped helping at roundoff: the last three passes' residuals are all
@@ -526,6 +624,47 @@ mod tests {
         assert!(e4 < 1e-9 && e6 < 1e-9, "{e4} {e6}");
         assert!(o4 < 1e-9 && o6 < 1e-9, "{o4} {o6}");
         assert!(n6 * 2 < n4, "order 6 used {n6} nodes, order 4 {n4}");
+    }
+
+    #[test]
+    fn a_large_first_mesh_starts_from_a_coarse_solution() {
+        let m = COARSE_RATIO * COARSE_MIN + 1;
+        let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
+        let y: Vec<f64> = s.iter().flat_map(|&t| [t, 1.0 - t]).collect();
+        let run = |coarse_start: bool| {
+            let opts = Options { tol: 1e-8, bc_tol: 1e-10, coarse_start, ..Options::default() };
+            solve(&mut Oscillator, s.clone(), y.clone(), vec![1.0], &opts, &mut ())
+        };
+        let (plain, nested) = (run(false), run(true));
+        for r in [&plain, &nested] {
+            assert_eq!(r.status, Status::Converged, "{:?}", r.log);
+        }
+        assert!((nested.solution.q[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        assert!((nested.solution.q[0] - plain.solution.q[0]).abs() < 1e-9);
+        // Two coarse levels (8193 → 1025 → 129 nodes) before the first mesh.
+        let starts: Vec<&String> = nested.log.iter().filter(|l| l.starts_with("coarse start")).collect();
+        assert_eq!(starts.len(), 2, "{:?}", nested.log);
+        // Newton on the large mesh: the one step every mesh gets, and one more at most.
+        let levels: Vec<usize> = nested.coarse_start.iter().map(|l| l.nodes).collect();
+        assert_eq!(levels, [129, 1025]);
+        let coarse: usize = nested.coarse_start.iter().map(|l| l.newton_iterations).sum();
+        assert!(nested.newton_iterations - coarse <= 2, "{:?}", nested.log);
+        assert!(plain.newton_iterations > nested.newton_iterations - coarse);
+    }
+
+    #[test]
+    fn a_failed_coarse_start_leaves_the_guess() {
+        let m = 2 * COARSE_MIN;
+        let s: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
+        let y: Vec<f64> = s.iter().flat_map(|&t| [t, 1.0 - t]).collect();
+        let run = |coarse_start: bool| {
+            let opts = Options { max_iterations: 1, coarse_start, ..Options::default() };
+            solve(&mut Oscillator, s.clone(), y.clone(), vec![1.0], &opts, &mut ())
+        };
+        let (plain, nested) = (run(false), run(true));
+        assert!(nested.log.iter().any(|l| l.contains("Newton stopped") && l.contains("from the guess")));
+        assert_eq!(nested.status, plain.status);
+        assert_eq!(nested.solution.q, plain.solution.q);
     }
 
     #[test]
