@@ -1,6 +1,8 @@
 //! The C¹ cubic Hermite interpolant of a collocation solution, residual estimates and mesh
 //! refinement.
 
+use std::cell::Cell;
+
 use super::{Functions, Solution};
 
 /// The cubic Hermite spline through `(s_i, y_i)` with slopes `f_i`.
@@ -11,6 +13,10 @@ pub struct Spline<'a> {
     pub n: usize,
     /// MIRK6 stages (K3, K4, K5 per interval); empty for the cubic Hermite interpolant.
     pub stages: &'a [f64],
+    /// The interval of the last evaluation: callers go through increasing times (a mesh's
+    /// points, a resampling), so the next one is there or in the next interval, without
+    /// a binary search over a large mesh.
+    last: Cell<usize>,
 }
 
 /// `∫_0^τ L_j` and `L_j(τ)` for the Lagrange basis on 0, 1/4, 1/2, 3/4, 1 (MIRK6's stage
@@ -47,13 +53,26 @@ fn quartic_basis(tau: f64) -> ([f64; 5], [f64; 5]) {
     (integral, value)
 }
 
-impl Spline<'_> {
+impl<'a> Spline<'a> {
+    pub fn new(s: &'a [f64], y: &'a [f64], f: &'a [f64], n: usize, stages: &'a [f64]) -> Self {
+        Spline { s, y, f, n, stages, last: Cell::new(0) }
+    }
+
     fn interval(&self, t: f64) -> usize {
         let m = self.s.len();
-        match self.s.binary_search_by(|v| v.total_cmp(&t)) {
+        let last = self.last.get();
+        for i in [last, last + 1] {
+            if i + 1 < m && self.s[i] <= t && t < self.s[i + 1] {
+                self.last.set(i);
+                return i;
+            }
+        }
+        let i = match self.s.binary_search_by(|v| v.total_cmp(&t)) {
             Ok(i) => i.min(m - 2),
             Err(i) => i.saturating_sub(1).min(m - 2),
-        }
+        };
+        self.last.set(i);
+        i
     }
 
     /// Value (and derivative) at `t`, written into `y` (and `dy`).

@@ -332,7 +332,7 @@ impl Solution {
     }
 
     pub fn spline(&self) -> Spline<'_> {
-        Spline { s: &self.s, y: &self.y, f: &self.f, n: self.n, stages: &self.stages }
+        Spline::new(&self.s, &self.y, &self.f, self.n, &self.stages)
     }
 }
 
