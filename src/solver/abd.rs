@@ -117,6 +117,12 @@ impl Abd {
         &mut self.panels[start..start + stride]
     }
 
+    /// Rows `0..count` of panel `j`'s own rows ([`Abd::block_row`]), contiguous.
+    pub fn block_rows(&mut self, j: usize, count: usize) -> &mut [f64] {
+        let (stride, start) = (2 * self.w, j * self.panel_len() + self.nl * 2 * self.w);
+        &mut self.panels[start..start + count * stride]
+    }
+
     pub fn add(&mut self, slot: usize, v: f64) {
         self.panels[slot] += v;
     }

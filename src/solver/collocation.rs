@@ -3,7 +3,9 @@
 mod sparse;
 
 use super::abd::Abd;
-use super::{Event, Functions, MatrixStorage, Observer, Options, Order, Report, Solution, Sparsity, Status};
+use super::{
+    Event, Functions, MatrixStorage, Observer, Options, Order, Pattern, Report, Solution, Sparsity, Status,
+};
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
@@ -76,6 +78,42 @@ pub(super) struct System {
     /// Newton iterations on this mesh.
     band: Option<Abd>,
     band_rhs: Vec<f64>,
+    /// Order 4 with the ABD matrix and the Jacobian's structure known: which entries of an
+    /// interval's rows depend on the interval (the rest are those of ±I).
+    hs_rows: Option<HsRows>,
+}
+
+/// The structure of a Hermite–Simpson interval's rows `I ± h/6 (J_i + 4 J_m ± …) ± h²/12 J_m
+/// J_{i+1}` (J = df/dy): only the entries of J and of J·J vary; off them the blocks are
+/// those of ∓I. Writing only those (and the product only over its non-zero terms) makes the
+/// rows' cost the Jacobian's non-zeros, not n³.
+struct HsRows {
+    /// Per row a, the entries `a·n + b` of J ∪ J·J: `entries[ptr[a]..ptr[a + 1]]`.
+    ptr: Vec<usize>,
+    entries: Vec<usize>,
+    /// The product's terms `(a·n + b, a·n + c, c·n + b)`, J's non-zeros (a, c) and (c, b).
+    terms: Vec<(usize, usize, usize)>,
+    /// J's structure (the parameter column's `J_m (K_i − K_{i+1})`).
+    jacobian: Pattern,
+}
+
+impl HsRows {
+    fn new(n: usize, rhs: &Pattern) -> Self {
+        let square = rhs.product(rhs).union(rhs);
+        let mut ptr = vec![0];
+        let mut entries = Vec::with_capacity(square.nnz());
+        for a in 0..n {
+            entries.extend(square.row(a).iter().map(|&b| a * n + b));
+            ptr.push(entries.len());
+        }
+        let mut terms = Vec::new();
+        for a in 0..n {
+            for &c in rhs.row(a) {
+                terms.extend(rhs.row(c).iter().map(|&b| (a * n + b, a * n + c, c * n + b)));
+            }
+        }
+        HsRows { ptr, entries, terms, jacobian: rhs.clone() }
+    }
 }
 
 /// Work space of one MIRK6 interval's chain rule, reused across intervals and iterations.
@@ -195,6 +233,7 @@ impl System {
             factored_sparse: false,
             band: None,
             band_rhs: Vec::new(),
+            hs_rows: None,
         };
         let stages: &[f64] = if order == Order::Six { &mirk6::C } else { &[0.5] };
         sys.s_in = stages.iter().flat_map(|c| s.windows(2).map(move |w| w[0] + c * (w[1] - w[0]))).collect();
@@ -202,6 +241,12 @@ impl System {
         sys.f_in = if order == Order::Six { vec![0.0; sys.s_in.len() * n] } else { Vec::new() };
         if let Some(sides) = sides.filter(|v| v.len() == n + k && dense) {
             sys.banded = Some(sys.band_layout(&sides));
+            if let (Order::Four, Some(sp)) = (order, sparsity)
+                && sp.rhs.rows() == n
+                && sp.rhs.cols() == n
+            {
+                sys.hs_rows = Some(HsRows::new(n, &sp.rhs));
+            }
         }
         sys
     }
@@ -652,6 +697,88 @@ impl System {
         }
     }
 
+    /// Interval i's n rows written into their ABD panel rows `dst` (n rows of 2(n + k), zero
+    /// on entry: `[dΦ/dy_i, dΦ/dq, dΦ/dy_{i+1}, 0]`), by the structure `hs`; as
+    /// [`System::interval_rows`] computes them. `Err((entry, value))`: a non-finite entry, by
+    /// its place in the interval's rows in pattern order.
+    fn hs_interval(
+        &self,
+        i: usize,
+        hs: &HsRows,
+        jn: &[f64],
+        jm: &[f64],
+        prod: &mut [f64],
+        dst: &mut [f64],
+    ) -> Result<(), (usize, f64)> {
+        let (n, k) = (self.n, self.k);
+        let (nn, stride, width) = (n * n, 2 * (n + k), 2 * n + k);
+        let h = self.s[i + 1] - self.s[i];
+        let (c1, c2) = (h / 6.0, h * h / 12.0);
+        let (ji, jj, jmi) =
+            (&jn[i * nn..(i + 1) * nn], &jn[(i + 1) * nn..(i + 2) * nn], &jm[i * nn..(i + 1) * nn]);
+        let (prod_i, prod_j) = prod.split_at_mut(nn);
+        for &e in &hs.entries {
+            prod_i[e] = 0.0;
+            prod_j[e] = 0.0;
+        }
+        for &(t, x, y) in &hs.terms {
+            prod_i[t] += jmi[x] * ji[y];
+            prod_j[t] += jmi[x] * jj[y];
+        }
+        let mut finite = true;
+        for a in 0..n {
+            let row = &mut dst[a * stride..(a + 1) * stride];
+            row[a] = -1.0;
+            row[n + k + a] = 1.0;
+            for &e in &hs.entries[hs.ptr[a]..hs.ptr[a + 1]] {
+                let (b, id) = (e - a * n, if e == a * n + a { 1.0 } else { 0.0 });
+                let (left, right) = (
+                    -id - c1 * (ji[e] + 2.0 * jmi[e]) - c2 * prod_i[e],
+                    id - c1 * (jj[e] + 2.0 * jmi[e]) + c2 * prod_j[e],
+                );
+                finite &= left.is_finite() && right.is_finite();
+                row[b] = left;
+                row[n + k + b] = right;
+            }
+        }
+        let (ki, kj, km) = (
+            &self.kn[i * n * k..(i + 1) * n * k],
+            &self.kn[(i + 1) * n * k..(i + 2) * n * k],
+            &self.km[i * n * k..(i + 1) * n * k],
+        );
+        for a in 0..n {
+            for c in 0..k {
+                let mut jmk = 0.0;
+                for &b in hs.jacobian.row(a) {
+                    jmk += jmi[a * n + b] * (ki[b * k + c] - kj[b * k + c]);
+                }
+                let v = -c1 * (ki[a * k + c] + kj[a * k + c] + 4.0 * km[a * k + c] + 0.5 * h * jmk);
+                finite &= v.is_finite();
+                dst[a * stride + n + c] = v;
+            }
+        }
+        if finite {
+            return Ok(());
+        }
+        // Name the first non-finite entry as the rows in pattern order would.
+        for a in 0..n {
+            let row = &dst[a * stride..(a + 1) * stride];
+            for b in 0..n {
+                for (e, v) in [(2 * b, row[b]), (2 * b + 1, row[n + k + b])] {
+                    if !v.is_finite() {
+                        return Err((a * width + e, v));
+                    }
+                }
+            }
+            for c in 0..k {
+                if !row[n + c].is_finite() {
+                    return Err((a * width + 2 * n + c, row[n + c]));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Whether the Newton matrix goes straight into the ABD storage (after `residual` with
     /// `jac = true`), skipping the values in pattern order: a dense Jacobian with separated
     /// conditions, too narrow for the sparse LU to be considered.
@@ -676,6 +803,14 @@ impl System {
         let mut rows = vec![0.0; n * width];
         let mut bad = None;
         for i in 0..m - 1 {
+            if let (false, Some(hs)) = (made, &self.hs_rows) {
+                let (jn, jm) = (&self.jn, &self.jm);
+                if let Err((e, v)) = self.hs_interval(i, hs, jn, jm, &mut prod, band.block_rows(i, n)) {
+                    bad = Some((i * n * width + e, v));
+                    break;
+                }
+                continue;
+            }
             let interval: &[f64] = if made {
                 &self.vals[i * n * width..(i + 1) * n * width]
             } else {
@@ -1323,6 +1458,83 @@ mod tests {
                 assert!(worst < 1e-9, "n = {n}, order {order}: the ABD solve differs by {worst:e}");
             }
         }
+    }
+
+    /// [`Coupled`] with its Jacobian's structural zeros declared.
+    struct Structured(Coupled, Sparsity);
+
+    impl Structured {
+        fn new(n: usize) -> Self {
+            let rows = (0..n).map(|a| (0..n).filter(|&b| a == b || Coupled::c(a, b) != 0.0).collect());
+            let full = || Pattern::from_rows(n, (0..=n).map(|_| (0..n).collect()));
+            let sparsity = Sparsity { rhs: Pattern::from_rows(n, rows), bc_a: full(), bc_b: full() };
+            Structured(Coupled { n }, sparsity)
+        }
+    }
+
+    impl Functions for Structured {
+        fn n(&self) -> usize {
+            self.0.n
+        }
+        fn k(&self) -> usize {
+            1
+        }
+        fn rhs(
+            &mut self,
+            s: f64,
+            y: &[f64],
+            q: &[f64],
+            f: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64])>,
+        ) {
+            self.0.rhs(s, y, q, f, jac)
+        }
+        fn bc(
+            &mut self,
+            ya: &[f64],
+            yb: &[f64],
+            q: &[f64],
+            r: &mut [f64],
+            jac: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+        ) {
+            self.0.bc(ya, yb, q, r, jac)
+        }
+        fn separated(&self) -> Option<Vec<bool>> {
+            self.0.separated()
+        }
+        fn sparsity(&self) -> Option<&Sparsity> {
+            Some(&self.1)
+        }
+    }
+
+    /// The interval rows written by the Jacobian's structure give the Newton matrix the
+    /// dense products give: the same solve to roundoff.
+    #[test]
+    fn structured_interval_rows_match_the_dense_ones() {
+        let s: Vec<f64> = (0..7).map(|i| (i as f64 / 6.0).powf(1.3)).collect();
+        let mut fns = Structured::new(5);
+        assert!(fns.1.rhs.nnz() < 25, "some structural zeros");
+        let sep = fns.separated();
+        let mut by_structure = System::new(5, 1, &s, sep.clone(), Some(&fns.1.clone()), Order::Four);
+        let mut dense = System::new(5, 1, &s, sep, Some(&fns.1.clone()), Order::Four);
+        assert!(by_structure.hs_rows.is_some() && by_structure.sparse.is_none());
+        dense.hs_rows = None;
+        let dim = dense.dim();
+        let x: Vec<f64> = (0..dim).map(|j| 0.6 * (j as f64 * 0.53).cos() + 0.8).collect();
+        let r: Vec<f64> = (0..dim).map(|j| (j as f64 * 0.71).sin()).collect();
+        let mut outs = Vec::new();
+        for sys in [&mut by_structure, &mut dense] {
+            let mut res = vec![0.0; dim];
+            sys.residual(&mut fns, &x, &mut res, true).unwrap();
+            sys.assemble_abd().expect("finite and separated");
+            let f = sys.factor().unwrap_or_else(|_| panic!("singular"));
+            let mut out = vec![0.0; dim];
+            sys.solve(&f, &r, &mut out);
+            outs.push(out);
+        }
+        let worst =
+            outs[0].iter().zip(&outs[1]).fold(0.0f64, |w, (a, b)| w.max((a - b).abs() / (1.0 + b.abs())));
+        assert!(worst < 1e-13, "the structured rows' solve differs by {worst:e}");
     }
 
     #[test]
