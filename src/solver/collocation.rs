@@ -87,11 +87,15 @@ pub(super) struct System {
 /// J_{i+1}` (J = df/dy): only the entries of J and of J·J vary; off them the blocks are
 /// those of ∓I. Writing only those (and the product only over its non-zero terms) makes the
 /// rows' cost the Jacobian's non-zeros, not n³.
+/// The Jacobians at the nodes and midpoints are then kept as J's non-zeros only.
 struct HsRows {
-    /// Per row a, the entries `a·n + b` of J ∪ J·J: `entries[ptr[a]..ptr[a + 1]]`.
+    /// Per row a, the entries `a·n + b` of J ∪ J·J: `entries[ptr[a]..ptr[a + 1]]`, and each
+    /// one's place among J's non-zeros (`usize::MAX`: not one, an entry of J·J only).
     ptr: Vec<usize>,
     entries: Vec<usize>,
-    /// The product's terms `(a·n + b, a·n + c, c·n + b)`, J's non-zeros (a, c) and (c, b).
+    in_j: Vec<usize>,
+    /// The product's terms `(a·n + b, (a, c), (c, b))`, the last two by their place among
+    /// J's non-zeros.
     terms: Vec<(usize, usize, usize)>,
     /// J's structure (the parameter column's `J_m (K_i − K_{i+1})`).
     jacobian: Pattern,
@@ -99,6 +103,10 @@ struct HsRows {
 
 impl HsRows {
     fn new(n: usize, rhs: &Pattern) -> Self {
+        let mut place = vec![usize::MAX; n * n];
+        for (p, (a, b)) in rhs.entries().enumerate() {
+            place[a * n + b] = p;
+        }
         let square = rhs.product(rhs).union(rhs);
         let mut ptr = vec![0];
         let mut entries = Vec::with_capacity(square.nnz());
@@ -106,13 +114,14 @@ impl HsRows {
             entries.extend(square.row(a).iter().map(|&b| a * n + b));
             ptr.push(entries.len());
         }
+        let in_j = entries.iter().map(|&e| place[e]).collect();
         let mut terms = Vec::new();
         for a in 0..n {
             for &c in rhs.row(a) {
-                terms.extend(rhs.row(c).iter().map(|&b| (a * n + b, a * n + c, c * n + b)));
+                terms.extend(rhs.row(c).iter().map(|&b| (a * n + b, place[a * n + c], place[c * n + b])));
             }
         }
-        HsRows { ptr, entries, terms, jacobian: rhs.clone() }
+        HsRows { ptr, entries, in_j, terms, jacobian: rhs.clone() }
     }
 }
 
@@ -199,6 +208,17 @@ impl System {
         let m = s.len();
         let sparse = sparsity.and_then(|sp| SparseBlocks::new(n, k, m, sp, order));
         let (dense, six) = (sparse.is_none(), sparse.is_none() && order == Order::Six);
+        let separated = sides.filter(|v| v.len() == n + k && dense);
+        let hs_rows = match (order, sparsity, &separated) {
+            (Order::Four, Some(sp), Some(_))
+                if sp.rhs.rows() == n && sp.rhs.cols() == n && n + k < SPARSE_MIN_WIDTH =>
+            {
+                Some(HsRows::new(n, &sp.rhs))
+            }
+            _ => None,
+        };
+        // Per point, J's non-zeros (structured rows) or the dense n×n.
+        let per_point = hs_rows.as_ref().map_or(n * n, |hs| hs.jacobian.nnz());
         let mut sys = System {
             n,
             k,
@@ -209,9 +229,9 @@ impl System {
             vals: Vec::new(),
             f: vec![0.0; m * n],
             fm: vec![0.0; (m - 1) * n],
-            jn: if dense { vec![0.0; m * n * n] } else { Vec::new() },
+            jn: if dense { vec![0.0; m * per_point] } else { Vec::new() },
             kn: vec![0.0; m * n * k],
-            jm: if dense { vec![0.0; (m - 1) * n * n] } else { Vec::new() },
+            jm: if dense { vec![0.0; (m - 1) * per_point] } else { Vec::new() },
             km: vec![0.0; (m - 1) * n * k],
             s_in: Vec::new(),
             y_in: Vec::new(),
@@ -233,20 +253,14 @@ impl System {
             factored_sparse: false,
             band: None,
             band_rhs: Vec::new(),
-            hs_rows: None,
+            hs_rows,
         };
         let stages: &[f64] = if order == Order::Six { &mirk6::C } else { &[0.5] };
         sys.s_in = stages.iter().flat_map(|c| s.windows(2).map(move |w| w[0] + c * (w[1] - w[0]))).collect();
         sys.y_in = vec![0.0; sys.s_in.len() * n];
         sys.f_in = if order == Order::Six { vec![0.0; sys.s_in.len() * n] } else { Vec::new() };
-        if let Some(sides) = sides.filter(|v| v.len() == n + k && dense) {
+        if let Some(sides) = separated {
             sys.banded = Some(sys.band_layout(&sides));
-            if let (Order::Four, Some(sp)) = (order, sparsity)
-                && sp.rhs.rows() == n
-                && sp.rhs.cols() == n
-            {
-                sys.hs_rows = Some(HsRows::new(n, &sp.rhs));
-            }
         }
         sys
     }
@@ -400,7 +414,7 @@ impl System {
         let nodes = match (jac, &mut self.sparse) {
             (false, _) => None,
             (true, Some(sp)) => Some((&mut sp.jn[..], &mut self.kn[..], true)),
-            (true, None) => Some((&mut self.jn[..], &mut self.kn[..], false)),
+            (true, None) => Some((&mut self.jn[..], &mut self.kn[..], self.hs_rows.is_some())),
         };
         if let Some(p) = batch(fns, &self.s, ys, q, &mut self.f, nodes) {
             let at = format!("node {} of {m}", p + 1);
@@ -427,7 +441,7 @@ impl System {
             let mids = match (jac, &mut self.sparse) {
                 (false, _) => None,
                 (true, Some(sp)) => Some((&mut sp.jst[..], &mut sp.kst[..], true)),
-                (true, None) => Some((&mut self.jm[..], &mut self.km[..], false)),
+                (true, None) => Some((&mut self.jm[..], &mut self.km[..], self.hs_rows.is_some())),
             };
             if let Some(i) = batch(fns, &self.s_in, &self.y_in, q, &mut self.fm, mids) {
                 let at = format!("the midpoint of interval {} of {}", i + 1, m - 1);
@@ -711,11 +725,11 @@ impl System {
         dst: &mut [f64],
     ) -> Result<(), (usize, f64)> {
         let (n, k) = (self.n, self.k);
-        let (nn, stride, width) = (n * n, 2 * (n + k), 2 * n + k);
+        let (nn, nz, stride, width) = (n * n, hs.jacobian.nnz(), 2 * (n + k), 2 * n + k);
         let h = self.s[i + 1] - self.s[i];
         let (c1, c2) = (h / 6.0, h * h / 12.0);
         let (ji, jj, jmi) =
-            (&jn[i * nn..(i + 1) * nn], &jn[(i + 1) * nn..(i + 2) * nn], &jm[i * nn..(i + 1) * nn]);
+            (&jn[i * nz..(i + 1) * nz], &jn[(i + 1) * nz..(i + 2) * nz], &jm[i * nz..(i + 1) * nz]);
         let (prod_i, prod_j) = prod.split_at_mut(nn);
         for &e in &hs.entries {
             prod_i[e] = 0.0;
@@ -730,12 +744,12 @@ impl System {
             let row = &mut dst[a * stride..(a + 1) * stride];
             row[a] = -1.0;
             row[n + k + a] = 1.0;
-            for &e in &hs.entries[hs.ptr[a]..hs.ptr[a + 1]] {
+            let range = hs.ptr[a]..hs.ptr[a + 1];
+            for (&e, &p) in hs.entries[range.clone()].iter().zip(&hs.in_j[range]) {
                 let (b, id) = (e - a * n, if e == a * n + a { 1.0 } else { 0.0 });
-                let (left, right) = (
-                    -id - c1 * (ji[e] + 2.0 * jmi[e]) - c2 * prod_i[e],
-                    id - c1 * (jj[e] + 2.0 * jmi[e]) + c2 * prod_j[e],
-                );
+                let (vi, vj, vm) = if p == usize::MAX { (0.0, 0.0, 0.0) } else { (ji[p], jj[p], jmi[p]) };
+                let (left, right) =
+                    (-id - c1 * (vi + 2.0 * vm) - c2 * prod_i[e], id - c1 * (vj + 2.0 * vm) + c2 * prod_j[e]);
                 finite &= left.is_finite() && right.is_finite();
                 row[b] = left;
                 row[n + k + b] = right;
@@ -749,8 +763,9 @@ impl System {
         for a in 0..n {
             for c in 0..k {
                 let mut jmk = 0.0;
-                for &b in hs.jacobian.row(a) {
-                    jmk += jmi[a * n + b] * (ki[b * k + c] - kj[b * k + c]);
+                let range = hs.jacobian.range(a);
+                for (&b, &v) in hs.jacobian.row(a).iter().zip(&jmi[range]) {
+                    jmk += v * (ki[b * k + c] - kj[b * k + c]);
                 }
                 let v = -c1 * (ki[a * k + c] + kj[a * k + c] + 4.0 * km[a * k + c] + 0.5 * h * jmk);
                 finite &= v.is_finite();
@@ -1516,9 +1531,8 @@ mod tests {
         assert!(fns.1.rhs.nnz() < 25, "some structural zeros");
         let sep = fns.separated();
         let mut by_structure = System::new(5, 1, &s, sep.clone(), Some(&fns.1.clone()), Order::Four);
-        let mut dense = System::new(5, 1, &s, sep, Some(&fns.1.clone()), Order::Four);
-        assert!(by_structure.hs_rows.is_some() && by_structure.sparse.is_none());
-        dense.hs_rows = None;
+        let mut dense = System::new(5, 1, &s, sep, None, Order::Four);
+        assert!(by_structure.hs_rows.is_some() && by_structure.sparse.is_none() && dense.hs_rows.is_none());
         let dim = dense.dim();
         let x: Vec<f64> = (0..dim).map(|j| 0.6 * (j as f64 * 0.53).cos() + 0.8).collect();
         let r: Vec<f64> = (0..dim).map(|j| (j as f64 * 0.71).sin()).collect();
