@@ -47,10 +47,12 @@ pub struct Abd {
     nl: usize,
     /// Panel j, row-major: `nl + w` rows of `2w` values (blocks j and j+1).
     panels: Vec<f64>,
-    /// Per panel and pivot column, the panel row swapped into place.
-    piv: Vec<usize>,
-    /// The multipliers, by panel and pivot column, contiguous over the rows below the pivot
-    /// (the forward solve's axpy); the panels' entries left of the pivots are left stale.
+    /// Per panel and pivot column, the panel row swapped into place (`u32`: a panel has at
+    /// most 2w rows).
+    piv: Vec<u32>,
+    /// The multipliers, by panel and pivot column c, contiguous over the `rows − 1 − c` rows
+    /// below the pivot (the forward solve's axpy; the last panel uses fewer); the panels'
+    /// entries left of the pivots are left stale.
     lower: Vec<f64>,
     /// The reciprocal of each pivot: the solves multiply, as a division's latency would
     /// sit on the back substitution's serial chain.
@@ -67,13 +69,23 @@ impl Abd {
             nl,
             panels: vec![0.0; m * rows * 2 * w],
             piv: vec![0; m * w],
-            lower: vec![0.0; m * w * rows],
+            lower: vec![0.0; m * Self::lower_len(w, rows)],
             inverse: vec![0.0; m * w],
         }
     }
 
     fn rows(&self) -> usize {
         self.nl + self.w
+    }
+
+    /// Multipliers stored per panel: `rows − 1 − c` for each pivot column c.
+    fn lower_len(w: usize, rows: usize) -> usize {
+        w * rows - w * (w + 1) / 2
+    }
+
+    /// Where column c's multipliers start within a panel's.
+    fn lower_at(rows: usize, c: usize) -> usize {
+        c * rows - c * (c + 1) / 2
     }
 
     fn panel_len(&self) -> usize {
@@ -141,6 +153,7 @@ impl Abd {
     fn factor_as<const W: usize>(&mut self) -> Result<(), usize> {
         let (m, w, nl) = (self.m, if W == 0 { self.w } else { W }, self.nl);
         let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
+        let lower_len = Self::lower_len(w, rows);
         for j in 0..m {
             let last = j == m - 1;
             // The last panel holds the carried rows and the right conditions: w rows on w
@@ -158,7 +171,7 @@ impl Abd {
                         p = r;
                     }
                 }
-                self.piv[j * w + c] = p;
+                self.piv[j * w + c] = p as u32;
                 if best == 0.0 || !best.is_finite() {
                     return Err(j * w + c);
                 }
@@ -172,10 +185,11 @@ impl Abd {
                 let pivot_row = &head[c * stride..(c + 1) * stride];
                 let inv = 1.0 / pivot_row[c];
                 self.inverse[j * w + c] = inv;
-                let lower = &mut self.lower[(j * w + c) * rows..(j * w + c + 1) * rows];
+                let at = j * lower_len + Self::lower_at(rows, c);
+                let lower = &mut self.lower[at..at + prows - 1 - c];
                 // The multipliers go to `lower` only: the panel's entries left of the pivots
                 // are never read again.
-                for (row, l_out) in tail.chunks_exact_mut(stride).zip(&mut lower[c + 1..prows]) {
+                for (row, l_out) in tail.chunks_exact_mut(stride).zip(lower) {
                     let l = row[c] * inv;
                     *l_out = l;
                     if l != 0.0 {
@@ -214,6 +228,7 @@ impl Abd {
     fn solve_as<const W: usize>(&self, b: &mut [f64]) {
         let (m, w) = (self.m, if W == 0 { self.w } else { W });
         let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
+        let lower_len = Self::lower_len(w, rows);
         // Forward, in place: panel j's rows (the nl carried, then interval j's w) are
         // b[jw .. jw + nl + w], as the left conditions come first. Its first w rows end as
         // y of block j; the nl after them, carried, are the first rows of panel j+1.
@@ -221,10 +236,10 @@ impl Abd {
             let prows = if j == m - 1 { w } else { rows };
             let seg = &mut b[j * w..j * w + prows];
             for c in 0..w {
-                seg.swap(c, self.piv[j * w + c]);
+                seg.swap(c, self.piv[j * w + c] as usize);
                 let v = seg[c];
-                let at = (j * w + c) * rows;
-                for (x, l) in seg[c + 1..].iter_mut().zip(&self.lower[at + c + 1..at + prows]) {
+                let at = j * lower_len + Self::lower_at(rows, c);
+                for (x, l) in seg[c + 1..].iter_mut().zip(&self.lower[at..at + prows - 1 - c]) {
                     *x -= l * v;
                 }
             }
