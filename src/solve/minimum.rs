@@ -370,11 +370,16 @@ fn legendre_clebsch(hess: &[f64], m: usize, interior: &[usize]) -> Definite {
     if sub.iter().any(|v| !v.is_finite()) {
         return Definite::No;
     }
-    let ev = crate::numeric::dense::symmetric_eigenvalues(&sub, r);
+    // One control (the usual case) is its own eigenvalue: no decomposition at every node.
+    let smallest = if r == 1 {
+        Some(sub[0])
+    } else {
+        crate::numeric::dense::symmetric_eigenvalues(&sub, r).first().copied()
+    };
     let scale = sub.iter().fold(1e-300f64, |a, v| a.max(v.abs()));
-    match ev.first() {
-        Some(&e) if e > 1e-9 * scale => Definite::Yes,
-        Some(&e) if e >= -1e-9 * scale => Definite::Singular,
+    match smallest {
+        Some(e) if e > 1e-9 * scale => Definite::Yes,
+        Some(e) if e >= -1e-9 * scale => Definite::Singular,
         _ => Definite::No,
     }
 }

@@ -107,14 +107,17 @@ impl<'a> Spline<'a> {
             (2.0 * x3 - 3.0 * x2 + 1.0, x3 - 2.0 * x2 + x, -2.0 * x3 + 3.0 * x2, x3 - x2);
         let (y0, y1) = (&self.y[i * n..(i + 1) * n], &self.y[(i + 1) * n..(i + 2) * n]);
         let (f0, f1) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
-        for a in 0..n {
-            y[a] = h00 * y0[a] + h10 * h * f0[a] + h01 * y1[a] + h11 * h * f1[a];
+        let (g10, g11) = (h10 * h, h11 * h);
+        for (o, ((&a0, &a1), (&b0, &b1))) in y[..n].iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
+            *o = h00 * a0 + g10 * b0 + h01 * a1 + g11 * b1;
         }
         if let Some(dy) = dy {
             let (d00, d10, d01, d11) =
                 (6.0 * x2 - 6.0 * x, 3.0 * x2 - 4.0 * x + 1.0, -6.0 * x2 + 6.0 * x, 3.0 * x2 - 2.0 * x);
-            for a in 0..n {
-                dy[a] = (d00 * y0[a] + d01 * y1[a]) / h + d10 * f0[a] + d11 * f1[a];
+            for (o, ((&a0, &a1), (&b0, &b1))) in
+                dy[..n].iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1)))
+            {
+                *o = (d00 * a0 + d01 * a1) / h + d10 * b0 + d11 * b1;
             }
         }
     }
