@@ -238,8 +238,18 @@ pub(super) fn solve<P: Problem + ?Sized>(
             // Where the curvature is only zero (an inflection such as u³ at 0, or a flat
             // valley), second order cannot decide: one perturbed restart probes it, and its
             // end is the answer (back in the valley, or away to a lower point).
-            let necessary = in_restoration || ipm.second_order(kkt, 1.0);
-            let sufficient = necessary && (in_restoration || probed || ipm.second_order(kkt, -1.0));
+            // The sufficient test first: positive curvature beyond the shift implies the
+            // necessary condition, so one factorisation decides at a minimum.
+            let (necessary, sufficient) = if in_restoration {
+                (true, true)
+            } else if probed {
+                let necessary = ipm.second_order(kkt, 1.0);
+                (necessary, necessary)
+            } else if ipm.second_order(kkt, -1.0) {
+                (true, true)
+            } else {
+                (ipm.second_order(kkt, 1.0), false)
+            };
             if sufficient {
                 return Ok(ipm.finish(status, iter, restorations, false));
             }
