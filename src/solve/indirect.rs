@@ -360,7 +360,7 @@ fn homotopy(
     let mut log = Vec::new();
     let mut at = begin;
     let mut reached = None;
-    let mut step_opts = opts.clone();
+    let warm_opts = warm(opts);
     for w in PENALTIES {
         let mut pw = p.clone();
         let mut terms = vec![p.running];
@@ -383,8 +383,9 @@ fn homotopy(
         };
         let mut fw = CompiledBvp::new(&arena, &dw.bvp)?;
         observer.event(&Event::Stage(&format!("homotopy: control penalty {w}")));
-        let (mut r, _) = solve_bvp(&arena, &dw, &mut fw, at.clone(), &step_opts, observer)?;
-        step_opts = warm(opts);
+        // From the begin (cold) until a step converges, then from the last solution.
+        let step_opts = if reached.is_some() { &warm_opts } else { opts };
+        let (mut r, _) = solve_bvp(&arena, &dw, &mut fw, at.clone(), step_opts, observer)?;
         log.push(format!("homotopy, control penalty {w}: {}, {} nodes", r.status.name(), r.solution.nodes()));
         if r.status != Status::Converged {
             log.append(&mut r.log);
@@ -476,13 +477,14 @@ fn continuation(
     let mut best: Option<(Report, f64)> = None;
     let mut at = begin;
     let mut log = Vec::new();
-    let mut step_opts = opts.clone();
+    let warm_opts = warm(opts);
     for eps in [1.0, 0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4] {
         let smooth = bvp.smoothed(&mut arena, eps);
         let mut fns = CompiledBvp::new(&arena, &smooth)?;
         observer.event(&Event::Stage(&format!("smoothing eps = {eps:e}")));
-        let mut r = run(&mut fns, free_time, at.clone(), &step_opts, observer);
-        step_opts = warm(opts);
+        // `at` is a solution once a step has converged; until then the begin.
+        let step_opts = if best.is_some() { &warm_opts } else { opts };
+        let mut r = run(&mut fns, free_time, at.clone(), step_opts, observer);
         log.push(format!("smoothing eps = {eps:e}: {}, {} nodes", r.status.name(), r.solution.nodes()));
         if r.status != Status::Converged {
             log.append(&mut r.log);
@@ -492,7 +494,7 @@ fn continuation(
         best = Some((r, eps));
     }
     observer.event(&Event::Stage("exact nonsmooth law"));
-    let r = run(exact, free_time, at, &step_opts, observer);
+    let r = run(exact, free_time, at, if best.is_some() { &warm_opts } else { opts }, observer);
     log.push(format!("exact nonsmooth law: {}", r.status.name()));
     let (mut chosen, eps) = match best {
         Some((b, eps)) if r.status != Status::Converged => (b, Some(eps)),

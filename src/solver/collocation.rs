@@ -719,8 +719,6 @@ impl System {
         &self,
         i: usize,
         hs: &HsRows,
-        jn: &[f64],
-        jm: &[f64],
         prod: &mut [f64],
         dst: &mut [f64],
     ) -> Result<(), (usize, f64)> {
@@ -728,6 +726,7 @@ impl System {
         let (nn, nz, stride, width) = (n * n, hs.jacobian.nnz(), 2 * (n + k), 2 * n + k);
         let h = self.s[i + 1] - self.s[i];
         let (c1, c2) = (h / 6.0, h * h / 12.0);
+        let (jn, jm) = (&self.jn, &self.jm);
         let (ji, jj, jmi) =
             (&jn[i * nz..(i + 1) * nz], &jn[(i + 1) * nz..(i + 2) * nz], &jm[i * nz..(i + 1) * nz]);
         let (prod_i, prod_j) = prod.split_at_mut(nn);
@@ -761,10 +760,10 @@ impl System {
             &self.km[i * n * k..(i + 1) * n * k],
         );
         for a in 0..n {
+            let (cols, values) = (hs.jacobian.row(a), &jmi[hs.jacobian.range(a)]);
             for c in 0..k {
                 let mut jmk = 0.0;
-                let range = hs.jacobian.range(a);
-                for (&b, &v) in hs.jacobian.row(a).iter().zip(&jmi[range]) {
+                for (&b, &v) in cols.iter().zip(values) {
                     jmk += v * (ki[b * k + c] - kj[b * k + c]);
                 }
                 let v = -c1 * (ki[a * k + c] + kj[a * k + c] + 4.0 * km[a * k + c] + 0.5 * h * jmk);
@@ -819,8 +818,7 @@ impl System {
         let mut bad = None;
         for i in 0..m - 1 {
             if let (false, Some(hs)) = (made, &self.hs_rows) {
-                let (jn, jm) = (&self.jn, &self.jm);
-                if let Err((e, v)) = self.hs_interval(i, hs, jn, jm, &mut prod, band.block_rows(i, n)) {
+                if let Err((e, v)) = self.hs_interval(i, hs, &mut prod, band.block_rows(i, n)) {
                     bad = Some((i * n * width + e, v));
                     break;
                 }
