@@ -271,7 +271,7 @@ pub(crate) fn solve(
         };
         let start = Start { x: x0, multipliers: None };
         let mut report = match analysed.as_mut() {
-            Some(projector) => nlp::solve_with(&mut t, &start, &options, projector.kkt_solver(), observer),
+            Some(projector) => nlp::solve_projected(&mut t, &start, &options, projector, observer),
             None => nlp::solve(&mut t, &start, &options, observer),
         }
         .map_err(|e| SolveError::Evaluation(e.0))?;

@@ -113,14 +113,17 @@ impl KktPattern {
     /// `out = K·v` for the symmetric matrix whose lower triangle is `values`.
     pub fn multiply(&self, values: &[f64], v: &[f64], out: &mut [f64]) {
         out.fill(0.0);
+        // Each column starts with its diagonal (`new` stores every one, rows ascending);
+        // the transposed part is summed in a register, away from the scattered stores.
         for c in 0..self.dim {
-            let range = self.col_ptr[c]..self.col_ptr[c + 1];
-            for (&r, &a) in self.row_idx[range.clone()].iter().zip(&values[range]) {
-                out[r] += a * v[c];
-                if r != c {
-                    out[c] += a * v[r];
-                }
+            let (start, end) = (self.col_ptr[c], self.col_ptr[c + 1]);
+            let vc = v[c];
+            let mut sum = values[start] * vc;
+            for (&r, &a) in self.row_idx[start + 1..end].iter().zip(&values[start + 1..end]) {
+                out[r] += a * vc;
+                sum += a * v[r];
             }
+            out[c] += sum;
         }
     }
 }

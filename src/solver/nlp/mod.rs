@@ -262,5 +262,18 @@ pub fn solve_with(
     kkt: &mut dyn KktSolver,
     observer: &mut dyn super::Observer,
 ) -> Result<Report, InvalidProblem> {
-    ipm::run(problem, start, options, kkt, observer, None)
+    ipm::run(problem, start, options, ipm::Kkt { solver: kkt, pattern: None }, observer, None)
+}
+
+/// Solves from a start that `projector` ([`Projector::sharing`], built for this problem)
+/// made consistent: its KKT pattern and symbolic analysis serve the solve.
+pub fn solve_projected(
+    problem: &mut dyn Problem,
+    start: &Start,
+    options: &Options,
+    projector: &mut Projector,
+    observer: &mut dyn super::Observer,
+) -> Result<Report, InvalidProblem> {
+    let (pattern, solver) = projector.shared();
+    ipm::run(problem, start, options, ipm::Kkt { solver, pattern: Some(pattern) }, observer, None)
 }

@@ -117,11 +117,10 @@ impl Projector {
         }
     }
 
-    /// The KKT solver. Built by [`sharing`](Projector::sharing), it is analysed for the
-    /// interior point's pattern of this problem: given to [`solve_with`](super::solve_with)
-    /// it spares the solve its own analysis.
-    pub fn kkt_solver(&mut self) -> &mut dyn KktSolver {
-        self.kkt.as_mut()
+    /// The KKT pattern and its analysed solver. Built by [`sharing`](Projector::sharing),
+    /// they are the interior point's for this problem ([`solve_projected`](super::solve_projected)).
+    pub(super) fn shared(&mut self) -> (&KktPattern, &mut dyn KktSolver) {
+        (&self.pattern, self.kkt.as_mut())
     }
 
     fn clamp(&self, x: &mut [f64]) {
@@ -311,8 +310,7 @@ mod tests {
         let start = crate::solver::nlp::Start { x: b, multipliers: None };
         let options = crate::solver::nlp::Options::default();
         let shared =
-            crate::solver::nlp::solve_with(&mut Toy, &start, &options, sharing.kkt_solver(), &mut ())
-                .unwrap();
+            crate::solver::nlp::solve_projected(&mut Toy, &start, &options, &mut sharing, &mut ()).unwrap();
         let fresh = crate::solver::nlp::solve(&mut Toy, &start, &options, &mut ()).unwrap();
         assert_eq!(shared.status, crate::solver::nlp::Status::Optimal);
         assert_eq!((shared.iterations, shared.x.clone()), (fresh.iterations, fresh.x.clone()));

@@ -197,7 +197,7 @@ pub(super) fn restore<P: Problem + ?Sized>(
             &mut resto,
             &Start { x: start, multipliers: None },
             &inner,
-            super::default_kkt().as_mut(),
+            ipm::Kkt { solver: super::default_kkt().as_mut(), pattern: None },
             observer,
             Some(&mut hook),
             true,

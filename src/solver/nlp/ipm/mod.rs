@@ -77,6 +77,10 @@ struct Ipm<'a, 'p, P: Problem + ?Sized> {
     model: Model<'p, P>,
     options: &'a Options,
     pattern: KktPattern,
+    /// (value slot, entry) of the Hessian's and the Jacobian's entries outside the rows
+    /// and columns of fixed variables: what each assembly adds.
+    hess_slots: Vec<(usize, usize)>,
+    jac_slots: Vec<(usize, usize)>,
     mu: f64,
     w: Vec<f64>,
     y: Vec<f64>,
@@ -117,11 +121,18 @@ pub(super) struct Outcome {
 
 pub(super) type Hook<'h, P> = &'h mut dyn FnMut(&mut P, &[f64]) -> bool;
 
+/// The KKT solver and, where the caller built it already (the start's projection), this
+/// problem's KKT pattern.
+pub(super) struct Kkt<'k> {
+    pub solver: &'k mut dyn KktSolver,
+    pub pattern: Option<&'k KktPattern>,
+}
+
 pub(super) fn run<P: Problem + ?Sized>(
     problem: &mut P,
     start: &Start,
     options: &Options,
-    kkt: &mut dyn KktSolver,
+    kkt: Kkt<'_>,
     observer: &mut dyn Observer,
     hook: Option<Hook<'_, P>>,
 ) -> Result<Report, InvalidProblem> {
@@ -132,11 +143,12 @@ pub(super) fn solve<P: Problem + ?Sized>(
     problem: &mut P,
     start: &Start,
     options: &Options,
-    kkt: &mut dyn KktSolver,
+    kkt: Kkt<'_>,
     observer: &mut dyn Observer,
     mut hook: Option<Hook<'_, P>>,
     in_restoration: bool,
 ) -> Result<Outcome, InvalidProblem> {
+    let Kkt { solver: kkt, pattern: shared } = kkt;
     let mut model = Model::new(problem, &start.x)?;
     let (n, m, nw) = (model.n, model.m, model.nw);
     let x0: Vec<f64> = start.x.clone();
@@ -148,9 +160,29 @@ pub(super) fn solve<P: Problem + ?Sized>(
     }
     let push = if warm.is_some() { options.bound_push.min(1e-3) } else { options.bound_push };
     model.set_scaling(&x0, options.scaling);
-    let pattern = kkt_pattern(nw, &model.hess_pattern, &model.jac_pattern, &model.slack_of_row);
-    let analysis = kkt.analyse(&pattern);
     let (nj, nh) = (model.jac_pattern.len(), model.hess_pattern.len());
+    let slacks = nw - n;
+    let pattern = match shared {
+        Some(p)
+            if p.dim == nw + m
+                && p.hessian.len() == nh
+                && p.jacobian.len() == nj
+                && p.slack.len() == slacks =>
+        {
+            p.clone()
+        }
+        _ => kkt_pattern(nw, &model.hess_pattern, &model.jac_pattern, &model.slack_of_row),
+    };
+    let analysis = kkt.analyse(&pattern);
+    let fixed = &model.fixed;
+    let hess_slots = (model.hess_pattern.iter().enumerate())
+        .filter(|&(_, &(r, c))| !fixed[r] && !fixed[c])
+        .map(|(k, _)| (pattern.hessian[k], k))
+        .collect();
+    let jac_slots = (model.jac_pattern.iter().enumerate())
+        .filter(|&(_, &(_, c))| !fixed[c])
+        .map(|(k, _)| (pattern.jacobian[k], k))
+        .collect();
     let dim = nw + m;
     let mut ipm = Ipm {
         options,
@@ -181,6 +213,8 @@ pub(super) fn solve<P: Problem + ?Sized>(
         theta_max: 0.0,
         theta_min: 0.0,
         pattern,
+        hess_slots,
+        jac_slots,
         model,
     };
     if analysis.is_err() {

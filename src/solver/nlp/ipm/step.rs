@@ -40,10 +40,8 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
     }
 
     pub(super) fn fill_jacobian(&mut self) {
-        for (k, &(_, col)) in self.model.jac_pattern.iter().enumerate() {
-            if !self.model.fixed[col] {
-                self.values[self.pattern.jacobian[k]] += self.jac[k];
-            }
+        for &(slot, k) in &self.jac_slots {
+            self.values[slot] += self.jac[k];
         }
         for &s in &self.pattern.slack {
             self.values[s] += -1.0;
@@ -53,10 +51,8 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
     pub(super) fn assemble(&mut self, delta_w: f64, delta_c: f64) {
         let (nw, m) = (self.model.nw, self.model.m);
         self.values.fill(0.0);
-        for (k, &(r, c)) in self.model.hess_pattern.iter().enumerate() {
-            if !self.model.fixed[r] && !self.model.fixed[c] {
-                self.values[self.pattern.hessian[k]] += self.hess[k];
-            }
+        for &(slot, k) in &self.hess_slots {
+            self.values[slot] += self.hess[k];
         }
         self.fill_jacobian();
         for i in 0..nw {
