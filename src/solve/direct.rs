@@ -876,8 +876,8 @@ fn consistent_start(
     }
     let r = projector.project(t, &mut x0, &params);
     log.push(format!(
-        "start: {what}projected onto the linearised equalities in {} steps, violation {:.2e} -> {:.2e}",
-        r.steps, r.before, r.after
+        "start: {what}projected onto the linearised equalities in {} steps ({} factored), violation {:.2e} -> {:.2e}",
+        r.steps, r.factorisations, r.before, r.after
     ));
     (x0, default_duration, Some(projector))
 }

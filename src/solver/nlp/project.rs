@@ -39,6 +39,8 @@ impl Default for ProjectParams {
 pub struct Projection {
     /// Accepted steps.
     pub steps: usize,
+    /// Jacobians factored (chord steps reuse the last one).
+    pub factorisations: usize,
     /// Largest equality violation before and after.
     pub before: f64,
     pub after: f64,
@@ -155,7 +157,7 @@ impl Projector {
         self.clamp(x);
         let mut g = vec![0.0; self.g_l.len()];
         let before = self.violation(problem, x, &mut g);
-        let mut report = Projection { steps: 0, before, after: before };
+        let mut report = Projection { steps: 0, factorisations: 0, before, after: before };
         if !self.equality.contains(&true) || !before.is_finite() || before <= params.tol || !self.analysed {
             return report;
         }
@@ -164,38 +166,49 @@ impl Projector {
         let mut step = vec![0.0; nw + m];
         let mut trial = vec![0.0; n];
         let mut current = before;
-        for _ in 0..params.max_steps {
-            problem.jacobian(x, &mut jac);
-            if jac.iter().any(|v| !v.is_finite()) {
-                break;
+        // Chord steps: while a step cuts the violation tenfold, the next one reuses the
+        // factorisation (the Jacobian where it was taken); a chord step that does not
+        // lower the violation is taken again with a fresh Jacobian. `max_steps` bounds
+        // the factorisations, three times as many steps in all.
+        let mut reuse = false;
+        for _ in 0..3 * params.max_steps {
+            if !reuse {
+                if report.factorisations == params.max_steps {
+                    break;
+                }
+                report.factorisations += 1;
+                problem.jacobian(x, &mut jac);
+                if jac.iter().any(|v| !v.is_finite()) {
+                    break;
+                }
+                let mut factored = false;
+                let mut delta = 1e-10;
+                while delta <= 1e-2 {
+                    values.fill(0.0);
+                    // Hessian and slack slots stay 0; an inequality row's multiplier is 0.
+                    for &e in &self.kept {
+                        values[self.pattern.jacobian[e]] += jac[e];
+                    }
+                    for i in 0..nw {
+                        values[self.pattern.diagonal[i]] = 1.0;
+                    }
+                    for j in 0..m {
+                        values[self.pattern.diagonal[nw + j]] = if self.equality[j] { -delta } else { -1.0 };
+                    }
+                    if self.kkt.factor(&self.pattern, &values).is_ok() {
+                        factored = true;
+                        break;
+                    }
+                    delta *= 100.0;
+                }
+                if !factored {
+                    break;
+                }
             }
             // g holds the constraint values at x (its last evaluation was there).
             step.fill(0.0);
             for j in (0..m).filter(|&j| self.equality[j]) {
                 step[nw + j] = -(g[j] - self.g_l[j]);
-            }
-            let mut factored = false;
-            let mut delta = 1e-10;
-            while delta <= 1e-2 {
-                values.fill(0.0);
-                // Hessian and slack slots stay 0; an inequality row's multiplier is 0.
-                for &e in &self.kept {
-                    values[self.pattern.jacobian[e]] += jac[e];
-                }
-                for i in 0..nw {
-                    values[self.pattern.diagonal[i]] = 1.0;
-                }
-                for j in 0..m {
-                    values[self.pattern.diagonal[nw + j]] = if self.equality[j] { -delta } else { -1.0 };
-                }
-                if self.kkt.factor(&self.pattern, &values).is_ok() {
-                    factored = true;
-                    break;
-                }
-                delta *= 100.0;
-            }
-            if !factored {
-                break;
             }
             self.kkt.solve(&mut step);
             if step[..n].iter().any(|v| !v.is_finite()) {
@@ -210,15 +223,22 @@ impl Projector {
                 self.clamp(&mut trial);
                 let v = self.violation(problem, &trial, &mut g);
                 if v < (1.0 - 1e-4 * alpha) * current {
+                    accepted = true;
+                    reuse = v <= 0.1 * current;
                     x.copy_from_slice(&trial);
                     current = v;
-                    accepted = true;
                     break;
                 }
                 alpha *= 0.5;
             }
             if !accepted {
-                break;
+                if !reuse {
+                    break;
+                }
+                // g was left at the last trial: back to x, and a fresh Jacobian.
+                self.violation(problem, x, &mut g);
+                reuse = false;
+                continue;
             }
             report.steps += 1;
             if current <= params.tol {
@@ -286,6 +306,17 @@ mod tests {
         let r = Projector::new(&Toy, &[1]).project(&mut Toy, &mut x, &TIGHT);
         assert_eq!(x[1], 1.0);
         assert!(r.after <= 1e-9 && (x[0] - 2.0).abs() <= 1e-9 && x[2].abs() <= 1e-9, "{x:?} {r:?}");
+    }
+
+    /// Once a step cuts the violation tenfold the next ones reuse its factorisation: the
+    /// toy's one bilinear row converges with fewer factorisations than steps, to the same
+    /// tolerance.
+    #[test]
+    fn chord_steps_reuse_the_factorisation() {
+        let mut x = vec![1.0, 1.0, 3.0];
+        let r = Projector::new(&Toy, &[]).project(&mut Toy, &mut x, &TIGHT);
+        assert!(r.after <= 1e-9, "{r:?}");
+        assert!(r.factorisations >= 1 && r.factorisations < r.steps, "{r:?}");
     }
 
     #[test]
