@@ -96,6 +96,8 @@ struct Ipm<'a, 'p, P: Problem + ?Sized> {
     hess: Vec<f64>,
     // Work.
     values: Vec<f64>,
+    /// The primal diagonal of `values` as last assembled (for trials with another δw).
+    diagonal: Vec<f64>,
     rhs: Vec<f64>,
     rhs_primal: Vec<f64>,
     sol: Vec<f64>,
@@ -198,6 +200,7 @@ pub(super) fn solve<P: Problem + ?Sized>(
         jac: vec![0.0; nj],
         hess: vec![0.0; nh],
         values: vec![0.0; pattern.nnz()],
+        diagonal: vec![0.0; nw],
         rhs: vec![0.0; dim],
         rhs_primal: vec![0.0; nw],
         sol: vec![0.0; dim],

@@ -69,6 +69,7 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
                 sigma += self.zu[i] / (self.model.upper[i] - self.w[i]);
             }
             self.values[d] += sigma;
+            self.diagonal[i] = self.values[d];
         }
         for j in 0..m {
             self.values[self.pattern.diagonal[nw + j]] -= delta_c;
@@ -89,8 +90,17 @@ impl<P: Problem + ?Sized> Ipm<'_, '_, P> {
         let expected = Inertia { positive: nw, negative: m, zero: 0 };
         let mut delta_w = 0.0;
         let mut first = true;
+        self.assemble(0.0, delta_c);
         loop {
-            self.assemble(delta_w, delta_c);
+            if delta_w > 0.0 {
+                // Only the primal diagonal changes from one trial to the next.
+                for i in 0..nw {
+                    if !self.model.fixed[i] {
+                        let d = self.pattern.diagonal[i];
+                        self.values[d] = self.diagonal[i] + delta_w;
+                    }
+                }
+            }
             let ok = kkt.factor(&self.pattern, &self.values) == Ok(expected);
             if ok {
                 break;
