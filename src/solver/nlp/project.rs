@@ -51,7 +51,7 @@ pub struct Projection {
 /// projected, as a factorisation's symbolic part). The pattern is the interior point's
 /// KKT pattern (inequality rows and slacks inert), without the Hessian's entries
 /// ([`new`](Projector::new)) or with them ([`sharing`](Projector::sharing)): then the
-/// analysis also serves the solve that follows ([`kkt_solver`](Projector::kkt_solver)),
+/// pattern and analysis also serve the solve that follows ([`solve_projected`](super::solve_projected)),
 /// at the price of the Hessian's fill in each projection step.
 pub struct Projector {
     n: usize,
@@ -77,7 +77,7 @@ impl Projector {
     }
 
     /// As [`new`](Projector::new), on the interior point's own pattern: for a start that
-    /// is solved next, with [`kkt_solver`](Projector::kkt_solver).
+    /// is solved next, with [`solve_projected`](super::solve_projected).
     pub fn sharing(problem: &dyn Problem, held: &[usize]) -> Self {
         Self::build(problem, held, true)
     }
