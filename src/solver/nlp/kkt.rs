@@ -117,6 +117,7 @@ impl KktPattern {
         // the transposed part is summed in a register, away from the scattered stores.
         for c in 0..self.dim {
             let (start, end) = (self.col_ptr[c], self.col_ptr[c + 1]);
+            debug_assert_eq!(self.row_idx[start], c, "column {c} starts with its diagonal");
             let vc = v[c];
             let mut sum = values[start] * vc;
             for (&r, &a) in self.row_idx[start + 1..end].iter().zip(&values[start + 1..end]) {

@@ -18,7 +18,8 @@ use super::{INFINITY, Problem};
 /// Limits of the projection.
 #[derive(Clone, Copy, Debug)]
 pub struct ProjectParams {
-    /// Gauss–Newton steps at most.
+    /// Factorisations (Gauss–Newton steps with a fresh Jacobian) at most; chord steps
+    /// in between, three times as many steps in all.
     pub max_steps: usize,
     /// Stop once the largest equality violation is below this.
     pub tol: f64,
