@@ -1057,8 +1057,11 @@ impl System {
         let mut x: Vec<f64> = sol.y.iter().chain(&sol.q).copied().collect();
         let mut res = vec![0.0; dim];
         let mut trial_res = vec![0.0; dim];
-        self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
-        let first_norm = res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs()));
+        // |F| at the start, from the first Jacobian's residual (the same values).
+        let mut first_norm = None;
+        // Whether `self.f` (and the MIRK6 stages) were last evaluated at `x`: every accepted
+        // trial was, so the final point needs no evaluation of its own.
+        let mut at_x = false;
         let mut lu: Option<Factor> = None;
         let floors = fns.parameter_lower_bounds();
         // Every vector of the loop allocated once (the line search's trial point, its residual
@@ -1077,6 +1080,8 @@ impl System {
                     break;
                 }
                 self.residual(fns, &x, &mut res, true).map_err(Status::NonFinite)?;
+                at_x = true;
+                first_norm.get_or_insert_with(|| res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs())));
                 // An overflow in a derivative is not a singular matrix: say which it is.
                 let overflow = if self.assembles_abd() {
                     match self.assemble_abd() {
@@ -1149,10 +1154,12 @@ impl System {
                     *v -= d;
                 }
                 self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
+                at_x = true;
                 report.newton_iterations += 1;
                 done = self.bc_ok(&res, opts);
                 break;
             }
+            // The last residual evaluated was the accepted trial's.
             std::mem::swap(&mut x, &mut trial);
             std::mem::swap(&mut res, &mut trial_res);
             report.newton_iterations += 1;
@@ -1176,8 +1183,11 @@ impl System {
             }
             done = self.converged(&res, opts) || (settled && self.bc_ok(&res, opts));
         }
-        // Store values and node derivatives (recomputed at the final x).
-        self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
+        // Store values and node derivatives (at the final x).
+        if !at_x {
+            self.residual(fns, &x, &mut res, false).map_err(Status::NonFinite)?;
+        }
+        let first_norm = first_norm.unwrap_or_else(|| res.iter().fold(0.0, |acc: f64, v| acc.max(v.abs())));
         sol.y.copy_from_slice(&x[..mn]);
         sol.q.copy_from_slice(&x[mn..]);
         sol.f.copy_from_slice(&self.f);
