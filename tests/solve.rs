@@ -457,6 +457,24 @@ fn an_inflection_of_h_is_not_a_minimum() {
     assert_eq!(s.status, SolveStatus::NotMinimum, "J = {}", s.cost);
 }
 
+/// A coarse level whose continuous solution already meets the tolerance starts the first
+/// mesh itself: the double integrator's extremal is a cubic, which Hermite–Simpson
+/// reproduces on 314 nodes, so of the levels 314 and 2501 below 20000 nodes only the first
+/// runs, and the first mesh takes its one Newton step from there.
+#[test]
+fn an_accurate_coarse_level_starts_the_first_mesh() {
+    let mut opts = options(1e-6);
+    opts.set_nodes(20000).unwrap();
+    let s = solve_ocp(&ocp_problem("double_integrator"), &opts).unwrap();
+    assert_eq!(s.status, SolveStatus::Converged);
+    assert!((s.cost - 16.70812655).abs() < 1e-6, "J = {}", s.cost);
+    let r = s.report.collocation().unwrap();
+    let levels: Vec<usize> = r.coarse_start.iter().map(|l| l.nodes).collect();
+    assert_eq!(levels, [314], "{:?}", r.log);
+    assert_eq!(r.newton_iterations - r.coarse_start[0].newton_iterations, 1, "{:?}", r.log);
+    assert!(r.log.iter().any(|l| l.contains("it starts the first mesh")), "{:?}", r.log);
+}
+
 /// A large first mesh starts from the solution on every 8th node: the lecture pendulum on
 /// 4000 nodes from its guess, to the same extremal, with nearly all Newton work on the
 /// coarse mesh and certified as any solve.

@@ -5,7 +5,7 @@
 //! Jacobians follow from the implicit function theorem, `du/dz = -g_u⁻¹ g_z`.
 
 use super::dense;
-use super::{LaneScratch, Tape, TapeError};
+use super::{LANES, LaneScratch, Lanes, Tape, TapeError};
 use crate::derive::{Bvp, SparseJacobian};
 use crate::solver::{Functions, Pattern, Sparsity, rhs_each, rhs_sparse_each};
 use crate::symbolic::{Arena, ExprId, Sym};
@@ -45,9 +45,8 @@ pub struct CompiledBvp {
     jz_vals: Vec<f64>,
     ja_vals: Vec<f64>,
     jb_vals: Vec<f64>,
-    /// Scratch of the evaluation at [`LANES`](super::LANES) points at once, and a chunk of points' outputs.
+    /// Scratch of the evaluation at [`LANES`](super::LANES) points at once.
     lanes: LaneScratch,
-    point_out: Vec<f64>,
 }
 
 /// Where [`CompiledBvp::rhs_lanes`] writes the Jacobians of its points.
@@ -231,7 +230,6 @@ impl CompiledBvp {
             ja_vals: vec![0.0; sparsity.bc_a.nnz()],
             jb_vals: vec![0.0; sparsity.bc_b.nnz()],
             lanes: LaneScratch::default(),
-            point_out: Vec::new(),
             through,
             elim_rhs,
             elim_a,
@@ -575,45 +573,62 @@ impl CompiledBvp {
     }
 
     /// `f` (and its Jacobians) at many points, [`LANES`](super::LANES) at a time through the tape (no
-    /// algebraic controls: their elimination is a Newton solve per point).
+    /// algebraic controls: their elimination is a Newton solve per point). The points go
+    /// into the lanes and the outputs out of them directly: at a few instructions per
+    /// output a copy per point through a buffer cost more than the tape.
     fn rhs_lanes(&mut self, s: &[f64], y: &[f64], q: &[f64], f: &mut [f64], mut jac: Jac<'_>) {
-        /// Points whose outputs are held at once (bounded scratch on large meshes).
-        const CHUNK: usize = 256;
         let (nd, k) = (self.nd, self.k);
         let tape = if matches!(jac, Jac::None) { &self.rhs_value } else { &self.rhs };
-        let no = tape.n_outputs();
         let (nnz, np) = (self.elim_rhs.tape_len(), self.sparsity.rhs.nnz());
-        self.point_out.resize(CHUNK.min(s.len()) * no, 0.0);
-        for first in (0..s.len()).step_by(CHUNK) {
-            let len = (s.len() - first).min(CHUNK);
-            let input = |l: usize, buf: &mut [f64]| {
-                let p = first + l;
-                buf[0] = s[p];
-                buf[1..1 + nd].copy_from_slice(&y[p * nd..(p + 1) * nd]);
-                buf[1 + nd..].copy_from_slice(q);
-            };
-            tape.eval_points(len, &mut self.lanes, input, &mut self.point_out[..len * no]);
-            for (l, p) in (first..first + len).enumerate() {
-                let out = &self.point_out[l * no..(l + 1) * no];
-                f[p * nd..(p + 1) * nd].copy_from_slice(&out[..nd]);
-                // Beyond f only the Jacobian tape has outputs: its non-zeros, then df/dq.
-                let derivatives = || (&out[nd..nd + nnz], &out[nd + nnz..nd + nnz + nd * k]);
-                match &mut jac {
-                    Jac::None => {}
-                    Jac::Dense(jz, jq) => {
-                        let (nz, fq) = derivatives();
-                        self.elim_rhs.values(nz, None, &self.through, nd, &mut self.jz_vals);
-                        self.sparsity.rhs.scatter(&self.jz_vals, &mut jz[p * nd * nd..(p + 1) * nd * nd]);
-                        jq[p * nd * k..(p + 1) * nd * k].copy_from_slice(fq);
-                    }
-                    Jac::Sparse(jz, jq) => {
-                        let (nz, fq) = derivatives();
-                        self.elim_rhs.values(nz, None, &self.through, nd, &mut jz[p * np..(p + 1) * np]);
-                        jq[p * nd * k..(p + 1) * nd * k].copy_from_slice(fq);
-                    }
+        let (elim, through, pattern) = (&self.elim_rhs, &self.through[..], &self.sparsity.rhs);
+        let vals = &mut self.jz_vals;
+        let mut nz = vec![0.0; if elim.identity { 0 } else { nnz }];
+        // Lane l of each of `from` into `to`.
+        let lane = |l: usize, from: &[Lanes], to: &mut [f64]| {
+            for (o, lanes) in to.iter_mut().zip(from) {
+                *o = lanes[l];
+            }
+        };
+        let input = |start: usize, len: usize, inputs: &mut [Lanes]| {
+            let (time, rest) = inputs.split_first_mut().expect("the time is an input");
+            let (states, params) = rest.split_at_mut(nd);
+            for l in 0..len {
+                let p = start + l;
+                time[l] = s[p];
+                for (lanes, &v) in states.iter_mut().zip(&y[p * nd..(p + 1) * nd]) {
+                    lanes[l] = v;
                 }
             }
-        }
+            for (lanes, &v) in params.iter_mut().zip(q) {
+                *lanes = [v; LANES];
+            }
+        };
+        let output = |start: usize, len: usize, out: &[Lanes]| {
+            // Beyond f only the Jacobian tape has outputs: its non-zeros, then df/dq.
+            let (values, rest) = out.split_at(nd);
+            let (dz, dq) = rest.split_at(rest.len().min(nnz));
+            for l in 0..len {
+                let p = start + l;
+                lane(l, values, &mut f[p * nd..(p + 1) * nd]);
+                let (jz, jq, dense) = match &mut jac {
+                    Jac::None => continue,
+                    Jac::Dense(jz, jq) => (&mut **jz, &mut **jq, true),
+                    Jac::Sparse(jz, jq) => (&mut **jz, &mut **jq, false),
+                };
+                lane(l, &dq[..nd * k], &mut jq[p * nd * k..(p + 1) * nd * k]);
+                let target = if dense { &mut vals[..] } else { &mut jz[p * np..(p + 1) * np] };
+                if elim.identity {
+                    lane(l, dz, target);
+                } else {
+                    lane(l, dz, &mut nz);
+                    elim.values(&nz, None, through, nd, target);
+                }
+                if dense {
+                    pattern.scatter(vals, &mut jz[p * nd * nd..(p + 1) * nd * nd]);
+                }
+            }
+        };
+        tape.eval_blocks(s.len(), &mut self.lanes, input, output);
     }
 
     /// Sets the tape input for `rhs` at `(s, y, q)`, eliminating the algebraic controls

@@ -415,30 +415,57 @@ impl Tape {
         mut input: impl FnMut(usize, &mut [f64]),
         out: &mut [f64],
     ) {
-        let (ni, no) = (self.n_inputs, self.outputs.len());
-        w.point.resize(ni, 0.0);
-        w.inputs.resize(ni, [0.0; LANES]);
+        let no = self.outputs.len();
+        let mut point = std::mem::take(&mut w.point);
+        point.resize(self.n_inputs, 0.0);
+        self.eval_blocks(
+            points,
+            w,
+            |start, len, inputs| {
+                for l in 0..len {
+                    input(start + l, &mut point);
+                    for (lanes, &v) in inputs.iter_mut().zip(&point) {
+                        lanes[l] = v;
+                    }
+                }
+            },
+            |start, len, lanes_out| {
+                for (l, p) in (start..start + len).enumerate() {
+                    for (o, lanes) in out[p * no..(p + 1) * no].iter_mut().zip(lanes_out) {
+                        *o = lanes[l];
+                    }
+                }
+            },
+        );
+        w.point = point;
+    }
+
+    /// [`Tape::eval_points`] by blocks of [`LANES`] points, without a copy per point:
+    /// `input(start, len, inputs)` writes lanes `0..len` of every input for the points
+    /// `start..start + len`, `output(start, len, out)` reads the same lanes of every output.
+    pub fn eval_blocks(
+        &self,
+        points: usize,
+        w: &mut LaneScratch,
+        mut input: impl FnMut(usize, usize, &mut [Lanes]),
+        mut output: impl FnMut(usize, usize, &[Lanes]),
+    ) {
+        let no = self.outputs.len();
+        w.inputs.resize(self.n_inputs, [0.0; LANES]);
         w.regs.resize(w.regs.len().max(self.n_registers()), [0.0; LANES]);
         w.out.resize(w.out.len().max(no), [0.0; LANES]);
         for start in (0..points).step_by(LANES) {
             let len = (points - start).min(LANES);
-            for l in 0..len {
-                input(start + l, &mut w.point);
-                for (lanes, &v) in w.inputs.iter_mut().zip(&w.point) {
-                    lanes[l] = v;
+            input(start, len, &mut w.inputs);
+            if len < LANES {
+                // Unused lanes repeat the last point (a valid input: no spurious NaN work).
+                for lanes in &mut w.inputs {
+                    let last = lanes[len - 1];
+                    lanes[len..].fill(last);
                 }
-            }
-            // Unused lanes repeat the last point (a valid input: no spurious NaN work).
-            for lanes in &mut w.inputs {
-                let last = lanes[len - 1];
-                lanes[len..].fill(last);
             }
             self.eval_lanes(&w.inputs, &mut w.regs, &mut w.out);
-            for (l, p) in (start..start + len).enumerate() {
-                for (o, lanes) in out[p * no..(p + 1) * no].iter_mut().zip(&w.out) {
-                    *o = lanes[l];
-                }
-            }
+            output(start, len, &w.out[..no]);
         }
     }
 

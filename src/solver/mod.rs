@@ -423,8 +423,10 @@ pub const COARSE_RATIO: usize = 8;
 /// every `COARSE_RATIO`-th node (itself started the same way), from the guess at those
 /// nodes; its continuous solution at the first mesh's nodes replaces the guess. Newton from
 /// there needs few iterations on the large mesh, where each costs `COARSE_RATIO` times one
-/// on the coarse mesh. The convergence tests on the large mesh are unchanged. Returns
-/// whether the guess was replaced (not when the coarse Newton fails: the guess stays).
+/// on the coarse mesh. A coarse solution whose own residual already meets `tol` starts the
+/// first mesh directly: the levels between would only confirm it. The convergence tests on
+/// the large mesh are unchanged. Returns whether the guess was replaced (not when the
+/// coarse Newton fails: the guess stays).
 fn coarse_start(
     fns: &mut dyn Functions,
     sol: &mut Solution,
@@ -432,9 +434,34 @@ fn coarse_start(
     report: &mut Report,
     observer: &mut dyn Observer,
 ) -> bool {
+    match coarse_level(fns, sol, opts, report, observer) {
+        Start::Guess => false,
+        Start::Replaced => true,
+        Start::Accurate(coarse) => interpolate(&coarse, sol),
+    }
+}
+
+/// What a coarse level did for the mesh above it.
+enum Start {
+    /// Nothing: the mesh keeps its guess.
+    Guess,
+    /// Its guess replaced by the coarse solution.
+    Replaced,
+    /// A coarse solution already within the tolerance, for the first mesh to start from
+    /// (the meshes between are skipped).
+    Accurate(Solution),
+}
+
+fn coarse_level(
+    fns: &mut dyn Functions,
+    sol: &mut Solution,
+    opts: &Options,
+    report: &mut Report,
+    observer: &mut dyn Observer,
+) -> Start {
     let (m, n) = (sol.nodes(), sol.n);
     if !opts.coarse_start || m < COARSE_MIN {
-        return false;
+        return Start::Guess;
     }
     let mut pick: Vec<usize> = (0..m).step_by(COARSE_RATIO).collect();
     if pick.last() != Some(&(m - 1)) {
@@ -448,7 +475,9 @@ fn coarse_start(
         n,
         stages: Vec::new(),
     };
-    coarse_start(fns, &mut coarse, opts, report, observer);
+    if let Start::Accurate(solution) = coarse_level(fns, &mut coarse, opts, report, observer) {
+        return Start::Accurate(solution);
+    }
     observer.event(&Event::Stage(&format!("coarse start: Newton on {} of the {m} nodes", coarse.nodes())));
     let mut sys = System::new(n, fns.k(), &coarse.s, fns.separated(), fns.sparsity(), opts.order);
     let (iterations, jacobians) = (report.newton_iterations, report.jacobians);
@@ -458,8 +487,36 @@ fn coarse_start(
             coarse.nodes(),
             status.name()
         ));
-        return false;
+        return Start::Guess;
     }
+    let level = CoarseLevel {
+        nodes: coarse.nodes(),
+        newton_iterations: report.newton_iterations - iterations,
+        jacobians: report.jacobians - jacobians,
+    };
+    let accurate = mesh::rms_residuals(fns, &coarse)
+        .is_ok_and(|rms| rms.iter().all(|&r| r <= opts.tol) && sys.bc_norm(fns, &coarse) < opts.bc_tol);
+    report.log.push(format!(
+        "coarse start: Newton on {} nodes ({} iterations){}",
+        level.nodes,
+        level.newton_iterations,
+        if accurate {
+            ", its residual within the tolerance: it starts the first mesh".to_string()
+        } else {
+            format!(", interpolated to the {m} nodes")
+        }
+    ));
+    report.coarse_start.push(level);
+    if accurate {
+        return Start::Accurate(coarse);
+    }
+    if interpolate(&coarse, sol) { Start::Replaced } else { Start::Guess }
+}
+
+/// `sol`'s values at its nodes from `coarse`'s continuous solution; false (and `sol`
+/// unchanged) where that is not finite.
+fn interpolate(coarse: &Solution, sol: &mut Solution) -> bool {
+    let (m, n) = (sol.nodes(), sol.n);
     let spline = coarse.spline();
     let mut y = vec![0.0; m * n];
     for (i, &t) in sol.s.iter().enumerate() {
@@ -470,16 +527,6 @@ fn coarse_start(
     }
     sol.y = y;
     sol.q.clone_from(&coarse.q);
-    let level = CoarseLevel {
-        nodes: coarse.nodes(),
-        newton_iterations: report.newton_iterations - iterations,
-        jacobians: report.jacobians - jacobians,
-    };
-    report.log.push(format!(
-        "coarse start: Newton on {} nodes ({} iterations), interpolated to the {m} nodes",
-        level.nodes, level.newton_iterations
-    ));
-    report.coarse_start.push(level);
     true
 }
 
