@@ -140,22 +140,23 @@ fn newton_iteration_sparse_lu(bencher: divan::Bencher, order: Order) {
 #[divan::bench(sample_count = 200)]
 fn abd_lu_pendulum_size(bencher: divan::Bencher) {
     let (m, w, nl) = (50, 9, 4);
-    let mut template = ocp::solver::abd::Abd::new(m, w, nl);
+    let dim = m * w;
+    let mut abd = ocp::solver::abd::Abd::new(m, w, nl);
+    // Dense values (only the structure's entries are read), so that the timed closure
+    // measures the fused write-and-eliminate and the solve, nothing else.
     let mut seed = 1u64;
-    for i in 0..m * w {
-        for j in 0..m * w {
-            if let Some(slot) = template.index(i, j) {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                let v = (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
-                template.add(slot, if i == j { v + 4.0 } else { v });
-            }
-        }
-    }
-    let b: Vec<f64> = (0..m * w).map(|i| (i as f64).sin()).collect();
+    let values: Vec<f64> = (0..dim * dim)
+        .map(|k| {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let v = (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            if k / dim == k % dim { v + 4.0 } else { v }
+        })
+        .collect();
+    let b: Vec<f64> = (0..dim).map(|i| (i as f64).sin()).collect();
+    let mut x = b.clone();
     bencher.bench_local(|| {
-        let mut abd = template.clone();
-        abd.factor().unwrap();
-        let mut x = b.clone();
+        abd.factor_from(|r, c| values[r * dim + c]).unwrap();
+        x.copy_from_slice(&b);
         abd.solve(&mut x);
         x[0]
     });

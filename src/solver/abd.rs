@@ -12,7 +12,10 @@
 //! Block column j is eliminated in a dense panel of the rows that reach it: the `nl` rows
 //! left over from panel j−1 (for j = 0 the left conditions) and interval j's `w` rows, over
 //! blocks j and j+1. Its `w` pivot rows are final; the `nl` others, now zero on block j, are
-//! carried into panel j+1. The pivots are the ones the banded LU would choose (the same
+//! carried into panel j+1. The caller writes each panel's rows just before it is eliminated
+//! ([`Abd::own_rows`], [`Abd::eliminate`]), so a panel is assembled and factored while it is
+//! in cache, and only the pivot rows, multipliers and pivots are kept: on a mesh of 10⁵
+//! nodes the matrix is never stored whole. The pivots are the ones the banded LU would choose (the same
 //! candidate rows), but the work is on contiguous rows of the panel, not on the whole band:
 //! about half the multiply-adds of the band's `kl·(kl+ku)` per column, in loops that
 //! vectorise.
@@ -39,24 +42,28 @@ macro_rules! by_width {
     };
 }
 
-/// A factored (or to be factored) ABD matrix of `m` column blocks of width `w`.
+/// An ABD matrix of `m` column blocks of width `w`, factored panel by panel.
 #[derive(Clone, Debug)]
 pub struct Abd {
     m: usize,
     w: usize,
     nl: usize,
-    /// Panel j, row-major: `nl + w` rows of `2w` values (blocks j and j+1).
-    panels: Vec<f64>,
+    /// Per panel its `w` pivot rows, row-major, `2w` values each (blocks j and j+1; the
+    /// last panel's second half is zero). The entries left of the pivots are stale.
+    upper: Vec<f64>,
     /// Per panel and pivot column, the panel row swapped into place (`u32`: a panel has at
     /// most 2w rows).
     piv: Vec<u32>,
     /// The multipliers, by panel and pivot column c, contiguous over the `rows − 1 − c` rows
-    /// below the pivot (the forward solve's axpy; the last panel uses fewer); the panels'
-    /// entries left of the pivots are left stale.
+    /// below the pivot (the forward solve's axpy; the last panel uses fewer).
     lower: Vec<f64>,
     /// The reciprocal of each pivot: the solves multiply, as a division's latency would
     /// sit on the back substitution's serial chain.
     inverse: Vec<f64>,
+    /// The panel being written and eliminated: `nl` carried rows, then its own `w`.
+    work: Vec<f64>,
+    /// The panel [`Abd::eliminate`] works on next (`m`: all are factored).
+    next: usize,
 }
 
 impl Abd {
@@ -67,10 +74,12 @@ impl Abd {
             m,
             w,
             nl,
-            panels: vec![0.0; m * rows * 2 * w],
+            upper: vec![0.0; m * w * 2 * w],
             piv: vec![0; m * w],
             lower: vec![0.0; m * Self::lower_len(w, rows)],
             inverse: vec![0.0; m * w],
+            work: vec![0.0; rows * 2 * w],
+            next: m,
         }
     }
 
@@ -92,13 +101,15 @@ impl Abd {
         self.rows() * 2 * self.w
     }
 
-    /// Storage slot of entry (row, col) of the whole matrix (rows ordered left conditions,
-    /// intervals, right conditions; columns by block), if it is in the ABD structure.
+    /// Place of entry (row, col) of the whole matrix (rows ordered left conditions,
+    /// intervals, right conditions; columns by block), if it is in the ABD structure: see
+    /// [`Abd::slot`].
     pub fn index(&self, row: usize, col: usize) -> Option<usize> {
         Self::slot(self.m, self.w, self.nl, row, col)
     }
 
-    /// [`Abd::index`] of the matrix of that shape, without its storage.
+    /// [`Abd::index`] of the matrix of that shape: `panel · (nl + w) · 2w + offset`, the
+    /// offset within the panel's rows ([`Abd::panel`]) of `2w` values each.
     pub fn slot(m: usize, w: usize, nl: usize, row: usize, col: usize) -> Option<usize> {
         let panel_len = (nl + w) * 2 * w;
         let (panel, local_row, first_col) = if row < nl {
@@ -117,117 +128,126 @@ impl Abd {
         Some(panel * panel_len + local_row * 2 * w + c)
     }
 
-    /// Values kept: the panels, the multipliers and the pivots' reciprocals.
+    /// The panel and the offset within it of a slot of [`Abd::slot`].
+    pub fn locate(&self, slot: usize) -> (usize, usize) {
+        (slot / self.panel_len(), slot % self.panel_len())
+    }
+
+    /// Values kept: the pivot rows, the multipliers and the pivots' reciprocals.
     pub fn stored_values(&self) -> usize {
-        self.panels.len() + self.lower.len() + self.inverse.len()
+        self.upper.len() + self.lower.len() + self.inverse.len() + self.work.len()
     }
 
-    /// Row `r < w` of panel `j`'s own rows (interval j's, after the nl carried): its `2w`
-    /// entries on blocks j and j+1. For the last panel only the first `w` are its entries.
-    pub fn block_row(&mut self, j: usize, r: usize) -> &mut [f64] {
-        let (stride, start) = (2 * self.w, j * self.panel_len() + (self.nl + r) * 2 * self.w);
-        &mut self.panels[start..start + stride]
+    /// Starts a new matrix at panel 0, its left-condition rows zeroed.
+    pub fn start(&mut self) {
+        self.next = 0;
+        let len = self.nl * 2 * self.w;
+        self.work[..len].fill(0.0);
     }
 
-    /// Rows `0..count` of panel `j`'s own rows ([`Abd::block_row`]), contiguous.
-    pub fn block_rows(&mut self, j: usize, count: usize) -> &mut [f64] {
-        let (stride, start) = (2 * self.w, j * self.panel_len() + self.nl * 2 * self.w);
-        &mut self.panels[start..start + count * stride]
+    /// The panel to be eliminated next, all its rows (`nl` carried, for panel 0 the left
+    /// conditions; then its own), `2w` values each: for entries by [`Abd::locate`].
+    pub fn panel(&mut self) -> &mut [f64] {
+        &mut self.work
     }
 
-    pub fn add(&mut self, slot: usize, v: f64) {
-        self.panels[slot] += v;
+    /// The next panel's own rows, zeroed, `2w` values each on blocks j and j+1: interval
+    /// j's `w` rows; for the last panel its `w − nl` right conditions (on block m−1 only).
+    pub fn own_rows(&mut self) -> &mut [f64] {
+        let (stride, own) = (2 * self.w, if self.next + 1 == self.m { self.w } else { self.rows() });
+        let rows = &mut self.work[self.nl * stride..own * stride];
+        rows.fill(0.0);
+        rows
     }
 
-    /// Zeroes every entry (the storage is kept for the next matrix of the same shape).
-    pub fn clear(&mut self) {
-        self.panels.fill(0.0);
+    /// Whether every panel has been eliminated (the factors are ready for [`Abd::solve`]).
+    pub fn factored(&self) -> bool {
+        self.next == self.m
     }
 
-    /// Factors in place; `Err(j)` if column `j` of the whole matrix has no non-zero pivot.
-    pub fn factor(&mut self) -> Result<(), usize> {
-        by_width!(self.w, self.factor_as())
+    /// Eliminates the next panel once its rows are written; `Err(j)` if column `j` of the
+    /// whole matrix has no non-zero pivot (the factorisation is then incomplete).
+    pub fn eliminate(&mut self) -> Result<(), usize> {
+        assert!(self.next < self.m, "every panel is eliminated: start a new matrix");
+        by_width!(self.w, self.eliminate_as())
     }
 
-    /// [`Abd::factor`] for blocks of width `W` (0: any width, read from `self`).
-    fn factor_as<const W: usize>(&mut self) -> Result<(), usize> {
-        let (m, w, nl) = (self.m, if W == 0 { self.w } else { W }, self.nl);
-        let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
+    /// [`Abd::eliminate`] for blocks of width `W` (0: any width, read from `self`).
+    fn eliminate_as<const W: usize>(&mut self) -> Result<(), usize> {
+        let (m, w, nl, j) = (self.m, if W == 0 { self.w } else { W }, self.nl, self.next);
+        let (rows, stride) = (self.rows(), 2 * w);
         let lower_len = Self::lower_len(w, rows);
-        for j in 0..m {
-            let last = j == m - 1;
-            // The last panel holds the carried rows and the right conditions: w rows on w
-            // columns. Its other w columns are zeros, worked on as well: every row operation
-            // then has the same length.
-            let prows = if last { w } else { rows };
-            let panel = &mut self.panels[j * len..(j + 1) * len];
-            for c in 0..w {
-                let mut p = c;
-                let mut best = panel[c * stride + c].abs();
-                for r in c + 1..prows {
-                    let v = panel[r * stride + c].abs();
-                    if v > best {
-                        best = v;
-                        p = r;
-                    }
-                }
-                self.piv[j * w + c] = p as u32;
-                if best == 0.0 || !best.is_finite() {
-                    return Err(j * w + c);
-                }
-                // Columns c.. only: the multipliers of earlier columns stay where they were
-                // made, as the forward solve applies the interchanges one by one (gbtf2).
-                if p != c {
-                    let (head, tail) = panel.split_at_mut(p * stride);
-                    head[c * stride + c..(c + 1) * stride].swap_with_slice(&mut tail[c..stride]);
-                }
-                let (head, tail) = panel.split_at_mut((c + 1) * stride);
-                let pivot_row = &head[c * stride..(c + 1) * stride];
-                let inv = 1.0 / pivot_row[c];
-                self.inverse[j * w + c] = inv;
-                let at = j * lower_len + Self::lower_at(rows, c);
-                let lower = &mut self.lower[at..at + prows - 1 - c];
-                // The multipliers go to `lower` only: the panel's entries left of the pivots
-                // are never read again.
-                for (row, l_out) in tail.chunks_exact_mut(stride).zip(lower) {
-                    let l = row[c] * inv;
-                    *l_out = l;
-                    if l != 0.0 {
-                        let (left, right) = row.split_at_mut(w);
-                        let (pl, pr) = pivot_row.split_at(w);
-                        for (x, &u) in left[c + 1..].iter_mut().zip(&pl[c + 1..]) {
-                            *x -= l * u;
-                        }
-                        for (x, &u) in right.iter_mut().zip(pr) {
-                            *x -= l * u;
-                        }
-                    }
+        let last = j == m - 1;
+        // The last panel holds the carried rows and the right conditions: w rows on w
+        // columns. Its other w columns are zeros, worked on as well: every row operation then
+        // has the same length.
+        let prows = if last { w } else { rows };
+        let panel = &mut self.work[..];
+        for c in 0..w {
+            let mut p = c;
+            let mut best = panel[c * stride + c].abs();
+            for r in c + 1..prows {
+                let v = panel[r * stride + c].abs();
+                if v > best {
+                    best = v;
+                    p = r;
                 }
             }
-            if !last {
-                // The nl rows left over are zero on block j: they start panel j+1 on block j+1.
-                let (this, next) = self.panels.split_at_mut((j + 1) * len);
-                let this = &this[j * len..];
-                for r in 0..nl {
-                    let from = &this[(w + r) * stride + w..(w + r + 1) * stride];
-                    let to = &mut next[r * stride..(r + 1) * stride];
-                    to[..w].copy_from_slice(from);
-                    to[w..].fill(0.0);
+            self.piv[j * w + c] = p as u32;
+            if best == 0.0 || !best.is_finite() {
+                return Err(j * w + c);
+            }
+            // Columns c.. only: the multipliers of earlier columns stay where they were
+            // made, as the forward solve applies the interchanges one by one (gbtf2).
+            if p != c {
+                let (head, tail) = panel.split_at_mut(p * stride);
+                head[c * stride + c..(c + 1) * stride].swap_with_slice(&mut tail[c..stride]);
+            }
+            let (head, tail) = panel.split_at_mut((c + 1) * stride);
+            let pivot_row = &head[c * stride..(c + 1) * stride];
+            let inv = 1.0 / pivot_row[c];
+            self.inverse[j * w + c] = inv;
+            let at = j * lower_len + Self::lower_at(rows, c);
+            let lower = &mut self.lower[at..at + prows - 1 - c];
+            // The multipliers go to `lower` only: the panel's entries left of the pivots
+            // are never read again.
+            for (row, l_out) in tail.chunks_exact_mut(stride).zip(lower) {
+                let l = row[c] * inv;
+                *l_out = l;
+                if l != 0.0 {
+                    let (left, right) = row.split_at_mut(w);
+                    let (pl, pr) = pivot_row.split_at(w);
+                    for (x, &u) in left[c + 1..].iter_mut().zip(&pl[c + 1..]) {
+                        *x -= l * u;
+                    }
+                    for (x, &u) in right.iter_mut().zip(pr) {
+                        *x -= l * u;
+                    }
                 }
             }
         }
+        self.upper[j * w * stride..(j + 1) * w * stride].copy_from_slice(&panel[..w * stride]);
+        if !last {
+            // The nl rows left over are zero on block j: they start panel j+1 on block j+1.
+            for r in 0..nl {
+                panel.copy_within((w + r) * stride + w..(w + r + 1) * stride, r * stride);
+                panel[r * stride + w..(r + 1) * stride].fill(0.0);
+            }
+        }
+        self.next += 1;
         Ok(())
     }
 
     /// Solves `A x = b` in place with the factors (`b` in the matrix's row order; `x` by
     /// column block).
     pub fn solve(&self, b: &mut [f64]) {
+        assert!(self.factored(), "the ABD matrix is not factored");
         by_width!(self.w, self.solve_as(b))
     }
 
     fn solve_as<const W: usize>(&self, b: &mut [f64]) {
         let (m, w) = (self.m, if W == 0 { self.w } else { W });
-        let (rows, len, stride) = (self.rows(), self.panel_len(), 2 * w);
+        let (rows, stride) = (self.rows(), 2 * w);
         let lower_len = Self::lower_len(w, rows);
         // Forward, in place: panel j's rows (the nl carried, then interval j's w) are
         // b[jw .. jw + nl + w], as the left conditions come first. Its first w rows end as
@@ -247,13 +267,13 @@ impl Abd {
         // Back substitution, block m−1 first: U_j x_j + V_j x_{j+1} = y_j.
         for j in (0..m).rev() {
             let last = j == m - 1;
-            let panel = &self.panels[j * len..(j + 1) * len];
+            let upper = &self.upper[j * w * stride..(j + 1) * w * stride];
             let (head, tail) = b.split_at_mut((j + 1) * w);
             let xj = &mut head[j * w..];
             let next = if last { &[][..] } else { &tail[..w] };
             let inverse = &self.inverse[j * w..(j + 1) * w];
             for c in (0..w).rev() {
-                let row = &panel[c * stride..(c + 1) * stride];
+                let row = &upper[c * stride..(c + 1) * stride];
                 let mut v = xj[c];
                 for (u, x) in row[w..].iter().zip(next) {
                     v -= u * x;
@@ -267,14 +287,38 @@ impl Abd {
             }
         }
     }
+
+    /// Factors the matrix whose entry (row, col) in the structure is `value(row, col)`
+    /// (tests and benchmarks; the collocation writes its rows directly).
+    pub fn factor_from(&mut self, mut value: impl FnMut(usize, usize) -> f64) -> Result<(), usize> {
+        let (m, w, nl, dim) = (self.m, self.w, self.nl, self.m * self.w);
+        self.start();
+        for j in 0..m {
+            self.own_rows();
+            // The rows that reach panel j and the columns of blocks j and j+1.
+            let first_row = if j == 0 { 0 } else { nl + j * w };
+            let row_end = if j == m - 1 { dim } else { nl + (j + 1) * w };
+            for r in first_row..row_end {
+                for c in j * w..((j + 2) * w).min(dim) {
+                    if let Some(slot) = self.index(r, c) {
+                        let (panel, offset) = self.locate(slot);
+                        debug_assert_eq!(panel, j);
+                        self.work[offset] += value(r, c);
+                    }
+                }
+            }
+            self.eliminate()?;
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A random ABD matrix as dense, and its ABD storage.
-    fn random(m: usize, w: usize, nl: usize, seed: u64) -> (Vec<f64>, Abd) {
+    /// A random ABD matrix, dense (zero off the structure).
+    fn random(m: usize, w: usize, nl: usize, seed: u64) -> Vec<f64> {
         let dim = m * w;
         let mut s = seed;
         let mut next = || {
@@ -282,40 +326,47 @@ mod tests {
             (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
         let mut dense = vec![0.0; dim * dim];
-        let mut abd = Abd::new(m, w, nl);
         for r in 0..dim {
             for c in 0..dim {
-                if let Some(slot) = abd.index(r, c) {
-                    let v = next();
-                    dense[r * dim + c] = v;
-                    abd.add(slot, v);
+                if Abd::slot(m, w, nl, r, c).is_some() {
+                    dense[r * dim + c] = next();
                 }
             }
         }
-        (dense, abd)
+        dense
     }
 
     #[test]
     fn solves_like_a_dense_solve_with_pivoting() {
-        for (m, w, nl, seed) in
-            [(2, 1, 0, 1), (2, 3, 1, 2), (5, 4, 2, 3), (7, 9, 4, 4), (4, 5, 5, 5), (6, 3, 0, 6)]
-        {
+        for (m, w, nl, seed) in [
+            (2, 1, 0, 1),
+            (2, 3, 1, 2),
+            (5, 4, 2, 3),
+            (7, 9, 4, 4),
+            (4, 5, 5, 5),
+            (6, 3, 0, 6),
+            (5, 13, 6, 7),
+        ] {
             let dim = m * w;
-            let (dense, mut abd) = random(m, w, nl, seed);
-            let x_true: Vec<f64> = (0..dim).map(|i| (0.7 * i as f64).cos()).collect();
-            let mut b: Vec<f64> =
-                (0..dim).map(|r| (0..dim).map(|c| dense[r * dim + c] * x_true[c]).sum()).collect();
-            abd.factor().expect("a random matrix is regular");
-            abd.solve(&mut b);
-            let err = b.iter().zip(&x_true).fold(0.0f64, |acc, (a, t)| acc.max((a - t).abs()));
-            assert!(err < 1e-9, "m={m} w={w} nl={nl}: error {err:.2e}");
-            let mut b2 = vec![0.0; dim];
-            b2[dim / 2] = 1.0;
-            let mut check = b2.clone();
-            abd.solve(&mut check);
-            for r in 0..dim {
-                let v: f64 = (0..dim).map(|c| dense[r * dim + c] * check[c]).sum();
-                assert!((v - b2[r]).abs() < 1e-9, "m={m} w={w} nl={nl}: residual row {r}");
+            let dense = random(m, w, nl, seed);
+            let mut abd = Abd::new(m, w, nl);
+            // Twice: a second matrix in the same storage factors as the first.
+            for _ in 0..2 {
+                abd.factor_from(|r, c| dense[r * dim + c]).expect("a random matrix is regular");
+                let x_true: Vec<f64> = (0..dim).map(|i| (0.7 * i as f64).cos()).collect();
+                let mut b: Vec<f64> =
+                    (0..dim).map(|r| (0..dim).map(|c| dense[r * dim + c] * x_true[c]).sum()).collect();
+                abd.solve(&mut b);
+                let err = b.iter().zip(&x_true).fold(0.0f64, |acc, (a, t)| acc.max((a - t).abs()));
+                assert!(err < 1e-9, "m={m} w={w} nl={nl}: error {err:.2e}");
+                let mut b2 = vec![0.0; dim];
+                b2[dim / 2] = 1.0;
+                let mut check = b2.clone();
+                abd.solve(&mut check);
+                for r in 0..dim {
+                    let v: f64 = (0..dim).map(|c| dense[r * dim + c] * check[c]).sum();
+                    assert!((v - b2[r]).abs() < 1e-9, "m={m} w={w} nl={nl}: residual row {r}");
+                }
             }
         }
     }
@@ -323,14 +374,15 @@ mod tests {
     #[test]
     fn a_missing_pivot_names_its_column() {
         let (m, w, nl) = (4, 3, 1);
-        let (_, mut abd) = random(m, w, nl, 9);
+        let dim = m * w;
+        let mut dense = random(m, w, nl, 9);
         // Column 4 (block 1) zero in every row that reaches it.
-        for r in 0..m * w {
-            if let Some(slot) = abd.index(r, 4) {
-                abd.panels[slot] = 0.0;
-            }
+        for r in 0..dim {
+            dense[r * dim + 4] = 0.0;
         }
-        assert_eq!(abd.factor(), Err(4));
+        let mut abd = Abd::new(m, w, nl);
+        assert_eq!(abd.factor_from(|r, c| dense[r * dim + c]), Err(4));
+        assert!(!abd.factored());
     }
 
     #[test]

@@ -175,8 +175,6 @@ struct BandLayout {
     /// ABD slot of each boundary-row value, in pattern order (`usize::MAX`: off the
     /// structure). The interval rows' slots are in closed form ([`Abd::block_row`]).
     bc_slots: Vec<usize>,
-    /// Slots of the continuity entries (-1, +1).
-    continuity: Vec<(usize, f64)>,
     /// New row of each old residual row.
     row_of: Vec<usize>,
     kl: usize,
@@ -194,6 +192,17 @@ enum Factor {
     Sparse(Box<Lu<usize, f64>>),
     /// The factors are in `System::band`.
     Abd,
+}
+
+/// Why the ABD assembly and factorisation stopped.
+#[derive(Debug, PartialEq)]
+enum AbdError {
+    /// A non-finite entry, by its place in pattern order, and its value.
+    NonFinite(usize, f64),
+    /// A boundary condition off the separated structure.
+    OffStructure,
+    /// No pivot for this column of the unknown vector.
+    NoPivot(usize),
 }
 
 impl System {
@@ -307,15 +316,7 @@ impl System {
                 slot(new_row, new_col)
             })
         });
-        let mut continuity = Vec::with_capacity(2 * (m - 1) * k);
-        for i in 0..m - 1 {
-            for c in 0..k {
-                let row = n_l + i * w + n + c;
-                continuity.push((slot(row, i * w + n + c), -1.0));
-                continuity.push((slot(row, (i + 1) * w + n + c), 1.0));
-            }
-        }
-        BandLayout { bc_slots: slots, continuity, row_of, kl, ku, nl: n_l }
+        BandLayout { bc_slots: slots, row_of, kl, ku, nl: n_l }
     }
 
     fn dim(&self) -> usize {
@@ -800,73 +801,100 @@ impl System {
         self.banded.is_some() && self.n + self.k < SPARSE_MIN_WIDTH
     }
 
-    /// Writes the Newton matrix into the ABD storage: the interval rows in closed form (row
-    /// a of interval i is row a of panel i's own rows), the boundary rows through the
-    /// layout's slots. The interval rows are computed here, or read from the values in
-    /// pattern order when those were made (a wide system, for the sparse-LU test).
-    /// `Err(Some((entry, value)))` names a non-finite entry (by its place in pattern order);
-    /// `Err(None)`: a boundary condition off the separated structure.
-    fn assemble_abd(&mut self) -> Result<(), Option<(usize, f64)>> {
+    /// Writes the Newton matrix into the ABD storage and factors it, panel by panel (each
+    /// panel's rows written just before it is eliminated): the interval rows in closed form
+    /// (row a of interval i is row a of panel i's own rows), the parameters' continuity
+    /// rows (−1, +1), the boundary rows through the layout's slots. The interval rows are
+    /// computed here, or read from the values in pattern order when those were made (a wide
+    /// system, for the sparse-LU test).
+    fn assemble_abd(&mut self) -> Result<(), AbdError> {
         let (n, k, m) = (self.n, self.k, self.m);
-        let (w, width) = (n + k, 2 * n + k);
+        let (w, width, stride) = (n + k, 2 * n + k, 2 * (n + k));
         let made = !self.assembles_abd();
-        let Some(layout) = self.banded.take() else { return Err(None) };
+        let Some(layout) = self.banded.take() else { return Err(AbdError::OffStructure) };
         let mut band = self.band.take().unwrap_or_else(|| Abd::new(m, w, layout.nl));
-        band.clear();
-        let mut prod = vec![0.0; 2 * n * n];
-        let mut rows = vec![0.0; n * width];
-        let mut bad = None;
-        for i in 0..m - 1 {
-            if let (false, Some(hs)) = (made, &self.hs_rows) {
-                if let Err((e, v)) = self.hs_interval(i, hs, &mut prod, band.block_rows(i, n)) {
-                    bad = Some((i * n * width + e, v));
+        // The boundary rows first (a non-finite one is named only after the intervals, as
+        // in pattern order): the left ones start panel 0, the right ones end the last.
+        let first = (m - 1) * n * width;
+        let mut bc_error = None;
+        let (mut left, mut right) = (Vec::new(), Vec::new());
+        for (e, (&slot, v)) in layout.bc_slots.iter().zip(self.bc_values()).enumerate() {
+            if !v.is_finite() {
+                bc_error = Some(AbdError::NonFinite(first + e, v));
+                break;
+            }
+            if slot == usize::MAX {
+                if v != 0.0 {
+                    bc_error = Some(AbdError::OffStructure);
                     break;
                 }
                 continue;
             }
-            let interval: &[f64] = if made {
-                &self.vals[i * n * width..(i + 1) * n * width]
+            let (panel, offset) = band.locate(slot);
+            if panel == 0 {
+                left.push((offset, v))
             } else {
-                self.interval_rows(i, &mut prod, &mut rows);
-                &rows
+                right.push((offset, v))
             };
-            if let Some(e) = interval.iter().position(|v| !v.is_finite()) {
-                bad = Some((i * n * width + e, interval[e]));
-                break;
-            }
-            for a in 0..n {
-                let (src, dst) = (&interval[a * width..(a + 1) * width], band.block_row(i, a));
-                for b in 0..n {
-                    dst[b] = src[2 * b];
-                    dst[w + b] = src[2 * b + 1];
+        }
+        let mut prod = vec![0.0; 2 * n * n];
+        let mut rows = vec![0.0; n * width];
+        // Where elimination stopped: the intervals after it are still checked for
+        // non-finite entries, which are named first.
+        let mut no_pivot = None;
+        let mut bad = None;
+        band.start();
+        for (offset, v) in left.drain(..) {
+            band.panel()[offset] += v;
+        }
+        for i in 0..m - 1 {
+            let own = band.own_rows();
+            if let (false, Some(hs)) = (made, &self.hs_rows) {
+                if let Err((e, v)) = self.hs_interval(i, hs, &mut prod, &mut own[..n * stride]) {
+                    bad = Some((i * n * width + e, v));
+                    break;
                 }
-                dst[n..w].copy_from_slice(&src[2 * n..]);
+            } else {
+                let interval: &[f64] = if made {
+                    &self.vals[i * n * width..(i + 1) * n * width]
+                } else {
+                    self.interval_rows(i, &mut prod, &mut rows);
+                    &rows
+                };
+                if let Some(e) = interval.iter().position(|v| !v.is_finite()) {
+                    bad = Some((i * n * width + e, interval[e]));
+                    break;
+                }
+                for (src, dst) in interval.chunks_exact(width).zip(own.chunks_exact_mut(stride)) {
+                    for b in 0..n {
+                        dst[b] = src[2 * b];
+                        dst[w + b] = src[2 * b + 1];
+                    }
+                    dst[n..w].copy_from_slice(&src[2 * n..]);
+                }
+            }
+            // The parameters are constant: q_{i+1} − q_i = 0.
+            for c in 0..k {
+                let row = &mut own[(n + c) * stride..(n + c + 1) * stride];
+                row[n + c] = -1.0;
+                row[w + n + c] = 1.0;
+            }
+            if no_pivot.is_none() && bc_error.is_none() {
+                no_pivot = band.eliminate().err();
             }
         }
-        let result = match bad {
-            Some(entry) => Err(Some(entry)),
-            None => {
-                for &(slot, v) in &layout.continuity {
-                    band.add(slot, v);
-                }
-                let first = (m - 1) * n * width;
-                let mut result = Ok(());
-                for (e, (&slot, v)) in layout.bc_slots.iter().zip(self.bc_values()).enumerate() {
-                    if !v.is_finite() {
-                        result = Err(Some((first + e, v)));
-                        break;
-                    }
-                    if slot == usize::MAX {
-                        if v != 0.0 {
-                            result = Err(None);
-                            break;
-                        }
-                        continue;
-                    }
-                    band.add(slot, v);
-                }
-                result
+        let result = if let Some((e, v)) = bad {
+            Err(AbdError::NonFinite(e, v))
+        } else if let Some(error) = bc_error {
+            Err(error)
+        } else if let Some(col) = no_pivot {
+            Err(AbdError::NoPivot(col))
+        } else {
+            band.own_rows();
+            for (offset, v) in right {
+                band.panel()[offset] += v;
             }
+            band.eliminate().map_err(AbdError::NoPivot)
         };
         self.banded = Some(layout);
         self.band = Some(band);
@@ -899,14 +927,20 @@ impl System {
                 if self.sparse_enough(layout) {
                     return self.factor_nonzeros();
                 }
-                self.assemble_abd().map_err(|_| Status::Singular)?;
+                match self.assemble_abd() {
+                    Ok(()) => {}
+                    Err(AbdError::NoPivot(col)) => {
+                        self.failed_pivot = Some(col);
+                        return Err(Status::Singular);
+                    }
+                    Err(_) => return Err(Status::Singular),
+                }
             }
-            let band = self.band.as_mut().ok_or(Status::Singular)?;
-            if let Err(col) = band.factor() {
-                self.failed_pivot = Some(col);
-                return Err(Status::Singular);
-            }
-            return Ok(Factor::Abd);
+            // Narrow: factored as it was assembled.
+            return match &self.band {
+                Some(band) if band.factored() => Ok(Factor::Abd),
+                _ => Err(Status::Singular),
+            };
         }
         if self.symbolic.is_none() {
             let dim = self.dim();
@@ -1086,8 +1120,11 @@ impl System {
                 let overflow = if self.assembles_abd() {
                     match self.assemble_abd() {
                         Ok(()) => None,
-                        Err(Some(entry)) => Some(entry),
-                        Err(None) => {
+                        Err(AbdError::NonFinite(j, v)) => Some((j, v)),
+                        Err(error) => {
+                            if let AbdError::NoPivot(col) = error {
+                                self.failed_pivot = Some(col);
+                            }
                             report.log.push(format!("singular Newton matrix: {}", self.singular_detail(fns)));
                             return Err(Status::Singular);
                         }
