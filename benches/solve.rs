@@ -161,3 +161,54 @@ fn abd_lu_pendulum_size(bencher: divan::Bencher) {
         x[0]
     });
 }
+
+/// The ABD LU of a 10⁵-node mesh's size (w = 5 as the double integrator with free tf, 3
+/// left conditions), rows written by the factorisation as the collocation writes them:
+/// one-sided against from both ends (one end per core); factor and solve, or either alone.
+/// The storage is touched once before the timing (its first-touch page faults are not the
+/// elimination's).
+#[divan::bench(
+    args = ["one-sided", "both ends", "one-sided factor only", "both ends factor only", "one-sided solve only", "both ends solve only"],
+    sample_count = 10
+)]
+fn abd_lu_100000_blocks(bencher: divan::Bencher, how: &str) {
+    use ocp::solver::abd::{Abd, AbdLu, Split};
+    let (m, w, nl) = (100_000, 5, 3);
+    let stride = 2 * w;
+    let value = |r: usize, c: usize| {
+        let h =
+            (r as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (c as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+        let v = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        if r % w == c % w { v + 4.0 } else { v }
+    };
+    let left: Vec<(usize, f64)> =
+        (0..nl).flat_map(|r| (0..w).map(move |c| (r * stride + c, value(r, c)))).collect();
+    let right: Vec<(usize, f64)> =
+        (nl..w).flat_map(|r| (0..w).map(move |c| (r * stride + c, value(r + 7, c)))).collect();
+    let rows = |_: &mut (), i: usize, own: &mut [f64]| -> Result<(), ()> {
+        for (r, row) in own.chunks_exact_mut(stride).enumerate() {
+            for (c, x) in row.iter_mut().enumerate() {
+                *x = value(i * w + r, c);
+            }
+        }
+        Ok(())
+    };
+    let mut lu = if how.starts_with("one-sided") {
+        AbdLu::One(Abd::new(m, w, nl))
+    } else {
+        AbdLu::Two(Box::new(Split::new(m, w, nl)))
+    };
+    let b: Vec<f64> = (0..m * w).map(|i| (i as f64).sin()).collect();
+    let mut x = b.clone();
+    lu.factor_rows(&left, &right, || (), rows).unwrap();
+    bencher.bench_local(|| {
+        if !how.contains("solve only") {
+            lu.factor_rows(&left, &right, || (), rows).unwrap();
+        }
+        x.copy_from_slice(&b);
+        if !how.contains("factor only") {
+            lu.solve(&mut x);
+        }
+        x[0]
+    });
+}

@@ -20,6 +20,67 @@
 //! about half the multiply-adds of the band's `kl·(kl+ku)` per column, in loops that
 //! vectorise.
 
+mod split;
+
+pub use split::Split;
+
+/// Blocks from which the LU runs from both ends ([`Split`]): below it a panel's work is too
+/// little to share. A property of the matrix, not of the machine, so that the factors (and
+/// their roundoff) are the same on any number of cores.
+pub const SPLIT_MIN_BLOCKS: usize = 2048;
+
+/// The ABD LU a matrix of its size gets: one-sided, or from both ends.
+#[derive(Clone, Debug)]
+pub enum AbdLu {
+    One(Abd),
+    Two(Box<Split>),
+}
+
+impl AbdLu {
+    pub fn new(m: usize, w: usize, nl: usize) -> Self {
+        if m >= SPLIT_MIN_BLOCKS {
+            AbdLu::Two(Box::new(Split::new(m, w, nl)))
+        } else {
+            AbdLu::One(Abd::new(m, w, nl))
+        }
+    }
+
+    pub fn stored_values(&self) -> usize {
+        match self {
+            AbdLu::One(abd) => abd.stored_values(),
+            AbdLu::Two(split) => split.stored_values(),
+        }
+    }
+
+    pub fn factored(&self) -> bool {
+        match self {
+            AbdLu::One(abd) => abd.factored(),
+            AbdLu::Two(split) => split.factored(),
+        }
+    }
+
+    /// [`Abd::factor_rows`], with a `scratch()` for each end that runs.
+    pub fn factor_rows<S: Send, E: Send>(
+        &mut self,
+        left: &[(usize, f64)],
+        right: &[(usize, f64)],
+        scratch: impl Fn() -> S + Sync,
+        rows: impl Fn(&mut S, usize, &mut [f64]) -> Result<(), E> + Sync,
+    ) -> Result<(), RowsError<E>> {
+        match self {
+            AbdLu::One(abd) => abd.factor_rows(left, right, &mut scratch(), rows),
+            AbdLu::Two(split) => split.factor_rows(left, right, scratch, rows),
+        }
+    }
+
+    pub fn solve(&mut self, b: &mut [f64]) {
+        match self {
+            AbdLu::One(abd) => abd.solve(b),
+            AbdLu::Two(split) => split.solve(b),
+        }
+    }
+}
+
 /// Calls the method `$f` compiled for the block width `$w` when it is small (the loops over
 /// a block's columns then have constant bounds), else its version for any width (`::<0>`).
 macro_rules! by_width {
@@ -42,6 +103,9 @@ macro_rules! by_width {
     };
 }
 
+/// Values of padding either side of the panel being worked on: a cache line.
+const PAD: usize = 8;
+
 /// An ABD matrix of `m` column blocks of width `w`, factored panel by panel.
 #[derive(Clone, Debug)]
 pub struct Abd {
@@ -60,7 +124,9 @@ pub struct Abd {
     /// The reciprocal of each pivot: the solves multiply, as a division's latency would
     /// sit on the back substitution's serial chain.
     inverse: Vec<f64>,
-    /// The panel being written and eliminated: `nl` carried rows, then its own `w`.
+    /// The panel being written and eliminated: `nl` carried rows, then its own `w`; in
+    /// `PAD..len − PAD`, so that no cache line of it is shared with another allocation
+    /// (two ends of a [`Split`] eliminating at once would otherwise contend for one).
     work: Vec<f64>,
     /// The panel [`Abd::eliminate`] works on next (`m`: all are factored).
     next: usize,
@@ -78,7 +144,7 @@ impl Abd {
             piv: vec![0; m * w],
             lower: vec![0.0; m * Self::lower_len(w, rows)],
             inverse: vec![0.0; m * w],
-            work: vec![0.0; rows * 2 * w],
+            work: vec![0.0; rows * 2 * w + 2 * PAD],
             next: m,
         }
     }
@@ -135,27 +201,33 @@ impl Abd {
 
     /// Values kept: the pivot rows, the multipliers and the pivots' reciprocals.
     pub fn stored_values(&self) -> usize {
-        self.upper.len() + self.lower.len() + self.inverse.len() + self.work.len()
+        self.upper.len() + self.lower.len() + self.inverse.len() + self.work.len() - 2 * PAD
     }
 
     /// Starts a new matrix at panel 0, its left-condition rows zeroed.
     pub fn start(&mut self) {
         self.next = 0;
         let len = self.nl * 2 * self.w;
-        self.work[..len].fill(0.0);
+        self.work()[..len].fill(0.0);
     }
 
     /// The panel to be eliminated next, all its rows (`nl` carried, for panel 0 the left
     /// conditions; then its own), `2w` values each: for entries by [`Abd::locate`].
     pub fn panel(&mut self) -> &mut [f64] {
-        &mut self.work
+        self.work()
+    }
+
+    fn work(&mut self) -> &mut [f64] {
+        let end = self.work.len() - PAD;
+        &mut self.work[PAD..end]
     }
 
     /// The next panel's own rows, zeroed, `2w` values each on blocks j and j+1: interval
     /// j's `w` rows; for the last panel its `w − nl` right conditions (on block m−1 only).
     pub fn own_rows(&mut self) -> &mut [f64] {
         let (stride, own) = (2 * self.w, if self.next + 1 == self.m { self.w } else { self.rows() });
-        let rows = &mut self.work[self.nl * stride..own * stride];
+        let nl = self.nl;
+        let rows = &mut self.work()[nl * stride..own * stride];
         rows.fill(0.0);
         rows
     }
@@ -182,7 +254,7 @@ impl Abd {
         // columns. Its other w columns are zeros, worked on as well: every row operation then
         // has the same length.
         let prows = if last { w } else { rows };
-        let panel = &mut self.work[..];
+        let panel = &mut self.work[PAD..PAD + rows * stride];
         for c in 0..w {
             let mut p = c;
             let mut best = panel[c * stride + c].abs();
@@ -242,17 +314,31 @@ impl Abd {
     /// column block).
     pub fn solve(&self, b: &mut [f64]) {
         assert!(self.factored(), "the ABD matrix is not factored");
-        by_width!(self.w, self.solve_as(b))
+        self.forward(b, 0..self.m);
+        self.back(b, 0..self.m);
     }
 
-    fn solve_as<const W: usize>(&self, b: &mut [f64]) {
+    /// The forward substitution through `panels` (eliminated, in order from the first):
+    /// panel j's rows are `b[jw .. jw + nl + w]`, as the left conditions come first. Its
+    /// first w rows end as y of block j; the nl after them, carried, are the first rows of
+    /// panel j+1 (for a partial factorisation, the right-hand side of its carried rows).
+    pub fn forward(&self, b: &mut [f64], panels: std::ops::Range<usize>) {
+        assert!(panels.end <= self.next, "panels not eliminated");
+        by_width!(self.w, self.forward_as(b, panels))
+    }
+
+    /// The back substitution of `blocks`, last first: `U_j x_j + V_j x_{j+1} = y_j`, with
+    /// `x_{blocks.end}` in `b` already when it is a block of the matrix.
+    pub fn back(&self, b: &mut [f64], blocks: std::ops::Range<usize>) {
+        assert!(blocks.end <= self.next, "panels not eliminated");
+        by_width!(self.w, self.back_as(b, blocks))
+    }
+
+    fn forward_as<const W: usize>(&self, b: &mut [f64], panels: std::ops::Range<usize>) {
         let (m, w) = (self.m, if W == 0 { self.w } else { W });
-        let (rows, stride) = (self.rows(), 2 * w);
+        let rows = self.rows();
         let lower_len = Self::lower_len(w, rows);
-        // Forward, in place: panel j's rows (the nl carried, then interval j's w) are
-        // b[jw .. jw + nl + w], as the left conditions come first. Its first w rows end as
-        // y of block j; the nl after them, carried, are the first rows of panel j+1.
-        for j in 0..m {
+        for j in panels {
             let prows = if j == m - 1 { w } else { rows };
             let seg = &mut b[j * w..j * w + prows];
             for c in 0..w {
@@ -264,8 +350,12 @@ impl Abd {
                 }
             }
         }
-        // Back substitution, block m−1 first: U_j x_j + V_j x_{j+1} = y_j.
-        for j in (0..m).rev() {
+    }
+
+    fn back_as<const W: usize>(&self, b: &mut [f64], blocks: std::ops::Range<usize>) {
+        let (m, w) = (self.m, if W == 0 { self.w } else { W });
+        let stride = 2 * w;
+        for j in blocks.rev() {
             let last = j == m - 1;
             let upper = &self.upper[j * w * stride..(j + 1) * w * stride];
             let (head, tail) = b.split_at_mut((j + 1) * w);
@@ -288,6 +378,50 @@ impl Abd {
         }
     }
 
+    /// The rows carried into the next panel (`nl` of `2w` values, on its first block), once
+    /// the panel before it is eliminated.
+    pub fn carried(&self) -> &[f64] {
+        &self.work[PAD..PAD + self.nl * 2 * self.w]
+    }
+
+    /// Panels eliminated so far.
+    pub fn eliminated(&self) -> usize {
+        self.next
+    }
+
+    /// Writes and eliminates the whole matrix: `left`, `right` the boundary rows' entries
+    /// (offsets by [`Abd::locate`] in the first and the last panel), `rows(scratch, i, own)`
+    /// interval i's `w` rows into `own` (zero on entry, `2w` values a row on blocks i, i+1).
+    /// The first interval whose rows fail ends it; after a missing pivot the rows are still
+    /// written (a failure among them is named first), not eliminated.
+    pub fn factor_rows<S, E>(
+        &mut self,
+        left: &[(usize, f64)],
+        right: &[(usize, f64)],
+        scratch: &mut S,
+        rows: impl Fn(&mut S, usize, &mut [f64]) -> Result<(), E>,
+    ) -> Result<(), RowsError<E>> {
+        self.start();
+        for &(offset, v) in left {
+            self.work()[offset] += v;
+        }
+        let mut no_pivot = None;
+        for i in 0..self.m - 1 {
+            rows(scratch, i, self.own_rows()).map_err(|e| RowsError::Rows(i, e))?;
+            if no_pivot.is_none() {
+                no_pivot = self.eliminate().err();
+            }
+        }
+        if let Some(col) = no_pivot {
+            return Err(RowsError::NoPivot(col));
+        }
+        self.own_rows();
+        for &(offset, v) in right {
+            self.work()[offset] += v;
+        }
+        self.eliminate().map_err(RowsError::NoPivot)
+    }
+
     /// Factors the matrix whose entry (row, col) in the structure is `value(row, col)`
     /// (tests and benchmarks; the collocation writes its rows directly).
     pub fn factor_from(&mut self, mut value: impl FnMut(usize, usize) -> f64) -> Result<(), usize> {
@@ -303,7 +437,7 @@ impl Abd {
                     if let Some(slot) = self.index(r, c) {
                         let (panel, offset) = self.locate(slot);
                         debug_assert_eq!(panel, j);
-                        self.work[offset] += value(r, c);
+                        self.work()[offset] += value(r, c);
                     }
                 }
             }
@@ -313,12 +447,20 @@ impl Abd {
     }
 }
 
+/// Why [`Abd::factor_rows`] stopped: interval i's rows failed, or column j of the whole
+/// matrix has no non-zero pivot.
+#[derive(Debug, PartialEq)]
+pub enum RowsError<E> {
+    Rows(usize, E),
+    NoPivot(usize),
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     /// A random ABD matrix, dense (zero off the structure).
-    fn random(m: usize, w: usize, nl: usize, seed: u64) -> Vec<f64> {
+    pub(super) fn random(m: usize, w: usize, nl: usize, seed: u64) -> Vec<f64> {
         let dim = m * w;
         let mut s = seed;
         let mut next = || {

@@ -2,7 +2,7 @@
 
 mod sparse;
 
-use super::abd::Abd;
+use super::abd::{Abd, AbdLu, RowsError};
 use super::{
     Event, Functions, MatrixStorage, Observer, Options, Order, Pattern, Report, Solution, Sparsity, Status,
 };
@@ -76,7 +76,7 @@ pub(super) struct System {
     factored_sparse: bool,
     /// The ABD factorisation's storage and the permuted right-hand side, kept across
     /// Newton iterations on this mesh.
-    band: Option<Abd>,
+    band: Option<AbdLu>,
     band_rhs: Vec<f64>,
     /// Order 4 with the ABD matrix and the Jacobian's structure known: which entries of an
     /// interval's rows depend on the interval (the rest are those of ±I).
@@ -336,7 +336,7 @@ impl System {
                 "structural"
             }
             (None, Some(_)) if !self.factored_sparse => {
-                stored += self.band.as_ref().map_or(0, Abd::stored_values);
+                stored += self.band.as_ref().map_or(0, AbdLu::stored_values);
                 "almost_block_diagonal"
             }
             _ => "sparse",
@@ -812,12 +812,13 @@ impl System {
         let (w, width, stride) = (n + k, 2 * n + k, 2 * (n + k));
         let made = !self.assembles_abd();
         let Some(layout) = self.banded.take() else { return Err(AbdError::OffStructure) };
-        let mut band = self.band.take().unwrap_or_else(|| Abd::new(m, w, layout.nl));
+        let mut band = self.band.take().unwrap_or_else(|| AbdLu::new(m, w, layout.nl));
         // The boundary rows first (a non-finite one is named only after the intervals, as
         // in pattern order): the left ones start panel 0, the right ones end the last.
         let first = (m - 1) * n * width;
         let mut bc_error = None;
         let (mut left, mut right) = (Vec::new(), Vec::new());
+        let panel_len = (layout.nl + w) * stride;
         for (e, (&slot, v)) in layout.bc_slots.iter().zip(self.bc_values()).enumerate() {
             if !v.is_finite() {
                 bc_error = Some(AbdError::NonFinite(first + e, v));
@@ -830,40 +831,26 @@ impl System {
                 }
                 continue;
             }
-            let (panel, offset) = band.locate(slot);
-            if panel == 0 {
-                left.push((offset, v))
+            if slot < panel_len {
+                left.push((slot, v))
             } else {
-                right.push((offset, v))
+                right.push((slot % panel_len, v))
             };
         }
-        let mut prod = vec![0.0; 2 * n * n];
-        let mut rows = vec![0.0; n * width];
-        // Where elimination stopped: the intervals after it are still checked for
-        // non-finite entries, which are named first.
-        let mut no_pivot = None;
-        let mut bad = None;
-        band.start();
-        for (offset, v) in left.drain(..) {
-            band.panel()[offset] += v;
-        }
-        for i in 0..m - 1 {
-            let own = band.own_rows();
-            if let (false, Some(hs)) = (made, &self.hs_rows) {
-                if let Err((e, v)) = self.hs_interval(i, hs, &mut prod, &mut own[..n * stride]) {
-                    bad = Some((i * n * width + e, v));
-                    break;
-                }
+        let this = &*self;
+        let scratch = || (vec![0.0; 2 * n * n], vec![0.0; n * width]);
+        let interval = |(prod, rows): &mut (Vec<f64>, Vec<f64>), i: usize, own: &mut [f64]| {
+            if let (false, Some(hs)) = (made, &this.hs_rows) {
+                this.hs_interval(i, hs, prod, &mut own[..n * stride])?;
             } else {
                 let interval: &[f64] = if made {
-                    &self.vals[i * n * width..(i + 1) * n * width]
+                    &this.vals[i * n * width..(i + 1) * n * width]
                 } else {
-                    self.interval_rows(i, &mut prod, &mut rows);
-                    &rows
+                    this.interval_rows(i, prod, rows);
+                    rows
                 };
                 if let Some(e) = interval.iter().position(|v| !v.is_finite()) {
-                    bad = Some((i * n * width + e, interval[e]));
-                    break;
+                    return Err((e, interval[e]));
                 }
                 for (src, dst) in interval.chunks_exact(width).zip(own.chunks_exact_mut(stride)) {
                     for b in 0..n {
@@ -879,22 +866,14 @@ impl System {
                 row[n + c] = -1.0;
                 row[w + n + c] = 1.0;
             }
-            if no_pivot.is_none() && bc_error.is_none() {
-                no_pivot = band.eliminate().err();
-            }
-        }
-        let result = if let Some((e, v)) = bad {
-            Err(AbdError::NonFinite(e, v))
-        } else if let Some(error) = bc_error {
-            Err(error)
-        } else if let Some(col) = no_pivot {
-            Err(AbdError::NoPivot(col))
-        } else {
-            band.own_rows();
-            for (offset, v) in right {
-                band.panel()[offset] += v;
-            }
-            band.eliminate().map_err(AbdError::NoPivot)
+            Ok(())
+        };
+        // A boundary error is named after a non-finite interval, before a missing pivot.
+        let result = match band.factor_rows(&left, &right, scratch, interval) {
+            Err(RowsError::Rows(i, (e, v))) => Err(AbdError::NonFinite(i * n * width + e, v)),
+            _ if bc_error.is_some() => Err(bc_error.expect("checked")),
+            Err(RowsError::NoPivot(col)) => Err(AbdError::NoPivot(col)),
+            Ok(()) => Ok(()),
         };
         self.banded = Some(layout);
         self.band = Some(band);
