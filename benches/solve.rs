@@ -3,6 +3,10 @@
 use ocp::solve::{Method, SolveOptions, solve_ocp};
 use ocp::{Compiled, CompiledOcp, Order};
 
+// As the binary: large blocks on huge pages.
+#[global_allocator]
+static ALLOCATOR: ocp::alloc::LargePages = ocp::alloc::LargePages;
+
 fn main() {
     divan::main();
 }

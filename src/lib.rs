@@ -10,6 +10,7 @@
 //! The library does no IO: it takes text and returns values and diagnostics. The `ocp`
 //! binary (`src/main.rs`, `src/shell/`) reads files, prints and writes.
 
+pub mod alloc;
 pub mod closed_loop;
 pub mod derive;
 pub mod diagnostic;

@@ -9,6 +9,9 @@ use ocp::{Order, output::Format};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+#[global_allocator]
+static ALLOCATOR: ocp::alloc::LargePages = ocp::alloc::LargePages;
+
 #[derive(Parser)]
 #[command(
     name = "ocp",
