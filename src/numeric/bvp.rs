@@ -47,6 +47,8 @@ pub struct CompiledBvp {
     jb_vals: Vec<f64>,
     /// Scratch of the evaluation at [`LANES`](super::LANES) points at once.
     lanes: LaneScratch,
+    /// The second core's lane scratch and Jacobian values, made at the first large batch.
+    second: Option<Box<(LaneScratch, Vec<f64>)>>,
 }
 
 /// Where [`CompiledBvp::rhs_lanes`] writes the Jacobians of its points.
@@ -230,6 +232,7 @@ impl CompiledBvp {
             ja_vals: vec![0.0; sparsity.bc_a.nnz()],
             jb_vals: vec![0.0; sparsity.bc_b.nnz()],
             lanes: LaneScratch::default(),
+            second: None,
             through,
             elim_rhs,
             elim_a,
@@ -576,12 +579,101 @@ impl CompiledBvp {
     /// algebraic controls: their elimination is a Newton solve per point). The points go
     /// into the lanes and the outputs out of them directly: at a few instructions per
     /// output a copy per point through a buffer cost more than the tape.
-    fn rhs_lanes(&mut self, s: &[f64], y: &[f64], q: &[f64], f: &mut [f64], mut jac: Jac<'_>) {
-        let (nd, k) = (self.nd, self.k);
+    fn rhs_lanes(&mut self, s: &[f64], y: &[f64], q: &[f64], f: &mut [f64], jac: Jac<'_>) {
+        let nd = self.nd;
         let tape = if matches!(jac, Jac::None) { &self.rhs_value } else { &self.rhs };
-        let (nnz, np) = (self.elim_rhs.tape_len(), self.sparsity.rhs.nnz());
-        let (elim, through, pattern) = (&self.elim_rhs, &self.through[..], &self.sparsity.rhs);
-        let vals = &mut self.jz_vals;
+        let shared = LaneWork {
+            nd,
+            k: self.k,
+            elim: &self.elim_rhs,
+            through: &self.through,
+            pattern: &self.sparsity.rhs,
+        };
+        let points = s.len();
+        if points < PARALLEL_POINTS {
+            return shared.eval(tape, &mut self.lanes, &mut self.jz_vals, s, y, q, f, jac);
+        }
+        // Two halves, one per core, each with its own scratch.
+        let half = points / 2;
+        let (nn, nk, np) = (nd * nd, nd * self.k, self.sparsity.rhs.nnz());
+        let (jac_a, jac_b) = match jac {
+            Jac::None => (Jac::None, Jac::None),
+            Jac::Dense(jz, jq) => {
+                let ((za, zb), (qa, qb)) = (jz.split_at_mut(half * nn), jq.split_at_mut(half * nk));
+                (Jac::Dense(za, qa), Jac::Dense(zb, qb))
+            }
+            Jac::Sparse(jz, jq) => {
+                let ((za, zb), (qa, qb)) = (jz.split_at_mut(half * np), jq.split_at_mut(half * nk));
+                (Jac::Sparse(za, qa), Jac::Sparse(zb, qb))
+            }
+        };
+        let (fa, fb) = f.split_at_mut(half * nd);
+        let (ya, yb) = y.split_at(half * nd);
+        let second =
+            self.second.get_or_insert_with(|| Box::new((LaneScratch::default(), self.jz_vals.clone())));
+        let (lanes_b, vals_b) = &mut **second;
+        let (lanes_a, vals_a) = (&mut self.lanes, &mut self.jz_vals);
+        rayon::join(
+            || shared.eval(tape, lanes_a, vals_a, &s[..half], ya, q, fa, jac_a),
+            || shared.eval(tape, lanes_b, vals_b, &s[half..], yb, q, fb, jac_b),
+        );
+    }
+
+    /// Sets the tape input for `rhs` at `(s, y, q)`, eliminating the algebraic controls
+    /// (returned with their derivatives); `None` (and `f` all NaN) when they have no root.
+    fn eliminate(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64]) -> Option<Option<Elimination>> {
+        let (nd, m) = (self.nd, self.m);
+        let elim = if m > 0 {
+            match self.algebraic(s, y, q) {
+                Some(e) => Some(e),
+                None => {
+                    f.fill(f64::NAN);
+                    return None;
+                }
+            }
+        } else {
+            None
+        };
+        self.input[0] = s;
+        self.input[1..1 + nd].copy_from_slice(y);
+        if let Some((u, _, _)) = &elim {
+            self.input[1 + nd..1 + nd + m].copy_from_slice(u);
+        }
+        self.input[1 + nd + m..].copy_from_slice(q);
+        Some(elim)
+    }
+}
+
+/// Points from which [`CompiledBvp`]'s batched right-hand side is split between two cores
+/// (a property of the batch, so that the values do not depend on the machine: each point
+/// is evaluated alone either way).
+const PARALLEL_POINTS: usize = 4096;
+
+/// What a batch's evaluation reads besides its points: for [`LaneWork::eval`] on any range.
+struct LaneWork<'a> {
+    nd: usize,
+    k: usize,
+    elim: &'a Eliminated,
+    through: &'a [usize],
+    pattern: &'a Pattern,
+}
+
+impl LaneWork<'_> {
+    /// `f` (and its Jacobians) at the points of `s`, into `f` and `jac` from their starts.
+    #[allow(clippy::too_many_arguments)]
+    fn eval(
+        &self,
+        tape: &Tape,
+        lanes_scratch: &mut LaneScratch,
+        vals: &mut [f64],
+        s: &[f64],
+        y: &[f64],
+        q: &[f64],
+        f: &mut [f64],
+        mut jac: Jac<'_>,
+    ) {
+        let (nd, k, elim, through, pattern) = (self.nd, self.k, self.elim, self.through, self.pattern);
+        let (nnz, np) = (elim.tape_len(), pattern.nnz());
         let mut nz = vec![0.0; if elim.identity { 0 } else { nnz }];
         // Lane l of each of `from` into `to`.
         let lane = |l: usize, from: &[Lanes], to: &mut [f64]| {
@@ -628,31 +720,7 @@ impl CompiledBvp {
                 }
             }
         };
-        tape.eval_blocks(s.len(), &mut self.lanes, input, output);
-    }
-
-    /// Sets the tape input for `rhs` at `(s, y, q)`, eliminating the algebraic controls
-    /// (returned with their derivatives); `None` (and `f` all NaN) when they have no root.
-    fn eliminate(&mut self, s: f64, y: &[f64], q: &[f64], f: &mut [f64]) -> Option<Option<Elimination>> {
-        let (nd, m) = (self.nd, self.m);
-        let elim = if m > 0 {
-            match self.algebraic(s, y, q) {
-                Some(e) => Some(e),
-                None => {
-                    f.fill(f64::NAN);
-                    return None;
-                }
-            }
-        } else {
-            None
-        };
-        self.input[0] = s;
-        self.input[1..1 + nd].copy_from_slice(y);
-        if let Some((u, _, _)) = &elim {
-            self.input[1 + nd..1 + nd + m].copy_from_slice(u);
-        }
-        self.input[1 + nd + m..].copy_from_slice(q);
-        Some(elim)
+        tape.eval_blocks(s.len(), lanes_scratch, input, output);
     }
 }
 

@@ -27,18 +27,18 @@ fn quartic_basis(tau: f64) -> ([f64; 5], [f64; 5]) {
     let mut value = [0.0; 5];
     for j in 0..5 {
         // Monomial coefficients of L_j.
-        let mut coef = vec![1.0];
+        let (mut coef, mut len) = ([1.0, 0.0, 0.0, 0.0, 0.0], 1);
         let mut denom = 1.0;
         for (m, &tm) in NODES.iter().enumerate() {
             if m == j {
                 continue;
             }
-            let mut next = vec![0.0; coef.len() + 1];
-            for (p, &c) in coef.iter().enumerate() {
-                next[p + 1] += c;
-                next[p] -= c * tm;
+            // coef · (τ − tm), highest power first so that each is read before it changes.
+            for p in (0..len).rev() {
+                coef[p + 1] += coef[p];
+                coef[p] *= -tm;
             }
-            coef = next;
+            len += 1;
             denom *= NODES[j] - tm;
         }
         let (mut v, mut int, mut pw) = (0.0, 0.0, 1.0);
@@ -77,8 +77,12 @@ impl<'a> Spline<'a> {
 
     /// Value (and derivative) at `t`, written into `y` (and `dy`).
     pub fn eval(&self, t: f64, y: &mut [f64], dy: Option<&mut [f64]>) {
+        self.eval_in(self.interval(t), t, y, dy);
+    }
+
+    /// [`Spline::eval`] at a `t` known to be in interval `i` (or at its ends).
+    pub fn eval_in(&self, i: usize, t: f64, y: &mut [f64], dy: Option<&mut [f64]>) {
         let n = self.n;
-        let i = self.interval(t);
         let h = self.s[i + 1] - self.s[i];
         let x = (t - self.s[i]) / h;
         if !self.stages.is_empty() {
@@ -126,10 +130,12 @@ impl<'a> Spline<'a> {
 /// RMS of the relative residual `(S' - f(s, S)) / (1 + |f|)` on each interval, by 5-point
 /// Lobatto quadrature (the residual vanishes at the nodes).
 pub(super) fn rms_residuals(fns: &mut dyn Functions, sol: &Solution) -> Result<Vec<f64>, String> {
-    /// Intervals whose points are evaluated in one batch (bounded scratch on large meshes).
-    const CHUNK: usize = 256;
+    /// Intervals whose points are evaluated in one batch (bounded scratch on large meshes;
+    /// enough points that the evaluator may share them between cores).
+    const CHUNK: usize = 2048;
+    /// Points from which the spline is evaluated on both cores.
+    const PARALLEL_POINTS: usize = 4096;
     let n = sol.n;
-    let spline = sol.spline();
     let c = 0.5 * (3.0f64 / 7.0).sqrt();
     let intervals = sol.nodes() - 1;
     let len = 3 * CHUNK.min(intervals);
@@ -146,8 +152,24 @@ pub(super) fn rms_residuals(fns: &mut dyn Functions, sol: &Solution) -> Result<V
             t.extend([mid, mid - c * h, mid + c * h]);
         }
         let points = t.len() * n;
-        for (p, &tp) in t.iter().enumerate() {
-            spline.eval(tp, &mut y[p * n..(p + 1) * n], Some(&mut dy[p * n..(p + 1) * n]));
+        // Interval `first + l` has points 3l..3l+3; each spline (its search hint a Cell)
+        // stays on one thread.
+        let at = |spline: &mut Spline, (l, ((y, dy), t)): (usize, ((&mut [f64], &mut [f64]), &[f64]))| {
+            for (j, &tp) in t.iter().enumerate() {
+                spline.eval_in(first + l, tp, &mut y[j * n..(j + 1) * n], Some(&mut dy[j * n..(j + 1) * n]));
+            }
+        };
+        let (ys, dys) = (&mut y[..points], &mut dy[..points]);
+        let (s, sy, sf, stages) = (&sol.s[..], &sol.y[..], &sol.f[..], &sol.stages[..]);
+        let spline = || Spline::new(s, sy, sf, n, stages);
+        if t.len() >= PARALLEL_POINTS {
+            use rayon::prelude::*;
+            let each = ys.par_chunks_mut(3 * n).zip(dys.par_chunks_mut(3 * n)).zip(t.par_chunks(3));
+            each.enumerate().with_min_len(256).for_each_init(spline, at);
+        } else {
+            let mut one = spline();
+            let each = ys.chunks_mut(3 * n).zip(dys.chunks_mut(3 * n)).zip(t.chunks(3));
+            each.enumerate().for_each(|item| at(&mut one, item));
         }
         fns.rhs_many(&t, &y[..points], &sol.q, &mut f[..points], None);
         for (l, i) in chunk.enumerate() {
