@@ -154,7 +154,8 @@ pub(super) fn rms_residuals(fns: &mut dyn Functions, sol: &Solution) -> Result<V
         let points = t.len() * n;
         // Interval `first + l` has points 3l..3l+3; each spline (its search hint a Cell)
         // stays on one thread.
-        let at = |spline: &mut Spline, (l, ((y, dy), t)): (usize, ((&mut [f64], &mut [f64]), &[f64]))| {
+        type Point<'a> = (usize, ((&'a mut [f64], &'a mut [f64]), &'a [f64]));
+        let at = |spline: &mut Spline, (l, ((y, dy), t)): Point| {
             for (j, &tp) in t.iter().enumerate() {
                 spline.eval_in(first + l, tp, &mut y[j * n..(j + 1) * n], Some(&mut dy[j * n..(j + 1) * n]));
             }
