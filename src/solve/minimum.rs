@@ -204,6 +204,8 @@ pub(crate) fn check(
     let width: f64 = ranges.iter().filter(|r| r.bounded).map(|r| r.hi - r.lo).sum();
     let allowance = smoothing.map_or(0.0, |eps| 10.0 * eps * (1.0 + width));
     let stride = n.div_ceil(MAX_SCANNED).max(1);
+    // Per-node scratch, allocated once (10⁵ nodes are common).
+    let (mut interior, mut sub, mut moved) = (Vec::with_capacity(m), Vec::with_capacity(m * m), vec![0.0; m]);
     for i in 0..n {
         let t = nodes.t[i];
         let u = &nodes.controls[i];
@@ -216,14 +218,13 @@ pub(crate) fn check(
         let h_star = h.h(u);
         let tol = 1e-7 * (1.0 + h_star.abs()) + allowance;
         // Legendre–Clebsch on the interior, non-linear components.
-        let interior: Vec<usize> = (0..m)
-            .filter(|&j| {
-                !ranges[j].linear && !(ranges[j].bounded && (u[j] <= ranges[j].lo || u[j] >= ranges[j].hi))
-            })
-            .collect();
-        let lc = legendre_clebsch(h.hessian(), m, &interior);
+        interior.clear();
+        interior.extend((0..m).filter(|&j| {
+            !ranges[j].linear && !(ranges[j].bounded && (u[j] <= ranges[j].lo || u[j] >= ranges[j].hi))
+        }));
+        let lc = legendre_clebsch(h.hessian(), m, &interior, &mut sub);
         // Within the smoothing layer the exact law does not determine a linear control.
-        let singular = switching_singular(h, u, &ranges, tol);
+        let singular = switching_singular(h, u, &ranges, tol, &mut moved);
         // The scan runs on singular nodes too: a degenerate second order (an inflection of H,
         // say) does not excuse a lower H elsewhere.
         let mut lower = false;
@@ -360,13 +361,14 @@ enum Definite {
     No,
 }
 
-fn legendre_clebsch(hess: &[f64], m: usize, interior: &[usize]) -> Definite {
+fn legendre_clebsch(hess: &[f64], m: usize, interior: &[usize], sub: &mut Vec<f64>) -> Definite {
     if interior.is_empty() {
         return Definite::Yes;
     }
     let r = interior.len();
-    let sub: Vec<f64> =
-        interior.iter().flat_map(|&i| interior.iter().map(move |&k| hess[i * m + k])).collect();
+    sub.clear();
+    sub.extend(interior.iter().flat_map(|&i| interior.iter().map(move |&k| hess[i * m + k])));
+    let sub = &sub[..];
     if sub.iter().any(|v| !v.is_finite()) {
         return Definite::No;
     }
@@ -386,17 +388,16 @@ fn legendre_clebsch(hess: &[f64], m: usize, interior: &[usize]) -> Definite {
 
 /// Whether a component that H is linear in has a switching function ≈ 0 here: H then takes
 /// the same value over its whole range, and the bang-bang law does not determine it.
-fn switching_singular(h: &mut Hamiltonian, u: &[f64], ranges: &[Range], tol: f64) -> bool {
-    let mut v = u.to_vec();
+fn switching_singular(h: &mut Hamiltonian, u: &[f64], ranges: &[Range], tol: f64, v: &mut [f64]) -> bool {
     ranges.iter().enumerate().any(|(j, r)| {
         if !r.linear {
             return false;
         }
         v.copy_from_slice(u);
         v[j] = r.lo;
-        let a = h.h(&v);
+        let a = h.h(v);
         v[j] = r.hi;
-        let b = h.h(&v);
+        let b = h.h(v);
         (a - b).abs() <= tol
     })
 }

@@ -135,7 +135,8 @@ impl Pointwise {
 
 /// One trajectory row: states, controls, costates.
 fn row(z: &[f64], controls: &[f64], nx: usize) -> Vec<f64> {
-    let mut r = z[..nx].to_vec();
+    let mut r = Vec::with_capacity(2 * nx + controls.len());
+    r.extend_from_slice(&z[..nx]);
     r.extend_from_slice(controls);
     r.extend_from_slice(&z[nx..2 * nx]);
     r
