@@ -376,7 +376,7 @@ fn legendre_clebsch(hess: &[f64], m: usize, interior: &[usize], sub: &mut Vec<f6
     let smallest = if r == 1 {
         Some(sub[0])
     } else {
-        crate::numeric::dense::symmetric_eigenvalues(&sub, r).first().copied()
+        crate::numeric::dense::symmetric_eigenvalues(sub, r).first().copied()
     };
     let scale = sub.iter().fold(1e-300f64, |a, v| a.max(v.abs()));
     match smallest {
