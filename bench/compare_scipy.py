@@ -135,6 +135,8 @@ CASES = [
      [5, 1.5, -0.2, 0.1, -10, -5, 5, 10], [5.0]),
     ("pendulum, tol 1e-6", "examples/pendulum.ocp", 1e-6, 50,
      [5, 1.5, -0.2, 0.1, -10, -5, 5, 10], [5.0]),
+    ("pendulum, tol 1e-8", "examples/pendulum.ocp", 1e-8, 50,
+     [5, 1.5, -0.2, 0.1, -10, -5, 5, 10], [5.0]),
     ("double integrator, tol 1e-6", "examples/double_integrator.ocp", 1e-6, 50,
      None, [1.0]),
     ("min energy, tol 1e-6", "examples/min_energy.ocp", 1e-6, 50, None, []),
