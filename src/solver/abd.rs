@@ -163,8 +163,9 @@ impl Abd {
         c * rows - c * (c + 1) / 2
     }
 
-    fn panel_len(&self) -> usize {
-        self.rows() * 2 * self.w
+    /// Values of a panel: `nl + w` rows of `2w`.
+    fn panel_len(w: usize, nl: usize) -> usize {
+        (nl + w) * 2 * w
     }
 
     /// Place of entry (row, col) of the whole matrix (rows ordered left conditions,
@@ -177,7 +178,7 @@ impl Abd {
     /// [`Abd::index`] of the matrix of that shape: `panel · (nl + w) · 2w + offset`, the
     /// offset within the panel's rows ([`Abd::panel`]) of `2w` values each.
     pub fn slot(m: usize, w: usize, nl: usize, row: usize, col: usize) -> Option<usize> {
-        let panel_len = (nl + w) * 2 * w;
+        let panel_len = Self::panel_len(w, nl);
         let (panel, local_row, first_col) = if row < nl {
             (0, row, 0)
         } else if row < nl + (m - 1) * w {
@@ -194,9 +195,10 @@ impl Abd {
         Some(panel * panel_len + local_row * 2 * w + c)
     }
 
-    /// The panel and the offset within it of a slot of [`Abd::slot`].
-    pub fn locate(&self, slot: usize) -> (usize, usize) {
-        (slot / self.panel_len(), slot % self.panel_len())
+    /// The panel and the offset within it of a slot of [`Abd::slot`] (blocks of width `w`,
+    /// `nl` left conditions).
+    pub fn locate(w: usize, nl: usize, slot: usize) -> (usize, usize) {
+        (slot / Self::panel_len(w, nl), slot % Self::panel_len(w, nl))
     }
 
     /// Values kept: the pivot rows, the multipliers and the pivots' reciprocals.
@@ -435,7 +437,7 @@ impl Abd {
             for r in first_row..row_end {
                 for c in j * w..((j + 2) * w).min(dim) {
                     if let Some(slot) = self.index(r, c) {
-                        let (panel, offset) = self.locate(slot);
+                        let (panel, offset) = Self::locate(w, nl, slot);
                         debug_assert_eq!(panel, j);
                         self.work()[offset] += value(r, c);
                     }

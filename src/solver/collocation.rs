@@ -173,7 +173,8 @@ pub(super) mod mirk6 {
 /// conditions: almost block diagonal (banded, with `kl`, `ku` its band).
 struct BandLayout {
     /// ABD slot of each boundary-row value, in pattern order (`usize::MAX`: off the
-    /// structure). The interval rows' slots are in closed form ([`Abd::block_row`]).
+    /// structure). The interval rows are written per panel in closed form
+    /// ([`Abd::factor_rows`]).
     bc_slots: Vec<usize>,
     /// New row of each old residual row.
     row_of: Vec<usize>,
@@ -818,7 +819,6 @@ impl System {
         let first = (m - 1) * n * width;
         let mut bc_error = None;
         let (mut left, mut right) = (Vec::new(), Vec::new());
-        let panel_len = (layout.nl + w) * stride;
         for (e, (&slot, v)) in layout.bc_slots.iter().zip(self.bc_values()).enumerate() {
             if !v.is_finite() {
                 bc_error = Some(AbdError::NonFinite(first + e, v));
@@ -831,10 +831,11 @@ impl System {
                 }
                 continue;
             }
-            if slot < panel_len {
-                left.push((slot, v))
+            let (panel, offset) = Abd::locate(w, layout.nl, slot);
+            if panel == 0 {
+                left.push((offset, v))
             } else {
-                right.push((slot % panel_len, v))
+                right.push((offset, v))
             };
         }
         let this = &*self;
@@ -869,11 +870,11 @@ impl System {
             Ok(())
         };
         // A boundary error is named after a non-finite interval, before a missing pivot.
-        let result = match band.factor_rows(&left, &right, scratch, interval) {
-            Err(RowsError::Rows(i, (e, v))) => Err(AbdError::NonFinite(i * n * width + e, v)),
-            _ if bc_error.is_some() => Err(bc_error.expect("checked")),
-            Err(RowsError::NoPivot(col)) => Err(AbdError::NoPivot(col)),
-            Ok(()) => Ok(()),
+        let result = match (band.factor_rows(&left, &right, scratch, interval), bc_error) {
+            (Err(RowsError::Rows(i, (e, v))), _) => Err(AbdError::NonFinite(i * n * width + e, v)),
+            (_, Some(error)) => Err(error),
+            (Err(RowsError::NoPivot(col)), None) => Err(AbdError::NoPivot(col)),
+            (Ok(()), None) => Ok(()),
         };
         self.banded = Some(layout);
         self.band = Some(band);

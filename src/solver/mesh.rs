@@ -135,6 +135,8 @@ pub(super) fn rms_residuals(fns: &mut dyn Functions, sol: &Solution) -> Result<V
     const CHUNK: usize = 2048;
     /// Points from which the spline is evaluated on both cores.
     const PARALLEL_POINTS: usize = 4096;
+    /// An interval's index in the chunk, its three points' values and slopes, their times.
+    type Point<'a> = (usize, ((&'a mut [f64], &'a mut [f64]), &'a [f64]));
     let n = sol.n;
     let c = 0.5 * (3.0f64 / 7.0).sqrt();
     let intervals = sol.nodes() - 1;
@@ -152,9 +154,8 @@ pub(super) fn rms_residuals(fns: &mut dyn Functions, sol: &Solution) -> Result<V
             t.extend([mid, mid - c * h, mid + c * h]);
         }
         let points = t.len() * n;
-        // Interval `first + l` has points 3l..3l+3; each spline (its search hint a Cell)
-        // stays on one thread.
-        type Point<'a> = (usize, ((&'a mut [f64], &'a mut [f64]), &'a [f64]));
+        // Interval `first + l` has points 3l..3l+3; a spline per thread (it is not Sync:
+        // its search hint is a Cell).
         let at = |spline: &mut Spline, (l, ((y, dy), t)): Point| {
             for (j, &tp) in t.iter().enumerate() {
                 spline.eval_in(first + l, tp, &mut y[j * n..(j + 1) * n], Some(&mut dy[j * n..(j + 1) * n]));
