@@ -8,6 +8,7 @@ use ocp::{Compiled, CompiledOcp, Order};
 static ALLOCATOR: ocp::alloc::LargePages = ocp::alloc::LargePages;
 
 fn main() {
+    ocp::alloc::huge_heap();
     divan::main();
 }
 
@@ -215,4 +216,20 @@ fn abd_lu_100000_blocks(bencher: divan::Bencher, how: &str) {
         }
         x[0]
     });
+}
+
+/// As `bench/compare_casadi.sh` times ocp: the file's guess lines replaced by `guess tf`
+/// alone, one mesh of 49 intervals, in a warm process (as the peers' repeated calls).
+#[divan::bench(args = [("pendulum_noguess", 4.0), ("brachistochrone", 1.0)], sample_count = 20)]
+fn direct_as_compared(bencher: divan::Bencher, (name, tf): (&str, f64)) {
+    let src = std::fs::read_to_string(format!("{}/examples/{name}.ocp", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let mut src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
+    src.push_str(&format!("guess tf = {tf}\n"));
+    let c = match ocp::compile(&src).0 {
+        Some(Compiled::Ocp(c)) => c,
+        _ => panic!("{name}: not an optimal control problem"),
+    };
+    let mut opts = options(1e-3);
+    opts.set_method(Method::Direct).set_nodes(50).unwrap();
+    bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().cost);
 }

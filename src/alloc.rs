@@ -3,7 +3,8 @@
 //! A mesh of 10⁵ nodes allocates some 100 MB of factors and per-node values, written once
 //! or a few times each; at 4 KiB a page, the kernel's page faults on those first writes
 //! cost as much as the elimination itself (40,000 faults, a third of the solve). With
-//! huge pages it is a fault per 2 MiB. The library works with any allocator.
+//! huge pages it is a fault per 2 MiB. Small blocks come from the heap, whose first
+//! 28 MiB [`huge_heap`] backs with huge pages too. The library works with any allocator.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 
@@ -44,6 +45,55 @@ unsafe impl GlobalAlloc for LargePages {
     }
 }
 
+/// Bytes of the heap that [`huge_heap`] reserves: the largest block glibc lets come from
+/// the heap rather than its own mapping (32 MiB) less the alignment.
+pub const HUGE_HEAP_BYTES: usize = 28 << 20;
+
+/// Backs the first [`HUGE_HEAP_BYTES`] of small blocks with huge pages: call it once, first
+/// thing in `main`. Each of the many small vectors a solve allocates is written in a fresh
+/// page, and a first write costs a page fault (some 3 µs in a VM): on a 49-interval direct
+/// solve, 370 of its 570 faults and a third of its time. The heap is grown by one large
+/// block aligned to 2 MiB, advised `MADV_HUGEPAGE` and freed again, so that later blocks
+/// are carved from huge pages. Every thread allocates from this heap (one malloc arena;
+/// another thread's arena would be a separate mapping). glibc on Linux only; elsewhere it
+/// does nothing.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+pub fn huge_heap() {
+    const HUGE: usize = 2 << 20;
+    let bytes = HUGE_HEAP_BYTES;
+    // SAFETY: mallopt only changes glibc's malloc parameters; the block is freed once and
+    // the pad is never freed (it is what keeps the heap's next block aligned). madvise
+    // changes neither contents nor validity of the free range it is given, and a refusal
+    // (huge pages disabled) is harmless.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 1);
+        // Keep the reserved range when it is free again, and grow by whole huge pages.
+        libc::mallopt(libc::M_TRIM_THRESHOLD, (2 * bytes) as i32);
+        libc::mallopt(libc::M_TOP_PAD, HUGE as i32);
+        // The block must come from the heap, not a mapping of its own.
+        libc::mallopt(libc::M_MMAP_THRESHOLD, (bytes + 2 * HUGE) as i32);
+        let p = libc::malloc(bytes + HUGE) as usize;
+        if p != 0 {
+            // Freed into the top of the heap: the pad is carved from its start, up to the
+            // next 2 MiB, and what follows it is advised.
+            libc::free(p as *mut libc::c_void);
+            let start = p.next_multiple_of(HUGE);
+            if start - p > 64 {
+                libc::malloc(start - p - 32);
+            }
+            let end = (p + bytes + HUGE) / HUGE * HUGE;
+            if end > start {
+                libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
+            }
+        }
+        // glibc's initial threshold: large blocks get mappings of their own, as before.
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 << 10);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+pub fn huge_heap() {}
+
 #[cfg(target_os = "linux")]
 fn advise(p: *mut u8, bytes: usize) {
     const PAGE: usize = 4096;
@@ -65,6 +115,20 @@ fn advise(_: *mut u8, _: usize) {}
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_huge_heap_serves_blocks_of_every_size() {
+        huge_heap();
+        let blocks: Vec<Vec<u64>> = (0..2000).map(|k| vec![k as u64; 1 + k % 700]).collect();
+        assert!(
+            blocks
+                .iter()
+                .enumerate()
+                .all(|(k, b)| b.len() == 1 + k % 700 && b.iter().all(|&v| v == k as u64))
+        );
+        let big = vec![3u8; 40 << 20];
+        assert!(big.iter().step_by(4096).all(|&v| v == 3));
+    }
 
     #[test]
     fn blocks_large_and_small_keep_their_contents() {

@@ -323,6 +323,7 @@ fn simulate(args: SimulateArgs) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    ocp::alloc::huge_heap();
     // `ocp compile big.ocp | head` ends quietly, as command-line tools do, instead of
     // failing on the closed pipe (Rust ignores SIGPIPE by default).
     #[cfg(unix)]
