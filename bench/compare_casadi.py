@@ -7,7 +7,9 @@ start (states between their boundary values, those fixed only at t0 integrated f
 controls 0, the same tf guess), exact Hessians, tol 1e-8.
 ocp's time is the `solve_seconds` of `ocp solve --method direct --json` with a --tol loose
 enough that no mesh refinement runs (the NLP solve only); IPOPT's the wall time of the
-solver call (best of 3; the NLP built once before). Usage: bench/compare_casadi.sh.
+solver call (the NLP built once before). Both sides best of REPEATS: ocp's solve is a
+fresh process each time, and at about 2 ms a single slow moment of the VM decides a best
+of 3. Usage: bench/compare_casadi.sh.
 """
 
 import json
@@ -20,6 +22,7 @@ import casadi as ca
 
 ROOT = Path(__file__).resolve().parent.parent
 INF = float("inf")
+REPEATS = 10
 
 
 def pendulum():
@@ -116,7 +119,7 @@ def ipopt(p, intervals):
     opts = {"ipopt.tol": 1e-8, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
     solver = ca.nlpsol("s", "ipopt", nlp, opts)
     best = INF
-    for _ in range(3):
+    for _ in range(REPEATS):
         start = time.perf_counter()
         r = solver(**args)
         best = min(best, time.perf_counter() - start)
@@ -184,7 +187,7 @@ def multiple_shooting(p, intervals):
 
 def run(solver, args):
     best = INF
-    for _ in range(3):
+    for _ in range(REPEATS):
         start = time.perf_counter()
         r = solver(**args)
         best = min(best, time.perf_counter() - start)
@@ -218,7 +221,7 @@ def ocp(p, intervals):
     lines = [l for l in src.splitlines() if not l.startswith("guess")] + [f"guess tf = {p['tf_guess']}"]
     noguess.write_text("".join(l + "\n" for l in lines))
     best, it, status, cost = INF, None, None, None
-    for _ in range(3):
+    for _ in range(REPEATS):
         out = subprocess.run(
             [str(ROOT / "target/release/ocp"), "solve", "--method", "direct", "--json", "--tol", "1e-3",
              "--nodes", str(intervals + 1), str(noguess)],
@@ -232,7 +235,7 @@ def ocp(p, intervals):
 
 def main():
     print("Same Hermite–Simpson transcription (ocp, IPOPT) and RK4 multiple shooting on the same "
-          "intervals (IPOPT, FATROP); iterations (status) / best of 3 solve times.\n")
+          f"intervals (IPOPT, FATROP); iterations (status) / best of {REPEATS} solve times.\n")
     print("| problem | intervals | ocp HS | IPOPT HS | IPOPT RK4-MS | FATROP RK4-MS | ocp vs fastest peer | J (ocp, IPOPT HS, FATROP) |")
     print("|---|---|---|---|---|---|---|---|")
     for name, p in [("pendulum (lecture)", pendulum()), ("brachistochrone", brachistochrone())]:
