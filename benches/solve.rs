@@ -12,9 +12,16 @@ fn main() {
     divan::main();
 }
 
+fn source(name: &str) -> String {
+    std::fs::read_to_string(format!("{}/examples/{name}.ocp", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
 fn compiled(name: &str) -> CompiledOcp {
-    let src = std::fs::read_to_string(format!("{}/examples/{name}.ocp", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    match ocp::compile(&src).0 {
+    compiled_from(name, &source(name))
+}
+
+fn compiled_from(name: &str, src: &str) -> CompiledOcp {
+    match ocp::compile(src).0 {
         Some(Compiled::Ocp(c)) => c,
         _ => panic!("{name}: not an optimal control problem"),
     }
@@ -222,13 +229,10 @@ fn abd_lu_100000_blocks(bencher: divan::Bencher, how: &str) {
 /// alone, one mesh of 49 intervals, in a warm process (as the peers' repeated calls).
 #[divan::bench(args = [("pendulum_noguess", 4.0), ("brachistochrone", 1.0)], sample_count = 20)]
 fn direct_as_compared(bencher: divan::Bencher, (name, tf): (&str, f64)) {
-    let src = std::fs::read_to_string(format!("{}/examples/{name}.ocp", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let mut src: String = src.lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
+    let mut src: String =
+        source(name).lines().filter(|l| !l.starts_with("guess")).map(|l| format!("{l}\n")).collect();
     src.push_str(&format!("guess tf = {tf}\n"));
-    let c = match ocp::compile(&src).0 {
-        Some(Compiled::Ocp(c)) => c,
-        _ => panic!("{name}: not an optimal control problem"),
-    };
+    let c = compiled_from(name, &src);
     let mut opts = options(1e-3);
     opts.set_method(Method::Direct).set_nodes(50).unwrap();
     bencher.bench(|| solve_ocp(&c, &opts, &mut ()).unwrap().cost);

@@ -8,8 +8,11 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 
-/// Bytes from which a block is advised: below it there is no aligned 2 MiB to back.
-const HUGE_MIN_BYTES: usize = 2 << 20;
+/// A transparent huge page (x86-64, aarch64 with 4 KiB base pages).
+const HUGE_PAGE: usize = 2 << 20;
+
+/// Bytes from which a block is advised: below it there is no aligned huge page to back.
+const HUGE_MIN_BYTES: usize = HUGE_PAGE;
 
 /// [`System`], with blocks of at least 2 MiB advised to huge pages.
 pub struct LargePages;
@@ -59,7 +62,7 @@ pub const HUGE_HEAP_BYTES: usize = 28 << 20;
 /// does nothing.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 pub fn huge_heap() {
-    const HUGE: usize = 2 << 20;
+    const HUGE: usize = HUGE_PAGE;
     let bytes = HUGE_HEAP_BYTES;
     // SAFETY: mallopt only changes glibc's malloc parameters; the block is freed once and
     // the pad is never freed (it is what keeps the heap's next block aligned). madvise
@@ -67,7 +70,7 @@ pub fn huge_heap() {
     // (huge pages disabled) is harmless.
     unsafe {
         libc::mallopt(libc::M_ARENA_MAX, 1);
-        // Keep the reserved range when it is free again, and grow by whole huge pages.
+        // Keep the reserved range when it is free again, and grow by a huge page at least.
         libc::mallopt(libc::M_TRIM_THRESHOLD, (2 * bytes) as i32);
         libc::mallopt(libc::M_TOP_PAD, HUGE as i32);
         // The block must come from the heap, not a mapping of its own.
