@@ -118,8 +118,9 @@ pub struct Abd {
     /// Per panel and pivot column, the panel row swapped into place (`u32`: a panel has at
     /// most 2w rows).
     piv: Vec<u32>,
-    /// The multipliers, by panel and pivot column c, contiguous over the `rows − 1 − c` rows
-    /// below the pivot (the forward solve's axpy; the last panel uses fewer).
+    /// The multipliers, by panel and row in the final row order (each moved with its row
+    /// at every interchange, as getrf): row r < w its r multipliers, row r ≥ w its w. The
+    /// forward solve is then a dot product per row (the last panel uses fewer rows).
     lower: Vec<f64>,
     /// The reciprocal of each pivot: the solves multiply, as a division's latency would
     /// sit on the back substitution's serial chain.
@@ -153,14 +154,14 @@ impl Abd {
         self.nl + self.w
     }
 
-    /// Multipliers stored per panel: `rows − 1 − c` for each pivot column c.
+    /// Multipliers stored per panel: `min(r, w)` for each row r.
     fn lower_len(w: usize, rows: usize) -> usize {
         w * rows - w * (w + 1) / 2
     }
 
-    /// Where column c's multipliers start within a panel's.
-    fn lower_at(rows: usize, c: usize) -> usize {
-        c * rows - c * (c + 1) / 2
+    /// Where row r's multipliers start within a panel's.
+    fn lower_at(w: usize, r: usize) -> usize {
+        if r < w { r * (r - 1) / 2 } else { w * (w - 1) / 2 + (r - w) * w }
     }
 
     /// Values of a panel: `nl + w` rows of `2w`.
@@ -271,36 +272,37 @@ impl Abd {
             if best == 0.0 || !best.is_finite() {
                 return Err(j * w + c);
             }
-            // Columns c.. only: the multipliers of earlier columns stay where they were
-            // made, as the forward solve applies the interchanges one by one (gbtf2).
+            // Whole rows: the multipliers of earlier columns (left of the pivots) move with
+            // their rows, so that the forward solve applies the interchanges first.
             if p != c {
                 let (head, tail) = panel.split_at_mut(p * stride);
-                head[c * stride + c..(c + 1) * stride].swap_with_slice(&mut tail[c..stride]);
+                head[c * stride..(c + 1) * stride].swap_with_slice(&mut tail[..stride]);
             }
             let (head, tail) = panel.split_at_mut((c + 1) * stride);
             let pivot_row = &head[c * stride..(c + 1) * stride];
             let inv = 1.0 / pivot_row[c];
             self.inverse[j * w + c] = inv;
-            let at = j * lower_len + Self::lower_at(rows, c);
-            let lower = &mut self.lower[at..at + prows - 1 - c];
-            // The multipliers go to `lower` only: the panel's entries left of the pivots
-            // are never read again.
-            for (row, l_out) in tail.chunks_exact_mut(stride).zip(lower) {
+            // Each row's multiplier takes the place of the entry it eliminates.
+            for row in tail[..(prows - 1 - c) * stride].chunks_exact_mut(stride) {
                 let l = row[c] * inv;
-                *l_out = l;
+                row[c] = l;
                 if l != 0.0 {
                     let (left, right) = row.split_at_mut(w);
                     let (pl, pr) = pivot_row.split_at(w);
                     for (x, &u) in left[c + 1..].iter_mut().zip(&pl[c + 1..]) {
                         *x -= l * u;
                     }
-                    for (x, &u) in right.iter_mut().zip(pr) {
-                        *x -= l * u;
-                    }
+                    sub_scaled(right, pr, l);
                 }
             }
         }
         self.upper[j * w * stride..(j + 1) * w * stride].copy_from_slice(&panel[..w * stride]);
+        let lower = &mut self.lower[j * lower_len..(j + 1) * lower_len];
+        for r in 1..prows {
+            let at = Self::lower_at(w, r);
+            let len = r.min(w);
+            lower[at..at + len].copy_from_slice(&panel[r * stride..r * stride + len]);
+        }
         if !last {
             // The nl rows left over are zero on block j: they start panel j+1 on block j+1.
             for r in 0..nl {
@@ -343,13 +345,27 @@ impl Abd {
         for j in panels {
             let prows = if j == m - 1 { w } else { rows };
             let seg = &mut b[j * w..j * w + prows];
-            for c in 0..w {
-                seg.swap(c, self.piv[j * w + c] as usize);
-                let v = seg[c];
-                let at = j * lower_len + Self::lower_at(rows, c);
-                for (x, l) in seg[c + 1..].iter_mut().zip(&self.lower[at..at + prows - 1 - c]) {
-                    *x -= l * v;
+            for (c, &p) in self.piv[j * w..(j + 1) * w].iter().enumerate() {
+                seg.swap(c, p as usize);
+            }
+            // Row by row, each subtracting its multiples of the rows above in column order:
+            // the operations (and roundoff) of the column-by-column elimination.
+            let lower = &self.lower[j * lower_len..(j + 1) * lower_len];
+            let (top, carried) = seg.split_at_mut(w);
+            for r in 1..w {
+                let (done, rest) = top.split_at_mut(r);
+                let mut x = rest[0];
+                for (l, v) in lower[Self::lower_at(w, r)..][..r].iter().zip(&*done) {
+                    x -= l * v;
                 }
+                rest[0] = x;
+            }
+            for (x, l) in carried.iter_mut().zip(lower[Self::lower_at(w, w)..].chunks_exact(w)) {
+                let mut v = *x;
+                for (l, y) in l[..if W == 0 { w } else { W }].iter().zip(&*top) {
+                    v -= l * y;
+                }
+                *x = v;
             }
         }
     }
@@ -446,6 +462,22 @@ impl Abd {
             self.eliminate()?;
         }
         Ok(())
+    }
+}
+
+/// `x −= l·u`, two values at a time, both read before either is written: so written, the
+/// pairs become vector operations even where the compiler cannot rule out that `x` and `u`
+/// overlap (two rows of one panel; a plain loop of constant length stayed scalar).
+#[inline(always)]
+fn sub_scaled(x: &mut [f64], u: &[f64], l: f64) {
+    let n = x.len().min(u.len());
+    let (pairs, rest) = x[..n].split_at_mut(n & !1);
+    for (x, u) in pairs.chunks_exact_mut(2).zip(u.chunks_exact(2)) {
+        let v = [x[0] - l * u[0], x[1] - l * u[1]];
+        x.copy_from_slice(&v);
+    }
+    if let Some(x) = rest.first_mut() {
+        *x -= l * u[n - 1];
     }
 }
 
