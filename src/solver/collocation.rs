@@ -732,13 +732,23 @@ impl System {
         let (ji, jj, jmi) =
             (&jn[i * nz..(i + 1) * nz], &jn[(i + 1) * nz..(i + 2) * nz], &jm[i * nz..(i + 1) * nz]);
         let (prod_i, prod_j) = prod.split_at_mut(nn);
-        for &e in &hs.entries {
-            prod_i[e] = 0.0;
-            prod_j[e] = 0.0;
-        }
-        for &(t, x, y) in &hs.terms {
-            prod_i[t] += jmi[x] * ji[y];
-            prod_j[t] += jmi[x] * jj[y];
+        assert!(prod_j.len() >= nn && dst.len() >= n * stride, "scratch or rows too short");
+        // SAFETY (the unchecked indexing below): by `HsRows::new`, every entry `a·n + b` has
+        // a, b < n, so it is below nn (the length of prod_i and prod_j, asserted) and its row
+        // `a·stride + b`, `a·stride + n + k + b` are within `dst` (asserted); every place
+        // among J's non-zeros is below nz, the length of ji, jj and jmi (slices of nz), or
+        // usize::MAX, which is tested before use. These loops are the interval rows' cost:
+        // checked, the bounds tests were half their instructions.
+        unsafe {
+            for &e in &hs.entries {
+                *prod_i.get_unchecked_mut(e) = 0.0;
+                *prod_j.get_unchecked_mut(e) = 0.0;
+            }
+            for &(t, x, y) in &hs.terms {
+                let m = *jmi.get_unchecked(x);
+                *prod_i.get_unchecked_mut(t) += m * *ji.get_unchecked(y);
+                *prod_j.get_unchecked_mut(t) += m * *jj.get_unchecked(y);
+            }
         }
         let mut finite = true;
         for a in 0..n {
@@ -748,12 +758,24 @@ impl System {
             let range = hs.ptr[a]..hs.ptr[a + 1];
             for (&e, &p) in hs.entries[range.clone()].iter().zip(&hs.in_j[range]) {
                 let (b, id) = (e - a * n, if e == a * n + a { 1.0 } else { 0.0 });
-                let (vi, vj, vm) = if p == usize::MAX { (0.0, 0.0, 0.0) } else { (ji[p], jj[p], jmi[p]) };
-                let (left, right) =
-                    (-id - c1 * (vi + 2.0 * vm) - c2 * prod_i[e], id - c1 * (vj + 2.0 * vm) + c2 * prod_j[e]);
+                // SAFETY: as above.
+                let (left, right) = unsafe {
+                    let (vi, vj, vm) = if p == usize::MAX {
+                        (0.0, 0.0, 0.0)
+                    } else {
+                        (*ji.get_unchecked(p), *jj.get_unchecked(p), *jmi.get_unchecked(p))
+                    };
+                    (
+                        -id - c1 * (vi + 2.0 * vm) - c2 * *prod_i.get_unchecked(e),
+                        id - c1 * (vj + 2.0 * vm) + c2 * *prod_j.get_unchecked(e),
+                    )
+                };
                 finite &= left.is_finite() && right.is_finite();
-                row[b] = left;
-                row[n + k + b] = right;
+                // SAFETY: b < n, so both places are within the row of `stride` values.
+                unsafe {
+                    *row.get_unchecked_mut(b) = left;
+                    *row.get_unchecked_mut(n + k + b) = right;
+                }
             }
         }
         let (ki, kj, km) = (
