@@ -118,9 +118,9 @@ pub struct Abd {
     /// Per panel and pivot column, the panel row swapped into place (`u32`: a panel has at
     /// most 2w rows).
     piv: Vec<u32>,
-    /// The multipliers, by panel and row in the final row order (each moved with its row
-    /// at every interchange, as getrf): row r < w its r multipliers, row r ≥ w its w. The
-    /// forward solve is then a dot product per row (the last panel uses fewer rows).
+    /// The multipliers of the `nl` carried rows, by panel, `w` each. Multipliers move with
+    /// their rows at every interchange (as getrf), so those of the pivot rows are in
+    /// `upper`, left of the pivots, and the forward solve is a dot product per row.
     lower: Vec<f64>,
     /// The reciprocal of each pivot: the solves multiply, as a division's latency would
     /// sit on the back substitution's serial chain.
@@ -143,7 +143,7 @@ impl Abd {
             nl,
             upper: vec![0.0; m * w * 2 * w],
             piv: vec![0; m * w],
-            lower: vec![0.0; m * Self::lower_len(w, rows)],
+            lower: vec![0.0; m * nl * w],
             inverse: vec![0.0; m * w],
             work: vec![0.0; rows * 2 * w + 2 * PAD],
             next: m,
@@ -152,16 +152,6 @@ impl Abd {
 
     fn rows(&self) -> usize {
         self.nl + self.w
-    }
-
-    /// Multipliers stored per panel: `min(r, w)` for each row r.
-    fn lower_len(w: usize, rows: usize) -> usize {
-        w * rows - w * (w + 1) / 2
-    }
-
-    /// Where row r's multipliers start within a panel's.
-    fn lower_at(w: usize, r: usize) -> usize {
-        if r < w { r * (r - 1) / 2 } else { w * (w - 1) / 2 + (r - w) * w }
     }
 
     /// Values of a panel: `nl + w` rows of `2w`.
@@ -251,7 +241,6 @@ impl Abd {
     fn eliminate_as<const W: usize>(&mut self) -> Result<(), usize> {
         let (m, w, nl, j) = (self.m, if W == 0 { self.w } else { W }, self.nl, self.next);
         let (rows, stride) = (self.rows(), 2 * w);
-        let lower_len = Self::lower_len(w, rows);
         let last = j == m - 1;
         // The last panel holds the carried rows and the right conditions: w rows on w
         // columns. Its other w columns are zeros, worked on as well: every row operation then
@@ -297,13 +286,13 @@ impl Abd {
             }
         }
         self.upper[j * w * stride..(j + 1) * w * stride].copy_from_slice(&panel[..w * stride]);
-        let lower = &mut self.lower[j * lower_len..(j + 1) * lower_len];
-        for r in 1..prows {
-            let at = Self::lower_at(w, r);
-            let len = r.min(w);
-            lower[at..at + len].copy_from_slice(&panel[r * stride..r * stride + len]);
-        }
         if !last {
+            let lower = &mut self.lower[j * nl * w..(j + 1) * nl * w];
+            for (l, row) in lower.chunks_exact_mut(w).zip(panel[w * stride..].chunks_exact(stride)) {
+                for (l, &v) in l[..if W == 0 { w } else { W }].iter_mut().zip(row) {
+                    *l = v;
+                }
+            }
             // The nl rows left over are zero on block j: they start panel j+1 on block j+1.
             for r in 0..nl {
                 panel.copy_within((w + r) * stride + w..(w + r + 1) * stride, r * stride);
@@ -340,8 +329,7 @@ impl Abd {
 
     fn forward_as<const W: usize>(&self, b: &mut [f64], panels: std::ops::Range<usize>) {
         let (m, w) = (self.m, if W == 0 { self.w } else { W });
-        let rows = self.rows();
-        let lower_len = Self::lower_len(w, rows);
+        let (rows, nl, stride) = (self.rows(), self.nl, 2 * w);
         for j in panels {
             let prows = if j == m - 1 { w } else { rows };
             let seg = &mut b[j * w..j * w + prows];
@@ -349,18 +337,20 @@ impl Abd {
                 seg.swap(c, p as usize);
             }
             // Row by row, each subtracting its multiples of the rows above in column order:
-            // the operations (and roundoff) of the column-by-column elimination.
-            let lower = &self.lower[j * lower_len..(j + 1) * lower_len];
+            // the operations (and roundoff) of the column-by-column elimination. The pivot
+            // rows' multipliers are in `upper`, the carried rows' in `lower`.
+            let upper = &self.upper[j * w * stride..(j + 1) * w * stride];
             let (top, carried) = seg.split_at_mut(w);
             for r in 1..w {
                 let (done, rest) = top.split_at_mut(r);
                 let mut x = rest[0];
-                for (l, v) in lower[Self::lower_at(w, r)..][..r].iter().zip(&*done) {
+                for (l, v) in upper[r * stride..r * stride + r].iter().zip(&*done) {
                     x -= l * v;
                 }
                 rest[0] = x;
             }
-            for (x, l) in carried.iter_mut().zip(lower[Self::lower_at(w, w)..].chunks_exact(w)) {
+            let lower = &self.lower[j * nl * w..(j + 1) * nl * w];
+            for (x, l) in carried.iter_mut().zip(lower.chunks_exact(w)) {
                 let mut v = *x;
                 for (l, y) in l[..if W == 0 { w } else { W }].iter().zip(&*top) {
                     v -= l * y;
