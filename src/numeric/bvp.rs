@@ -681,13 +681,14 @@ impl LaneWork<'_> {
                 *o = lanes[l];
             }
         };
+        // The points' slices are taken once per block of lanes (the per-point slicing and
+        // the Jacobian's match were most of the work for a small right-hand side).
         let input = |start: usize, len: usize, inputs: &mut [Lanes]| {
             let (time, rest) = inputs.split_first_mut().expect("the time is an input");
             let (states, params) = rest.split_at_mut(nd);
-            for l in 0..len {
-                let p = start + l;
-                time[l] = s[p];
-                for (lanes, &v) in states.iter_mut().zip(&y[p * nd..(p + 1) * nd]) {
+            time[..len].copy_from_slice(&s[start..start + len]);
+            for (l, yp) in y[start * nd..(start + len) * nd].chunks_exact(nd).enumerate() {
+                for (lanes, &v) in states.iter_mut().zip(yp) {
                     lanes[l] = v;
                 }
             }
@@ -699,14 +700,16 @@ impl LaneWork<'_> {
             // Beyond f only the Jacobian tape has outputs: its non-zeros, then df/dq.
             let (values, rest) = out.split_at(nd);
             let (dz, dq) = rest.split_at(rest.len().min(nnz));
+            for (l, fp) in f[start * nd..(start + len) * nd].chunks_exact_mut(nd).enumerate() {
+                lane(l, values, fp);
+            }
+            let (jz, jq, dense) = match &mut jac {
+                Jac::None => return,
+                Jac::Dense(jz, jq) => (&mut **jz, &mut **jq, true),
+                Jac::Sparse(jz, jq) => (&mut **jz, &mut **jq, false),
+            };
             for l in 0..len {
                 let p = start + l;
-                lane(l, values, &mut f[p * nd..(p + 1) * nd]);
-                let (jz, jq, dense) = match &mut jac {
-                    Jac::None => continue,
-                    Jac::Dense(jz, jq) => (&mut **jz, &mut **jq, true),
-                    Jac::Sparse(jz, jq) => (&mut **jz, &mut **jq, false),
-                };
                 lane(l, &dq[..nd * k], &mut jq[p * nd * k..(p + 1) * nd * k]);
                 let target = if dense { &mut vals[..] } else { &mut jz[p * np..(p + 1) * np] };
                 if elim.identity {

@@ -80,6 +80,32 @@ impl<'a> Spline<'a> {
         self.eval_in(self.interval(t), t, y, dy);
     }
 
+    /// [`Spline::eval_in`] with slopes at several `ts` in interval `i`, `n` values each in
+    /// `y` and `dy`: the interval's slices taken once (the residual estimate's three points).
+    pub fn eval_points_in(&self, i: usize, ts: &[f64], y: &mut [f64], dy: &mut [f64]) {
+        let n = self.n;
+        if !self.stages.is_empty() {
+            for ((&t, y), dy) in ts.iter().zip(y.chunks_exact_mut(n)).zip(dy.chunks_exact_mut(n)) {
+                self.eval_in(i, t, y, Some(dy));
+            }
+            return;
+        }
+        let h = self.s[i + 1] - self.s[i];
+        let (y0, y1) = (&self.y[i * n..(i + 1) * n], &self.y[(i + 1) * n..(i + 2) * n]);
+        let (f0, f1) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
+        for ((&t, y), dy) in ts.iter().zip(y.chunks_exact_mut(n)).zip(dy.chunks_exact_mut(n)) {
+            let x = (t - self.s[i]) / h;
+            let [h00, h10, h01, h11, d00, d10, d01, d11] = hermite_basis(x);
+            let (g10, g11) = (h10 * h, h11 * h);
+            for (o, ((&a0, &a1), (&b0, &b1))) in y.iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
+                *o = h00 * a0 + g10 * b0 + h01 * a1 + g11 * b1;
+            }
+            for (o, ((&a0, &a1), (&b0, &b1))) in dy.iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
+                *o = (d00 * a0 + d01 * a1) / h + d10 * b0 + d11 * b1;
+            }
+        }
+    }
+
     /// [`Spline::eval`] at a `t` known to be in interval `i` (or at its ends).
     pub fn eval_in(&self, i: usize, t: f64, y: &mut [f64], dy: Option<&mut [f64]>) {
         let n = self.n;
@@ -106,9 +132,7 @@ impl<'a> Spline<'a> {
             }
             return;
         }
-        let (x2, x3) = (x * x, x * x * x);
-        let (h00, h10, h01, h11) =
-            (2.0 * x3 - 3.0 * x2 + 1.0, x3 - 2.0 * x2 + x, -2.0 * x3 + 3.0 * x2, x3 - x2);
+        let [h00, h10, h01, h11, d00, d10, d01, d11] = hermite_basis(x);
         let (y0, y1) = (&self.y[i * n..(i + 1) * n], &self.y[(i + 1) * n..(i + 2) * n]);
         let (f0, f1) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
         let (g10, g11) = (h10 * h, h11 * h);
@@ -116,8 +140,6 @@ impl<'a> Spline<'a> {
             *o = h00 * a0 + g10 * b0 + h01 * a1 + g11 * b1;
         }
         if let Some(dy) = dy {
-            let (d00, d10, d01, d11) =
-                (6.0 * x2 - 6.0 * x, 3.0 * x2 - 4.0 * x + 1.0, -6.0 * x2 + 6.0 * x, 3.0 * x2 - 2.0 * x);
             for (o, ((&a0, &a1), (&b0, &b1))) in
                 dy[..n].iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1)))
             {
@@ -125,6 +147,23 @@ impl<'a> Spline<'a> {
             }
         }
     }
+}
+
+/// The cubic Hermite basis at `x ∈ [0, 1]` (values at 0, slopes at 0, values at 1, slopes
+/// at 1) and its derivatives in x.
+#[inline(always)]
+fn hermite_basis(x: f64) -> [f64; 8] {
+    let (x2, x3) = (x * x, x * x * x);
+    [
+        2.0 * x3 - 3.0 * x2 + 1.0,
+        x3 - 2.0 * x2 + x,
+        -2.0 * x3 + 3.0 * x2,
+        x3 - x2,
+        6.0 * x2 - 6.0 * x,
+        3.0 * x2 - 4.0 * x + 1.0,
+        -6.0 * x2 + 6.0 * x,
+        3.0 * x2 - 2.0 * x,
+    ]
 }
 
 /// RMS of the relative residual `(S' - f(s, S)) / (1 + |f|)` on each interval, by 5-point
@@ -156,11 +195,7 @@ pub(super) fn rms_residuals(fns: &mut dyn Functions, sol: &Solution) -> Result<V
         let points = t.len() * n;
         // Interval `first + l` has points 3l..3l+3; a spline per thread (it is not Sync:
         // its search hint is a Cell).
-        let at = |spline: &mut Spline, (l, ((y, dy), t)): Point| {
-            for (j, &tp) in t.iter().enumerate() {
-                spline.eval_in(first + l, tp, &mut y[j * n..(j + 1) * n], Some(&mut dy[j * n..(j + 1) * n]));
-            }
-        };
+        let at = |spline: &mut Spline, (l, ((y, dy), t)): Point| spline.eval_points_in(first + l, t, y, dy);
         let (ys, dys) = (&mut y[..points], &mut dy[..points]);
         let (s, sy, sf, stages) = (&sol.s[..], &sol.y[..], &sol.f[..], &sol.stages[..]);
         let spline = || Spline::new(s, sy, sf, n, stages);
