@@ -103,6 +103,8 @@ struct HsRows {
 
 impl HsRows {
     fn new(n: usize, rhs: &Pattern) -> Self {
+        // The interval rows index by these without bounds checks.
+        assert!(rhs.entries().all(|(a, b)| a < n && b < n), "a Jacobian pattern beyond n×n");
         let mut place = vec![usize::MAX; n * n];
         for (p, (a, b)) in rhs.entries().enumerate() {
             place[a * n + b] = p;
