@@ -1026,9 +1026,9 @@ impl System {
 
     /// The Newton correction `J⁻¹ r` into `out`, in the solver's layout `[y_0, …, y_{m-1}, q]`.
     fn solve(&mut self, f: &Factor, r: &[f64], out: &mut [f64]) {
-        out.copy_from_slice(r);
         match f {
             Factor::Sparse(lu) => {
+                out.copy_from_slice(r);
                 let dim = out.len();
                 lu.solve_in_place(faer::MatMut::from_column_major_slice_mut(out, dim, 1));
             }
