@@ -89,11 +89,12 @@ pub(super) struct System {
 /// rows' cost the Jacobian's non-zeros, not n³.
 /// The Jacobians at the nodes and midpoints are then kept as J's non-zeros only.
 struct HsRows {
-    /// Per row a, the entries `a·n + b` of J ∪ J·J: `entries[ptr[a]..ptr[a + 1]]`, and each
-    /// one's place among J's non-zeros (`usize::MAX`: not one, an entry of J·J only).
-    ptr: Vec<usize>,
+    /// The entries `a·n + b` of J ∪ J·J, row by row, and each one's place among J's
+    /// non-zeros (`usize::MAX`: not one, an entry of J·J only).
     entries: Vec<usize>,
     in_j: Vec<usize>,
+    /// Each entry's `(a, b)`.
+    coords: Vec<(usize, usize)>,
     /// The product's terms `(a·n + b, (a, c), (c, b))`, the last two by their place among
     /// J's non-zeros.
     terms: Vec<(usize, usize, usize)>,
@@ -110,20 +111,19 @@ impl HsRows {
             place[a * n + b] = p;
         }
         let square = rhs.product(rhs).union(rhs);
-        let mut ptr = vec![0];
         let mut entries = Vec::with_capacity(square.nnz());
         for a in 0..n {
             entries.extend(square.row(a).iter().map(|&b| a * n + b));
-            ptr.push(entries.len());
         }
         let in_j = entries.iter().map(|&e| place[e]).collect();
+        let coords = entries.iter().map(|&e| (e / n, e % n)).collect();
         let mut terms = Vec::new();
         for a in 0..n {
             for &c in rhs.row(a) {
                 terms.extend(rhs.row(c).iter().map(|&b| (a * n + b, place[a * n + c], place[c * n + b])));
             }
         }
-        HsRows { ptr, entries, in_j, terms, jacobian: rhs.clone() }
+        HsRows { entries, in_j, coords, terms, jacobian: rhs.clone() }
     }
 }
 
@@ -754,30 +754,26 @@ impl System {
         }
         let mut finite = true;
         for a in 0..n {
-            let row = &mut dst[a * stride..(a + 1) * stride];
-            row[a] = -1.0;
-            row[n + k + a] = 1.0;
-            let range = hs.ptr[a]..hs.ptr[a + 1];
-            for (&e, &p) in hs.entries[range.clone()].iter().zip(&hs.in_j[range]) {
-                let (b, id) = (e - a * n, if e == a * n + a { 1.0 } else { 0.0 });
-                // SAFETY: as above.
-                let (left, right) = unsafe {
-                    let (vi, vj, vm) = if p == usize::MAX {
-                        (0.0, 0.0, 0.0)
-                    } else {
-                        (*ji.get_unchecked(p), *jj.get_unchecked(p), *jmi.get_unchecked(p))
-                    };
-                    (
-                        -id - c1 * (vi + 2.0 * vm) - c2 * *prod_i.get_unchecked(e),
-                        id - c1 * (vj + 2.0 * vm) + c2 * *prod_j.get_unchecked(e),
-                    )
+            dst[a * stride + a] = -1.0;
+            dst[a * stride + n + k + a] = 1.0;
+        }
+        // All rows' entries in one loop (each row's own loop cost more than its entries);
+        // an entry on the diagonal overwrites the ∓1 written above.
+        for ((&e, &p), &(a, b)) in hs.entries.iter().zip(&hs.in_j).zip(&hs.coords) {
+            let id = if a == b { 1.0 } else { 0.0 };
+            // SAFETY: as above; a, b < n, so `a·stride + b` and `a·stride + n + k + b` are
+            // within the n rows of `dst` (asserted).
+            unsafe {
+                let (vi, vj, vm) = if p == usize::MAX {
+                    (0.0, 0.0, 0.0)
+                } else {
+                    (*ji.get_unchecked(p), *jj.get_unchecked(p), *jmi.get_unchecked(p))
                 };
+                let left = -id - c1 * (vi + 2.0 * vm) - c2 * *prod_i.get_unchecked(e);
+                let right = id - c1 * (vj + 2.0 * vm) + c2 * *prod_j.get_unchecked(e);
                 finite &= left.is_finite() && right.is_finite();
-                // SAFETY: b < n, so both places are within the row of `stride` values.
-                unsafe {
-                    *row.get_unchecked_mut(b) = left;
-                    *row.get_unchecked_mut(n + k + b) = right;
-                }
+                *dst.get_unchecked_mut(a * stride + b) = left;
+                *dst.get_unchecked_mut(a * stride + n + k + b) = right;
             }
         }
         let (ki, kj, km) = (
@@ -785,16 +781,21 @@ impl System {
             &self.kn[(i + 1) * n * k..(i + 2) * n * k],
             &self.km[i * n * k..(i + 1) * n * k],
         );
-        for a in 0..n {
+        for (a, row) in dst[..n * stride].chunks_exact_mut(stride).enumerate() {
             let (cols, values) = (hs.jacobian.row(a), &jmi[hs.jacobian.range(a)]);
-            for c in 0..k {
+            let (ka, kb, kc) = (&ki[a * k..(a + 1) * k], &kj[a * k..(a + 1) * k], &km[a * k..(a + 1) * k]);
+            for (c, (out, ((&x, &y), &z))) in
+                row[n..n + k].iter_mut().zip(ka.iter().zip(kb).zip(kc)).enumerate()
+            {
                 let mut jmk = 0.0;
                 for (&b, &v) in cols.iter().zip(values) {
-                    jmk += v * (ki[b * k + c] - kj[b * k + c]);
+                    // SAFETY: J's columns are below n (asserted by `HsRows::new`), so
+                    // b·k + c < n·k, the length of ki and kj.
+                    jmk += v * unsafe { ki.get_unchecked(b * k + c) - kj.get_unchecked(b * k + c) };
                 }
-                let v = -c1 * (ki[a * k + c] + kj[a * k + c] + 4.0 * km[a * k + c] + 0.5 * h * jmk);
+                let v = -c1 * (x + y + 4.0 * z + 0.5 * h * jmk);
                 finite &= v.is_finite();
-                dst[a * stride + n + c] = v;
+                *out = v;
             }
         }
         if finite {
