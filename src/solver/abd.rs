@@ -113,7 +113,7 @@ pub struct Abd {
     w: usize,
     nl: usize,
     /// Per panel its `w` pivot rows, row-major, `2w` values each (blocks j and j+1; the
-    /// last panel's second half is zero). The entries left of the pivots are stale.
+    /// last panel's second half is zero). Left of its pivot, each row holds its multipliers.
     upper: Vec<f64>,
     /// Per panel and pivot column, the panel row swapped into place (`u32`: a panel has at
     /// most 2w rows).
