@@ -26,6 +26,11 @@ fn scaled_norm2(step: &[f64], x: &[f64]) -> f64 {
 /// mesh passes use the same level).
 pub(super) const ROUNDOFF_RESIDUAL: f64 = 1e-11;
 
+/// Each interval's two node vectors of `v` (`n` values a node).
+fn ends(v: &[f64], n: usize) -> impl Iterator<Item = (&[f64], &[f64])> {
+    v.chunks_exact(n).zip(v[n..].chunks_exact(n))
+}
+
 /// Whether a Newton correction no longer changes `x` beyond roundoff.
 fn settled(step: &[f64], x: &[f64]) -> bool {
     step.iter().zip(x).all(|(d, v)| d.abs() <= 1e-12 * (1.0 + v.abs()))
@@ -434,12 +439,14 @@ impl System {
         if self.order == Order::Six {
             self.mirk6(fns, x, out, jac)?;
         } else {
-            for i in 0..m - 1 {
-                let h = self.s[i + 1] - self.s[i];
-                let (yi, yj) = (&ys[i * n..(i + 1) * n], &ys[(i + 1) * n..(i + 2) * n]);
-                let (fi, fj) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
-                for a in 0..n {
-                    self.y_in[i * n + a] = 0.5 * (yi[a] + yj[a]) - h / 8.0 * (fj[a] - fi[a]);
+            // Interval by interval on its slices (indexing the fields element by element
+            // kept a bounds test and a reload of each field in the inner loop).
+            let (s, f) = (&self.s, &self.f);
+            let intervals = self.y_in[..(m - 1) * n].chunks_exact_mut(n).zip(ends(ys, n).zip(ends(f, n)));
+            for (i, (ym, ((yi, yj), (fi, fj)))) in intervals.enumerate() {
+                let h = s[i + 1] - s[i];
+                for (o, ((&a, &b), (&c, &d))) in ym.iter_mut().zip(yi.iter().zip(yj).zip(fi.iter().zip(fj))) {
+                    *o = 0.5 * (a + b) - h / 8.0 * (d - c);
                 }
             }
             let mids = match (jac, &mut self.sparse) {
@@ -452,16 +459,16 @@ impl System {
                 let (y, f) = (&self.y_in[i * n..(i + 1) * n], &self.fm[i * n..(i + 1) * n]);
                 return Err(nonfinite(fns, self.s_in[i], y, q, f, &at));
             }
-            for i in 0..m - 1 {
-                let h = self.s[i + 1] - self.s[i];
-                let (yi, yj) = (&ys[i * n..(i + 1) * n], &ys[(i + 1) * n..(i + 2) * n]);
-                let (fi, fj, fm) = (
-                    &self.f[i * n..(i + 1) * n],
-                    &self.f[(i + 1) * n..(i + 2) * n],
-                    &self.fm[i * n..(i + 1) * n],
-                );
-                for a in 0..n {
-                    out[i * n + a] = yj[a] - yi[a] - h / 6.0 * (fi[a] + 4.0 * fm[a] + fj[a]);
+            let (s, f, fm) = (&self.s, &self.f, &self.fm);
+            let rows = out[..(m - 1) * n]
+                .chunks_exact_mut(n)
+                .zip(ends(ys, n).zip(ends(f, n).zip(fm.chunks_exact(n))));
+            for (i, (o, ((yi, yj), ((fi, fj), fmi)))) in rows.enumerate() {
+                let h = s[i + 1] - s[i];
+                for (o, ((&a, &b), ((&c, &d), &e))) in
+                    o.iter_mut().zip(yi.iter().zip(yj).zip(fi.iter().zip(fj).zip(fmi)))
+                {
+                    *o = b - a - h / 6.0 * (c + 4.0 * e + d);
                 }
             }
         }
