@@ -94,12 +94,10 @@ pub(super) struct System {
 /// rows' cost the Jacobian's non-zeros, not n³.
 /// The Jacobians at the nodes and midpoints are then kept as J's non-zeros only.
 struct HsRows {
-    /// The entries `a·n + b` of J ∪ J·J, row by row, and each one's place among J's
+    /// The entries `(a, b)` of J ∪ J·J, row by row, and each one's place among J's
     /// non-zeros (`usize::MAX`: not one, an entry of J·J only).
-    entries: Vec<usize>,
-    in_j: Vec<usize>,
-    /// Each entry's `(a, b)`.
     coords: Vec<(usize, usize)>,
+    in_j: Vec<usize>,
     /// The product's terms `(a·n + b, (a, c), (c, b))`, the last two by their place among
     /// J's non-zeros.
     terms: Vec<(usize, usize, usize)>,
@@ -116,19 +114,18 @@ impl HsRows {
             place[a * n + b] = p;
         }
         let square = rhs.product(rhs).union(rhs);
-        let mut entries = Vec::with_capacity(square.nnz());
+        let mut coords = Vec::with_capacity(square.nnz());
         for a in 0..n {
-            entries.extend(square.row(a).iter().map(|&b| a * n + b));
+            coords.extend(square.row(a).iter().map(|&b| (a, b)));
         }
-        let in_j = entries.iter().map(|&e| place[e]).collect();
-        let coords = entries.iter().map(|&e| (e / n, e % n)).collect();
+        let in_j = coords.iter().map(|&(a, b)| place[a * n + b]).collect();
         let mut terms = Vec::new();
         for a in 0..n {
             for &c in rhs.row(a) {
                 terms.extend(rhs.row(c).iter().map(|&b| (a * n + b, place[a * n + c], place[c * n + b])));
             }
         }
-        HsRows { entries, in_j, coords, terms, jacobian: rhs.clone() }
+        HsRows { coords, in_j, terms, jacobian: rhs.clone() }
     }
 }
 
@@ -742,16 +739,16 @@ impl System {
             (&jn[i * nz..(i + 1) * nz], &jn[(i + 1) * nz..(i + 2) * nz], &jm[i * nz..(i + 1) * nz]);
         let (prod_i, prod_j) = prod.split_at_mut(nn);
         assert!(prod_j.len() >= nn && dst.len() >= n * stride, "scratch or rows too short");
-        // SAFETY (the unchecked indexing below): by `HsRows::new`, every entry `a·n + b` has
-        // a, b < n, so it is below nn (the length of prod_i and prod_j, asserted) and its row
+        // SAFETY (the unchecked indexing below): by `HsRows::new`, every entry (a, b) has
+        // a, b < n, so `a·n + b` is below nn (the length of prod_i and prod_j, asserted) and its row
         // `a·stride + b`, `a·stride + n + k + b` are within `dst` (asserted); every place
         // among J's non-zeros is below nz, the length of ji, jj and jmi (slices of nz), or
         // usize::MAX, which is tested before use. These loops are the interval rows' cost:
         // checked, the bounds tests were half their instructions.
         unsafe {
-            for &e in &hs.entries {
-                *prod_i.get_unchecked_mut(e) = 0.0;
-                *prod_j.get_unchecked_mut(e) = 0.0;
+            for &(a, b) in &hs.coords {
+                *prod_i.get_unchecked_mut(a * n + b) = 0.0;
+                *prod_j.get_unchecked_mut(a * n + b) = 0.0;
             }
             for &(t, x, y) in &hs.terms {
                 let m = *jmi.get_unchecked(x);
@@ -766,8 +763,8 @@ impl System {
         }
         // All rows' entries in one loop (each row's own loop cost more than its entries);
         // an entry on the diagonal overwrites the ∓1 written above.
-        for ((&e, &p), &(a, b)) in hs.entries.iter().zip(&hs.in_j).zip(&hs.coords) {
-            let id = if a == b { 1.0 } else { 0.0 };
+        for (&(a, b), &p) in hs.coords.iter().zip(&hs.in_j) {
+            let (e, id) = (a * n + b, if a == b { 1.0 } else { 0.0 });
             // SAFETY: as above; a, b < n, so `a·stride + b` and `a·stride + n + k + b` are
             // within the n rows of `dst` (asserted).
             unsafe {

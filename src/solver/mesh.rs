@@ -94,15 +94,7 @@ impl<'a> Spline<'a> {
         let (y0, y1) = (&self.y[i * n..(i + 1) * n], &self.y[(i + 1) * n..(i + 2) * n]);
         let (f0, f1) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
         for ((&t, y), dy) in ts.iter().zip(y.chunks_exact_mut(n)).zip(dy.chunks_exact_mut(n)) {
-            let x = (t - self.s[i]) / h;
-            let [h00, h10, h01, h11, d00, d10, d01, d11] = hermite_basis(x);
-            let (g10, g11) = (h10 * h, h11 * h);
-            for (o, ((&a0, &a1), (&b0, &b1))) in y.iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
-                *o = h00 * a0 + g10 * b0 + h01 * a1 + g11 * b1;
-            }
-            for (o, ((&a0, &a1), (&b0, &b1))) in dy.iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
-                *o = (d00 * a0 + d01 * a1) / h + d10 * b0 + d11 * b1;
-            }
+            hermite((t - self.s[i]) / h, h, [y0, y1, f0, f1], y, Some(dy));
         }
     }
 
@@ -132,38 +124,29 @@ impl<'a> Spline<'a> {
             }
             return;
         }
-        let [h00, h10, h01, h11, d00, d10, d01, d11] = hermite_basis(x);
         let (y0, y1) = (&self.y[i * n..(i + 1) * n], &self.y[(i + 1) * n..(i + 2) * n]);
         let (f0, f1) = (&self.f[i * n..(i + 1) * n], &self.f[(i + 1) * n..(i + 2) * n]);
-        let (g10, g11) = (h10 * h, h11 * h);
-        for (o, ((&a0, &a1), (&b0, &b1))) in y[..n].iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
-            *o = h00 * a0 + g10 * b0 + h01 * a1 + g11 * b1;
-        }
-        if let Some(dy) = dy {
-            for (o, ((&a0, &a1), (&b0, &b1))) in
-                dy[..n].iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1)))
-            {
-                *o = (d00 * a0 + d01 * a1) / h + d10 * b0 + d11 * b1;
-            }
-        }
+        hermite(x, h, [y0, y1, f0, f1], &mut y[..n], dy.map(|dy| &mut dy[..n]));
     }
 }
 
-/// The cubic Hermite basis at `x ∈ [0, 1]` (values at 0, slopes at 0, values at 1, slopes
-/// at 1) and its derivatives in x.
+/// The cubic Hermite interpolant of one interval (length `h`; node values and slopes
+/// `[y0, y1, f0, f1]`) at `x ∈ [0, 1]` into `y`, and its slope into `dy`.
 #[inline(always)]
-fn hermite_basis(x: f64) -> [f64; 8] {
+fn hermite(x: f64, h: f64, [y0, y1, f0, f1]: [&[f64]; 4], y: &mut [f64], dy: Option<&mut [f64]>) {
     let (x2, x3) = (x * x, x * x * x);
-    [
-        2.0 * x3 - 3.0 * x2 + 1.0,
-        x3 - 2.0 * x2 + x,
-        -2.0 * x3 + 3.0 * x2,
-        x3 - x2,
-        6.0 * x2 - 6.0 * x,
-        3.0 * x2 - 4.0 * x + 1.0,
-        -6.0 * x2 + 6.0 * x,
-        3.0 * x2 - 2.0 * x,
-    ]
+    let (h00, h10, h01, h11) = (2.0 * x3 - 3.0 * x2 + 1.0, x3 - 2.0 * x2 + x, -2.0 * x3 + 3.0 * x2, x3 - x2);
+    let (g10, g11) = (h10 * h, h11 * h);
+    for (o, ((&a0, &a1), (&b0, &b1))) in y.iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
+        *o = h00 * a0 + g10 * b0 + h01 * a1 + g11 * b1;
+    }
+    if let Some(dy) = dy {
+        let (d00, d10, d01, d11) =
+            (6.0 * x2 - 6.0 * x, 3.0 * x2 - 4.0 * x + 1.0, -6.0 * x2 + 6.0 * x, 3.0 * x2 - 2.0 * x);
+        for (o, ((&a0, &a1), (&b0, &b1))) in dy.iter_mut().zip(y0.iter().zip(y1).zip(f0.iter().zip(f1))) {
+            *o = (d00 * a0 + d01 * a1) / h + d10 * b0 + d11 * b1;
+        }
+    }
 }
 
 /// RMS of the relative residual `(S' - f(s, S)) / (1 + |f|)` on each interval, by 5-point
