@@ -185,21 +185,26 @@ fn minimum_time_over(distance: f64) -> String {
     )
 }
 
-/// Minimum time, |u| <= 1, rest to rest over distance 1: tf* = 2, u = +1 then −1.
+/// Minimum time, |u| <= 1, rest to rest over distance 1: tf* = 2, u = +1 then −1. On the
+/// first mesh the switch falls inside an interval (tf = 2.00014, the dynamics' error
+/// estimate 5e-11): the interval with the control from one bound to the other is refined
+/// until it is short enough (h² within `--tol`), and tf ends within the tolerance.
 #[test]
 fn minimum_time_double_integrator() {
     let s = solve(&minimum_time_over(1.0), Method::Direct);
     assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
-    assert!((s.final_time - 2.0).abs() < 1e-3, "tf = {}", s.final_time);
+    assert!((s.final_time - 2.0).abs() < 2e-6, "tf = {}", s.final_time);
     let u = |t: f64| {
         let k = s.trajectory.t.iter().position(|&ti| ti >= t).unwrap();
         s.trajectory.rows[k][2]
     };
     assert!((u(0.5) - 1.0).abs() < 1e-3 && (u(1.5) + 1.0).abs() < 1e-3);
+    let switch = s.trajectory.t[s.trajectory.rows.iter().position(|r| r[2] < 0.0).unwrap()];
+    assert!((switch - 1.0).abs() < 1e-3, "switch at t = {switch}");
 }
 
-/// The same over distance 1000: tf* = 2√1000 = 63.2456 (on 49 intervals within the mesh's
-/// error for the switch). Near the solution the KKT matrix's tiny δc met a zero pivot in
+/// The same over distance 1000: tf* = 2√1000 = 63.2455532 (the switch's interval refined as
+/// over distance 1). Near the solution the KKT matrix's tiny δc met a zero pivot in
 /// the second-order test, which once called this minimum `not_minimum`; the free tf is
 /// found from the default start (chosen among powers of two).
 #[test]
@@ -207,7 +212,7 @@ fn minimum_time_over_a_long_distance() {
     let s = solve(&minimum_time_over(1000.0), Method::Direct);
     assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
     let exact = 2.0 * 1000f64.sqrt();
-    assert!((s.final_time - exact).abs() < 1e-3 * exact, "tf = {}", s.final_time);
+    assert!((s.final_time - exact).abs() < 1e-6 * exact, "tf = {}", s.final_time);
 }
 
 /// The lecture's pendulum without guess lines: tf = 3.64737303386, J = 2630.87712197

@@ -91,9 +91,23 @@ fn interval_errors(t: &mut Transcription, d: &DirectDerivation, x: &[f64]) -> Ve
     errors
         .chunks(2)
         .zip(tau.windows(2))
-        .map(|(r, w)| {
+        .enumerate()
+        .map(|(k, (r, w))| {
             let h = w[1] - w[0];
-            (0..n).map(|i| h / 3.0 * (r[0][i] + r[1][i]) / (1.0 + scale[i])).fold(0.0, f64::max)
+            let dynamics =
+                (0..n).map(|i| h / 3.0 * (r[0][i] + r[1][i]) / (1.0 + scale[i])).fold(0.0, f64::max);
+            // A control from one bound to the other across the interval switches inside it,
+            // where no node can put the switch: the dynamics still hold, but the switch (and
+            // the cost) may be off by about h², which the estimate above cannot see.
+            let (a, b) = (2 * k * width, (2 * k + 2) * width);
+            let switches = (0..m).any(|j| {
+                let (lo, hi) = d.control_bounds[j];
+                let at = |v: f64, bound: f64| (v - bound).abs() <= 1e-3 * (hi - lo);
+                let (ua, ub) = (x[a + n + j], x[b + n + j]);
+                let bounded = lo.abs() < nlp::INFINITY && hi.abs() < nlp::INFINITY;
+                bounded && ((at(ua, lo) && at(ub, hi)) || (at(ua, hi) && at(ub, lo)))
+            });
+            if switches { dynamics.max(h * h) } else { dynamics }
         })
         .collect()
 }
