@@ -88,6 +88,11 @@ fn interval_errors(t: &mut Transcription, d: &DirectDerivation, x: &[f64]) -> Ve
             errors.push(worst.clone());
         }
     }
+    // The controls with both bounds, for the switch test below.
+    let bounded: Vec<(usize, f64, f64)> = (d.control_bounds.iter().enumerate())
+        .filter(|(_, (lo, hi))| lo.abs() < nlp::INFINITY && hi.abs() < nlp::INFINITY)
+        .map(|(j, &(lo, hi))| (j, lo, hi))
+        .collect();
     errors
         .chunks(2)
         .zip(tau.windows(2))
@@ -100,12 +105,10 @@ fn interval_errors(t: &mut Transcription, d: &DirectDerivation, x: &[f64]) -> Ve
             // where no node can put the switch: the dynamics still hold, but the switch (and
             // the cost) may be off by about h², which the estimate above cannot see.
             let (a, b) = (2 * k * width, (2 * k + 2) * width);
-            let switches = (0..m).any(|j| {
-                let (lo, hi) = d.control_bounds[j];
+            let switches = bounded.iter().any(|&(j, lo, hi)| {
                 let at = |v: f64, bound: f64| (v - bound).abs() <= 1e-3 * (hi - lo);
                 let (ua, ub) = (x[a + n + j], x[b + n + j]);
-                let bounded = lo.abs() < nlp::INFINITY && hi.abs() < nlp::INFINITY;
-                bounded && ((at(ua, lo) && at(ub, hi)) || (at(ua, hi) && at(ub, lo)))
+                (at(ua, lo) && at(ub, hi)) || (at(ua, hi) && at(ub, lo))
             });
             if switches { dynamics.max(h * h) } else { dynamics }
         })
