@@ -395,19 +395,34 @@ fn a_tolerance_below_roundoff_is_reported_not_chased() {
 }
 
 /// A smoothed bang-bang solution is reported as such, with the control that produced its
-/// states: re-integrating with the reported control reproduces them.
+/// states: re-integrating with the reported control reproduces them. Goddard's singular
+/// arc keeps it smoothed (the exact law on arcs treats bang-bang arcs only).
 #[test]
 fn a_smoothed_solution_is_consistent_with_its_control() {
-    let s = solve_ocp(&ocp_problem("min_time"), &SolveOptions::default()).unwrap();
+    let s = solve_ocp(&ocp_problem("goddard"), &SolveOptions::default()).unwrap();
     let SolveStatus::ConvergedSmoothed(eps) = s.status else { panic!("{}", s.status.name()) };
-    assert!(eps > 0.0 && s.smoothing == Some(eps));
+    assert!(eps > 0.0 && s.smoothing == Some(eps) && s.arcs.is_empty());
     assert!(s.verification.reintegration_miss < 1e-6, "miss {}", s.verification.reintegration_miss);
     assert!(s.minimum_principle.holds());
-    let a = s.trajectory.names.iter().position(|n| n == "a").unwrap();
-    let first = s.trajectory.rows[0][a];
-    let last = s.trajectory.rows[s.trajectory.rows.len() - 1][a];
-    // From x = 1 at rest to 0 at rest: full braking towards 0, then full thrust back.
-    assert!(first < -0.99 && last > 0.99, "a from {first} to {last}");
+    assert!(s.report.log().iter().any(|l| l.contains("singular arc is suspected")), "{:?}", s.report.log());
+    let thrust = s.trajectory.names.iter().position(|n| n == "T").unwrap();
+    let first = s.trajectory.rows[0][thrust];
+    let last = s.trajectory.rows[s.trajectory.rows.len() - 1][thrust];
+    // Full thrust at the start, none once the fuel is spent.
+    assert!(first > 3.49 && last < 0.01, "T from {first} to {last}");
+}
+
+/// A bang-bang law is solved exactly on its switching structure: the switch where the
+/// switching function vanishes, not where a mesh node falls; `converged`, not smoothed.
+#[test]
+fn minimum_time_is_exact_on_its_arcs() {
+    let s = solve_ocp(&ocp_problem("min_time"), &options(1e-6)).unwrap();
+    assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
+    assert!(s.smoothing.is_none() && s.minimum_principle.holds() && s.verification.agrees());
+    assert!((s.final_time - 2.0).abs() < 1e-10, "tf = {}", s.final_time);
+    let modes: Vec<&str> = s.arcs.iter().map(|a| a.controls[0].1).collect();
+    assert_eq!(modes, ["lower", "upper"]);
+    assert!((s.arcs[0].end - 1.0).abs() < 1e-10 && s.arcs[1].start == s.arcs[0].end);
 }
 
 /// The independent re-integration (diffsol) agrees on a stiff boundary layer (it switches to

@@ -260,7 +260,7 @@ fn end_values(p: &Ocp, algebraic_controls: &[&ControlInfo], arena: &mut Arena) -
 
 impl BvpJacobians {
     /// Every Jacobian the solver needs, by exact differentiation.
-    fn of(
+    pub(super) fn of(
         arena: &mut Arena,
         rhs: &[ExprId],
         algebraic: &[ExprId],

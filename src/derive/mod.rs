@@ -5,6 +5,7 @@
 //! its only diagnostics are about the Hamiltonian (no minimiser in a control), and they
 //! point at control declarations.
 
+pub mod arcs;
 mod bvp;
 mod control;
 pub mod linear;

@@ -36,8 +36,15 @@ fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple) {
                     ": switching function ≈ 0 on t in [{a:.6}, {b:.6}], a singular arc is suspected"
                 );
             }
-            Some((a, b)) => {
+            Some((a, b)) if mp.singular_runs <= 1 => {
                 let _ = write!(o, ": switching function ≈ 0 at a switch, t in [{a:.6}, {b:.6}]");
+            }
+            Some((a, b)) => {
+                let _ = write!(
+                    o,
+                    ": switching function ≈ 0 at {} switches, t in [{a:.6}, {b:.6}]",
+                    mp.singular_runs
+                );
             }
             None => {}
         }
@@ -171,7 +178,17 @@ pub fn summary_text(s: &OcpSolution) -> String {
             "smoothing        the exact nonsmooth law did not converge; this is the solution with kinks smoothed at eps = {eps:e}"
         );
     }
-    if s.nonsmooth {
+    if !s.arcs.is_empty() {
+        let _ = writeln!(
+            o,
+            "arcs             {} arcs, solved with the switching times as unknowns (the exact nonsmooth law):",
+            s.arcs.len()
+        );
+        for a in &s.arcs {
+            let modes: Vec<String> = a.controls.iter().map(|(c, m)| format!("{c} {m}")).collect();
+            let _ = writeln!(o, "                 [{:.10}, {:.10}] {}", a.start, a.end, modes.join(", "));
+        }
+    } else if s.nonsmooth {
         let _ = writeln!(
             o,
             "note             the control law is nonsmooth (clamped or bang-bang): expect more nodes near switches"
@@ -256,6 +273,7 @@ pub fn summary_json(s: &OcpSolution) -> Value {
                 "better_control": mp.better_control,
                 "violation_span": mp.violation_span.map(|(a, b)| [a, b]),
                 "switching_zero_span": mp.singular_span.map(|(a, b)| [a, b]),
+                "switching_zero_runs": mp.singular_runs,
                 "singular_arc_suspected": mp.singular_arc,
                 "scan": mp.scan,
             },
@@ -284,6 +302,11 @@ pub fn summary_json(s: &OcpSolution) -> Value {
         "order": s.order.value(),
         "nonsmooth": s.nonsmooth,
         "smoothing": s.smoothing,
+        "arcs": s.arcs.iter().map(|a| json!({
+            "start": a.start,
+            "end": a.end,
+            "controls": a.controls.iter().map(|(c, m)| (c.clone(), json!(m))).collect::<serde_json::Map<_, _>>(),
+        })).collect::<Vec<_>>(),
         // A failed iterate is not verified: nothing to report.
         "verification": verification,
         "path_constraints": s.constraints.iter().map(|c| json!({

@@ -489,6 +489,7 @@ pub(crate) fn solve(
         polished: false,
         polish: None,
         constraints,
+        arcs: Vec::new(),
         report: SolverRun::Nlp(NlpRun {
             status: report.status.clone(),
             iterations,

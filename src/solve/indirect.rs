@@ -43,6 +43,9 @@ pub struct OcpSolution {
     /// Direct solutions: each path constraint's and state bound's multiplier column and
     /// active arcs.
     pub constraints: Vec<super::ConstraintActivity>,
+    /// A nonsmooth law solved on its switching structure: the arcs, each control's mode on
+    /// each (empty otherwise).
+    pub arcs: Vec<super::ControlArc>,
 }
 
 /// Why a direct solution was not polished by the indirect method.
@@ -231,7 +234,7 @@ fn solve_from(
     };
     let parameters =
         bvp.params.iter().zip(&sol.q).map(|(s, v)| (arena.sym_name(*s).to_string(), *v)).collect();
-    Ok(OcpSolution {
+    let smoothed = OcpSolution {
         status,
         minimum_principle,
         final_time,
@@ -247,8 +250,48 @@ fn solve_from(
         polished: false,
         polish: None,
         constraints: Vec::new(),
+        arcs: Vec::new(),
         report: SolverRun::Collocation(report),
-    })
+    };
+    if !matches!(smoothed.status, SolveStatus::ConvergedSmoothed(_)) {
+        return Ok(smoothed);
+    }
+    exact_from(arena, p, d, opts, observer, smoothed)
+}
+
+/// A smoothed solution's switching structure solved exactly (see `arcs`): that solution
+/// when it is certified, else the smoothed one with the reason in its log.
+fn exact_from(
+    arena: &Arena,
+    p: &Ocp,
+    d: &Derivation,
+    opts: &SolveOptions,
+    observer: &mut dyn Observer,
+    mut smoothed: OcpSolution,
+) -> Result<OcpSolution, SolveError> {
+    let outcome = super::arcs::exact(arena, p, d, opts, observer, &smoothed)?;
+    let SolverRun::Collocation(before) = &mut smoothed.report else { return Ok(smoothed) };
+    match outcome {
+        Ok(mut exact) if exact.status == SolveStatus::Converged => {
+            exact.solve_seconds += smoothed.solve_seconds;
+            if let SolverRun::Collocation(r) = &mut exact.report {
+                let mut log = std::mem::take(&mut before.log);
+                log.append(&mut r.log);
+                r.log = log;
+                r.newton_iterations += before.newton_iterations;
+                r.jacobians += before.jacobians;
+            }
+            Ok(exact)
+        }
+        Ok(exact) => {
+            before.log.push(format!("the exact law on its switching structure: {}", exact.status.name()));
+            Ok(smoothed)
+        }
+        Err(why) => {
+            before.log.push(format!("the exact law on its switching structure: not solved ({why})"));
+            Ok(smoothed)
+        }
+    }
 }
 
 /// A cold start that failed (`first`): a homotopy on a control penalty in the cost may

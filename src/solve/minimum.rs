@@ -41,10 +41,13 @@ pub struct MinimumPrinciple {
     pub better_control: Option<Vec<f64>>,
     /// Times of the first and last violation.
     pub violation_span: Option<(f64, f64)>,
-    /// Times of the first and last node where a switching function ≈ 0.
+    /// Where a switching function ≈ 0: the longest run of consecutive such nodes when it
+    /// is a suspected singular arc, else the first and last such node.
     pub singular_span: Option<(f64, f64)>,
-    /// Whether those nodes span more than 1% of the horizon (a singular arc is suspected),
-    /// rather than the neighbourhood of an isolated switch.
+    /// Runs of consecutive nodes with a switching function ≈ 0 (each a switch, or an arc).
+    pub singular_runs: usize,
+    /// Whether one run spans more than 1% of the horizon with no interval longer than 1% of
+    /// it (a singular arc is suspected), rather than the neighbourhood of isolated switches.
     pub singular_arc: bool,
     /// What was scanned, in words.
     pub scan: String,
@@ -206,6 +209,10 @@ pub(crate) fn check(
     let stride = n.div_ceil(MAX_SCANNED).max(1);
     // Per-node scratch, allocated once (10⁵ nodes are common).
     let (mut interior, mut sub, mut moved) = (Vec::with_capacity(m), Vec::with_capacity(m * m), vec![0.0; m]);
+    // The run of singular nodes in progress, and the longest so far.
+    let mut run: Option<(f64, f64)> = None;
+    let mut longest = run;
+    let length = |r: Option<(f64, f64)>| r.map_or(-1.0, |(a, b)| b - a);
     for i in 0..n {
         let t = nodes.t[i];
         let u = &nodes.controls[i];
@@ -225,6 +232,23 @@ pub(crate) fn check(
         let lc = legendre_clebsch(h.hessian(), m, &interior, &mut sub);
         // Within the smoothing layer the exact law does not determine a linear control.
         let singular = switching_singular(h, u, &ranges, tol, &mut moved);
+        // A run is also broken by a long interval: two switches an interval apart (a coast
+        // between them resolved by one interval) are no singular arc.
+        let horizon = nodes.t[n - 1] - nodes.t[0];
+        if run.is_some_and(|(_, b)| t - b > 0.01 * horizon) {
+            run = None;
+        }
+        if singular {
+            if run.is_none() {
+                out.singular_runs += 1;
+            }
+            extend(&mut run, t);
+            if length(run) > length(longest) {
+                longest = run;
+            }
+        } else {
+            run = None;
+        }
         // The scan runs on singular nodes too: a degenerate second order (an inflection of H,
         // say) does not excuse a lower H elsewhere.
         let mut lower = false;
@@ -252,8 +276,11 @@ pub(crate) fn check(
             out.checked += 1;
         }
     }
-    if let (Some((a, b)), Some(t0), Some(t1)) = (out.singular_span, nodes.t.first(), nodes.t.last()) {
+    if let (Some((a, b)), Some(t0), Some(t1)) = (longest, nodes.t.first(), nodes.t.last()) {
         out.singular_arc = b - a > 0.01 * (t1 - t0);
+        if out.singular_arc {
+            out.singular_span = longest;
+        }
     }
     out
 }

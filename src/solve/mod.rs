@@ -3,6 +3,7 @@
 //! `solve` picks one from [`Method`] and the derivations available.
 
 mod activity;
+mod arcs;
 mod cold;
 mod direct;
 mod guess;
@@ -20,6 +21,7 @@ mod trajectory;
 mod verify;
 
 pub use activity::{ActiveArc, ConstraintActivity, Side};
+pub use arcs::ControlArc;
 pub use indirect::{NlpRun, OcpSolution, PolishNote, SolverRun, hint};
 pub use init::Initial;
 pub use minimum::MinimumPrinciple;
