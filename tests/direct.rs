@@ -451,17 +451,19 @@ fn a_bang_bang_mesh_is_never_coarsened() {
     assert!((s.final_time - 2.0).abs() < 1e-5, "tf = {}", s.final_time);
 }
 
-/// A singular arc (min ∫x², x' = u, |u| ≤ 1, x(0) = 1: u = −1 to t = 1, then u = 0): the
-/// direct method's collocation rings on it and its re-integration disagrees, so it is not
-/// `optimal`, and the hint says why a finer mesh does not help; `auto` (the indirect method,
-/// smoothed) gives J* = 1/3.
+/// A singular arc (min ∫x², x' = u, |u| ≤ 1, x(0) = 1: u = −1 to t = 1, then u = 0). On 300
+/// intervals the junction falls inside one, where the control's quadratic leaves its bounds
+/// and the dynamics hold only with that inadmissible control: the error estimate (with the
+/// control clamped) refines there, after which the re-integration agrees and J = 1/3 to the
+/// discretisation error. `auto` (the indirect method, smoothed) gives J* = 1/3 too.
 #[test]
-fn a_singular_arc_by_collocation_is_unverified_and_says_why() {
+fn a_singular_arc_by_collocation_is_refined_at_its_junction() {
     let src = "time t in [0, 3]\nstate x\ncontrol u in [-1, 1]\nx' = u\nminimize integral(x^2)\nx(0) = 1\n";
     let s = solve_on(src, 300, 1e-9);
-    assert_eq!(s.status, SolveStatus::Unverified, "{:?}", s.report.log());
+    assert_eq!(s.status, SolveStatus::Optimal, "{:?}", s.report.log());
+    assert!(meshes(&s).len() > 1, "{:?}", s.report.log());
     assert!(s.minimum_principle.singular_arc);
-    assert!(s.hint().contains("singular arc") && s.hint().contains("--method auto"), "{}", s.hint());
+    assert!((s.cost - 1.0 / 3.0).abs() < 1e-5, "J = {}", s.cost);
     let s = solve(src, Method::Auto);
     assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log());
     assert!((s.cost - 1.0 / 3.0).abs() < 1e-5, "J = {}", s.cost);

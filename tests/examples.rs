@@ -97,7 +97,7 @@ fn circle_gives_the_lagrange_conditions() {
 #[test]
 fn control_law_kinds() {
     assert_eq!(example("min_time")["control_law_kind"]["a"], "bang_bang");
-    assert_eq!(example("bounded_energy")["control_law"]["u"], "min(max(-p_v, -4), 4)");
+    assert_eq!(example("bounded_energy")["control_law"]["u"], "min(max(-p_v, -5), 5)");
     assert_eq!(example("nonlinear_control")["control_law"]["u"], Value::Null);
     assert_eq!(example("nonlinear_control")["bvp"]["algebraic"]["u"], "p_x*cos(u) + 2*u");
     let two = example("two_controls");

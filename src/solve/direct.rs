@@ -77,8 +77,11 @@ fn interval_errors(t: &mut Transcription, d: &DirectDerivation, x: &[f64]) -> Ve
                 z[i] = h00 * xa + h10 * h * fa[i] + h01 * xb + h11 * h * fb[i];
                 worst[i] = (d00 * xa + d10 * h * fa[i] + d01 * xb + d11 * h * fb[i]) / h;
             }
-            for j in 0..m {
-                z[n + j] = quadratic(x[a + n + j], x[mid + n + j], x[b + n + j], s);
+            // The control interpolant clamped to its bounds, as the re-integration has it: a
+            // quadratic through values at a bound leaves it between them, and the dynamics
+            // of an inadmissible control are no error estimate of an admissible solution.
+            for (j, &(lo, hi)) in d.control_bounds.iter().enumerate() {
+                z[n + j] = quadratic(x[a + n + j], x[mid + n + j], x[b + n + j], s).clamp(lo, hi);
             }
             let f = t.rhs_at(&z, duration, tau[k] + s * h);
             for i in 0..n {
