@@ -50,29 +50,77 @@ fn brachistochrone() {
 }
 
 /// The Goddard rocket: h(tf) = 1.01284 (COPS 3.0), bang–singular–bang thrust, from no guess
-/// at all. The exact bang-bang law cannot hold a singular arc, so the answer is the smoothed
-/// one and says so; the reported thrust is the one that produced the states (the
-/// re-integration agrees), and the singular arc is named.
+/// at all. The smoothed solution's structure is solved exactly: full thrust, the singular
+/// arc (its thrust from d²S/dt² = 0, within its bounds, Kelley's condition checked), then
+/// none; `converged`, with the re-integration agreeing.
 #[test]
 fn goddard_rocket() {
     let s = solve_file("goddard", 1e-6, str::to_string);
-    assert!(
-        matches!(s.status, ocp::solve::SolveStatus::ConvergedSmoothed(_)),
-        "{} {:?}",
-        s.status.name(),
-        s.report.log()
-    );
+    assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
     assert!((s.cost - 1.01284).abs() < 1e-4, "h(tf) = {}", s.cost);
     assert!(s.verification.agrees(), "miss {}", s.verification.reintegration_miss);
-    let mp = &s.minimum_principle;
-    assert!(mp.holds() && mp.singular_arc, "{mp:?}");
-    let (a, b) = mp.singular_span.unwrap();
+    assert!(s.minimum_principle.holds() && s.minimum_principle.scan.contains("Kelley"));
+    let modes: Vec<&str> = s.arcs.iter().map(|a| a.controls[0].1).collect();
+    assert_eq!(modes, ["upper", "singular", "lower"]);
+    let (a, b) = (s.arcs[1].start, s.arcs[1].end);
     assert!(a > 0.0 && b < s.final_time && b - a > 0.02, "singular arc [{a}, {b}]");
     // On the singular arc the thrust is strictly between its bounds.
     let k = s.trajectory.names.iter().position(|n| n == "T").unwrap();
     let mid = s.trajectory.t.iter().position(|&t| t > 0.5 * (a + b)).unwrap();
     let thrust = s.trajectory.rows[mid][k];
     assert!(thrust > 0.1 && thrust < 3.4, "T = {thrust} at t = {}", s.trajectory.t[mid]);
+}
+
+/// The harmonic oscillator x'' = −x + u, |u| ≤ 1, to rest at the origin in minimum time
+/// (Pontryagin et al. 1962, ch. 1; Athans & Falb 1966, sec. 7.4): the switching function is
+/// a sinusoid, so the switches come π apart, and from (5, 0) the phase-plane construction
+/// (arcs about (±1, 0)) gives tf = 7.937411720585, first switch at 0.166860173.
+#[test]
+fn harmonic_oscillator_in_minimum_time() {
+    let src = "time t in [0, tf]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = -x + u\nminimize tf\nx(0) = 5, v(0) = 0\nx(tf) = 0, v(tf) = 0\n";
+    let s = solve_source(src, 1e-8);
+    assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
+    assert!((s.final_time - 7.937411720585).abs() < 1e-8, "tf = {}", s.final_time);
+    let switches: Vec<f64> = s.arcs.iter().skip(1).map(|a| a.start).collect();
+    assert_eq!(switches.len(), 3, "{:?}", s.arcs);
+    assert!((switches[0] - 0.166860173).abs() < 1e-8, "{switches:?}");
+    for w in switches.windows(2) {
+        assert!((w[1] - w[0] - std::f64::consts::PI).abs() < 1e-8, "{switches:?}");
+    }
+}
+
+/// Minimum fuel for the double integrator (Athans & Falb 1966, sec. 8.5): ∫|u| written with
+/// two controls in [0, 1], from rest at 0 to rest at 1 in tf = 3. Bang–off–bang: thrust to
+/// τ = (3 − √5)/2, coast, brake from 3 − τ; J = 3 − √5. Two bang-bang controls, each with
+/// its own switch.
+#[test]
+fn minimum_fuel_double_integrator() {
+    let src = "time t in [0, 3]\nstate x, v\ncontrol a in [0, 1]\ncontrol b in [0, 1]\nx' = v\nv' = a - b\nminimize integral(a + b)\nx(0) = 0, v(0) = 0\nx(3) = 1, v(3) = 0\n";
+    let s = solve_source(src, 1e-8);
+    assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
+    let root5 = 5f64.sqrt();
+    assert!((s.cost - (3.0 - root5)).abs() < 1e-9, "J = {}", s.cost);
+    let [first, coast, last] = s.arcs.as_slice() else { panic!("{:?}", s.arcs) };
+    assert_eq!(
+        (first.controls[0].1, coast.controls[0].1, coast.controls[1].1, last.controls[1].1),
+        ("upper", "lower", "lower", "upper")
+    );
+    assert!(
+        (first.end - (3.0 - root5) / 2.0).abs() < 1e-9 && (last.start - (3.0 + root5) / 2.0).abs() < 1e-9
+    );
+}
+
+/// A first-order singular arc (Bryson & Ho 1975, sec. 8.3 style): min ∫x², x' = u, |u| ≤ 1,
+/// x(0) = 1 on [0, 3]: u = −1 until x = 0 at t = 1, then the singular control u = 0; J = 1/3.
+#[test]
+fn a_singular_arc_exactly() {
+    let src = "time t in [0, 3]\nstate x\ncontrol u in [-1, 1]\nx' = u\nminimize integral(x^2)\nx(0) = 1\n";
+    let s = solve_source(src, 1e-8);
+    assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
+    assert!((s.cost - 1.0 / 3.0).abs() < 1e-10, "J = {}", s.cost);
+    let modes: Vec<&str> = s.arcs.iter().map(|a| a.controls[0].1).collect();
+    assert_eq!(modes, ["lower", "singular"]);
+    assert!((s.arcs[0].end - 1.0).abs() < 1e-9, "{:?}", s.arcs);
 }
 
 fn solve_source(src: &str, tol: f64) -> OcpSolution {

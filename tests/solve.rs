@@ -395,21 +395,22 @@ fn a_tolerance_below_roundoff_is_reported_not_chased() {
 }
 
 /// A smoothed bang-bang solution is reported as such, with the control that produced its
-/// states: re-integrating with the reported control reproduces them. Goddard's singular
-/// arc keeps it smoothed (the exact law on arcs treats bang-bang arcs only).
+/// states: re-integrating with the reported control reproduces them. Fuller's problem
+/// (x'' = u, |u| ≤ 1, min ∫x²) chatters into a singular arc of second order, which the exact
+/// law on arcs does not treat: it stays smoothed, and the log says why.
 #[test]
 fn a_smoothed_solution_is_consistent_with_its_control() {
-    let s = solve_ocp(&ocp_problem("goddard"), &SolveOptions::default()).unwrap();
+    let s = solve_source(
+        "time t in [0, 4]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = u\nminimize integral(x^2)\nx(0) = 1, v(0) = 0\n",
+    );
     let SolveStatus::ConvergedSmoothed(eps) = s.status else { panic!("{}", s.status.name()) };
     assert!(eps > 0.0 && s.smoothing == Some(eps) && s.arcs.is_empty());
     assert!(s.verification.reintegration_miss < 1e-6, "miss {}", s.verification.reintegration_miss);
     assert!(s.minimum_principle.holds());
-    assert!(s.report.log().iter().any(|l| l.contains("singular arc is suspected")), "{:?}", s.report.log());
-    let thrust = s.trajectory.names.iter().position(|n| n == "T").unwrap();
-    let first = s.trajectory.rows[0][thrust];
-    let last = s.trajectory.rows[s.trajectory.rows.len() - 1][thrust];
-    // Full thrust at the start, none once the fuel is spent.
-    assert!(first > 3.49 && last < 0.01, "T from {first} to {last}");
+    assert!(s.report.log().iter().any(|l| l.contains("higher order")), "{:?}", s.report.log());
+    let u = s.trajectory.names.iter().position(|n| n == "u").unwrap();
+    // From x = 1 at rest: full braking first.
+    assert!(s.trajectory.rows[0][u] < -0.99, "u(0) = {}", s.trajectory.rows[0][u]);
 }
 
 /// A bang-bang law is solved exactly on its switching structure: the switch where the

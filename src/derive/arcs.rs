@@ -46,15 +46,19 @@ pub struct ArcBvp {
     pub first_duration: usize,
     /// Row of the free-time condition among the residuals.
     pub free_time_row: Option<usize>,
+    /// Per singular arc (arc, control): the coefficient of u in d²σ/dt², which a minimum
+    /// needs ≤ 0 (the generalised Legendre–Clebsch condition), in the problem's symbols.
+    pub kelley: Vec<(usize, usize, ExprId)>,
 }
 
-/// The law of control `c` in `mode`, or why there is none.
-fn law(p: &Ocp, j: usize, c: &ControlInfo, mode: Mode) -> Result<ExprId, String> {
+/// The law of control `c` in `mode`, or why there is none (`None`: a bang-bang control
+/// between its bounds, whose singular law depends on the other controls' laws).
+fn law(p: &Ocp, j: usize, c: &ControlInfo, mode: Mode) -> Result<Option<ExprId>, String> {
     let bound = |lo: bool| {
         p.controls[j]
             .bounds
             .as_ref()
-            .map(|b| if lo { b.lo } else { b.hi })
+            .map(|b| Some(if lo { b.lo } else { b.hi }))
             .ok_or_else(|| format!("the control `{}` has no bounds", c.name))
     };
     match (c.kind, mode) {
@@ -62,18 +66,94 @@ fn law(p: &Ocp, j: usize, c: &ControlInfo, mode: Mode) -> Result<ExprId, String>
         (LawKind::Clamped | LawKind::BangBang, Mode::Lower) => bound(true),
         (LawKind::Clamped | LawKind::BangBang, Mode::Upper) => bound(false),
         (LawKind::Clamped, Mode::Free) => {
-            c.unconstrained.ok_or_else(|| format!("`{}` has no stationary point", c.name))
+            c.unconstrained.map(Some).ok_or_else(|| format!("`{}` has no stationary point", c.name))
         }
-        (LawKind::BangBang, Mode::Free) => Err(format!(
-            "the control `{}` is between its bounds on an arc: a singular arc, which this form does not treat",
-            c.name
-        )),
-        (LawKind::Stationary, _) => c.law.ok_or_else(|| format!("`{}` has no law", c.name)),
+        (LawKind::BangBang, Mode::Free) => Ok(None),
+        (LawKind::Stationary, _) => c.law.map(Some).ok_or_else(|| format!("`{}` has no law", c.name)),
     }
 }
 
+/// The control on a singular arc of bang-bang control `j`: its switching function σ stays
+/// 0, so dσ/dt = 0 (free of u for H linear in u) and d²σ/dt² = a·u + b = 0, u = −b/a.
+/// Returns u and a: the generalised Legendre–Clebsch (Kelley) condition of a minimum is
+/// a ≤ 0. `others`: the other controls' laws on the arc.
+fn singular_law(
+    p: &Ocp,
+    d: &Derivation,
+    j: usize,
+    others: &FxHashMap<Sym, ExprId>,
+    arena: &mut Arena,
+) -> Result<(ExprId, ExprId), String> {
+    let u = p.controls[j].sym;
+    let f: Vec<ExprId> = p.dynamics.iter().map(|&e| arena.subs(e, others)).collect();
+    let g: Vec<ExprId> = d.costate_equations.iter().map(|&e| arena.subs(e, others)).collect();
+    // The derivative along the extremal flow: ∂e/∂t + Σ ∂e/∂x·f + ∂e/∂p·(−∂H/∂x).
+    let along = |arena: &mut Arena, e: ExprId| {
+        let mut terms = vec![arena.diff(e, p.time)];
+        for (i, st) in p.states.iter().enumerate() {
+            let dx = arena.diff(e, st.sym);
+            terms.push(arena.mul2(dx, f[i]));
+            let dp = arena.diff(e, st.costate);
+            terms.push(arena.mul2(dp, g[i]));
+        }
+        arena.add(&terms)
+    };
+    let zero = arena.zero();
+    let sigma = arena.subs(d.controls[j].dh_du, others);
+    let first = along(arena, sigma);
+    // Its u-terms cancel ({σ, σ} = 0); dropping them keeps uncancelled copies out of d²σ.
+    let first = arena.subs_one(first, u, zero);
+    let second = along(arena, first);
+    let a = arena.diff(second, u);
+    if arena.is_zero(a) || arena.depends_on(a, &[u]) {
+        return Err(format!(
+            "d²S/dt² of `{}` does not determine it on a singular arc (a singular arc of higher order)",
+            p.controls[j].name
+        ));
+    }
+    let b = arena.subs_one(second, u, zero);
+    let nb = arena.neg(b);
+    Ok((arena.div(nb, a), a))
+}
+
+/// Each control's law on an arc of `modes`, and for each singular control its Kelley
+/// coefficient (`a` of [`singular_law`]).
+#[allow(clippy::type_complexity)]
+fn arc_laws(
+    p: &Ocp,
+    d: &Derivation,
+    modes: &[Mode],
+    arena: &mut Arena,
+) -> Result<(Vec<ExprId>, Vec<(usize, ExprId)>), String> {
+    let given: Vec<Option<ExprId>> = modes
+        .iter()
+        .enumerate()
+        .map(|(j, &mode)| law(p, j, &d.controls[j], mode))
+        .collect::<Result<_, _>>()?;
+    let others: FxHashMap<Sym, ExprId> =
+        p.controls.iter().zip(&given).filter_map(|(c, l)| l.map(|l| (c.sym, l))).collect();
+    if given.iter().filter(|l| l.is_none()).count() > 1 {
+        return Err("two controls on singular arcs at once".into());
+    }
+    let mut kelley = Vec::new();
+    let laws = given
+        .iter()
+        .enumerate()
+        .map(|(j, l)| match l {
+            Some(l) => Ok(*l),
+            None => {
+                let (law, a) = singular_law(p, d, j, &others, arena)?;
+                kelley.push((j, a));
+                Ok(law)
+            }
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok((laws, kelley))
+}
+
 /// What must vanish at a junction where control `c` goes from mode `a` to mode `b`: its
-/// switching function (bang-bang), or its stationary point minus the bound it meets.
+/// switching function (bang-bang, also at the ends of a singular arc: σ = 0 at both ends
+/// with d²σ/dt² = 0 between holds σ ≡ 0), or its stationary point minus the bound it meets.
 fn junction(
     p: &Ocp,
     j: usize,
@@ -83,12 +163,10 @@ fn junction(
     arena: &mut Arena,
 ) -> Result<ExprId, String> {
     match (c.kind, a, b) {
-        (LawKind::BangBang, Mode::Lower, Mode::Upper) | (LawKind::BangBang, Mode::Upper, Mode::Lower) => {
-            Ok(c.dh_du)
-        }
+        (LawKind::BangBang, a, b) if a != b => Ok(c.dh_du),
         (LawKind::Clamped, Mode::Free, m) | (LawKind::Clamped, m, Mode::Free) if m != Mode::Free => {
-            let bound = law(p, j, c, m)?;
-            let w = law(p, j, c, Mode::Free)?;
+            let bound = law(p, j, c, m)?.ok_or("no bound")?;
+            let w = law(p, j, c, Mode::Free)?.ok_or("no stationary point")?;
             Ok(arena.sub(w, bound))
         }
         _ => Err(format!("`{}` cannot go from {} to {} at a junction", c.name, a.name(), b.name())),
@@ -103,10 +181,13 @@ pub fn arc_bvp(p: &Ocp, d: &Derivation, modes: &[Vec<Mode>], arena: &mut Arena) 
     if k_arcs == 0 || modes.iter().any(|a| a.len() != m) {
         return Err("no arcs".into());
     }
-    let laws: Vec<Vec<ExprId>> = modes
-        .iter()
-        .map(|arc| arc.iter().enumerate().map(|(j, &mode)| law(p, j, &d.controls[j], mode)).collect())
-        .collect::<Result<_, _>>()?;
+    let mut laws = Vec::with_capacity(k_arcs);
+    let mut kelley = Vec::new();
+    for (k, arc) in modes.iter().enumerate() {
+        let (l, a) = arc_laws(p, d, arc, arena)?;
+        laws.push(l);
+        kelley.extend(a.into_iter().map(|(j, a)| (k, j, a)));
+    }
     let tf_sym = match &p.tf {
         FinalTime::Free { sym, .. } => Some(*sym),
         FinalTime::Fixed { .. } => None,
@@ -257,5 +338,5 @@ pub fn arc_bvp(p: &Ocp, d: &Derivation, modes: &[Vec<Mode>], arena: &mut Arena) 
         hamiltonian: zero,
         param_lower,
     };
-    Ok(ArcBvp { bvp, laws, first_duration, free_time_row })
+    Ok(ArcBvp { bvp, laws, first_duration, free_time_row, kelley })
 }

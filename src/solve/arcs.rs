@@ -30,7 +30,8 @@ const MAX_SWITCHES: usize = 24;
 pub struct ControlArc {
     pub start: f64,
     pub end: f64,
-    /// Each nonsmooth control's mode on it: `lower`, `upper` or `interior`.
+    /// Each nonsmooth control's mode on it: `lower`, `upper`, `interior` (a clamped law
+    /// between its bounds) or `singular` (a bang-bang law on a singular arc).
     pub controls: Vec<(String, &'static str)>,
 }
 
@@ -94,7 +95,9 @@ fn indicators(
 
 /// The switching structure of a solution: each nonsmooth control's mode at every node (by
 /// the sign of its switching function, or where its stationary point lies against its
-/// bounds), each change a junction at the interpolated crossing.
+/// bounds; a bang-bang control between its bounds on a stretch is on a singular arc), each
+/// change a junction at the interpolated crossing (at the middle between the two nodes
+/// where a singular arc begins or ends).
 pub(crate) fn structure(
     arena: &Arena,
     p: &Ocp,
@@ -104,45 +107,62 @@ pub(crate) fn structure(
     tf: f64,
 ) -> Result<Structure, String> {
     let w = indicators(arena, p, d, values, tr, tf).map_err(|e| e.to_string())?;
+    if w.iter().flatten().any(|v| v.is_infinite()) {
+        return Err("a switching function is not finite on the solution".into());
+    }
     let m = d.controls.len();
+    let nodes = tr.t.len();
     let bounds: Vec<(f64, f64)> = p
         .controls
         .iter()
         .map(|c| c.bounds.as_ref().map_or((f64::NAN, f64::NAN), |b| (b.lo_value, b.hi_value)))
         .collect();
-    let mode = |j: usize, v: f64, before: Mode| -> Mode {
-        match d.controls[j].kind {
-            LawKind::BangBang if v > 0.0 => Mode::Lower,
-            LawKind::BangBang if v < 0.0 => Mode::Upper,
-            LawKind::BangBang => before,
-            LawKind::Clamped if v < bounds[j].0 => Mode::Lower,
-            LawKind::Clamped if v > bounds[j].1 => Mode::Upper,
-            _ => Mode::Free,
+    // Each control's mode at each node.
+    let mut modes: Vec<Vec<Mode>> = Vec::with_capacity(m);
+    for j in 0..m {
+        let (lo, hi) = bounds[j];
+        let mut at = Vec::with_capacity(nodes);
+        let mut before = Mode::Upper;
+        for row in &w {
+            let v = row[j];
+            let mode = match d.controls[j].kind {
+                LawKind::BangBang if v > 0.0 => Mode::Lower,
+                LawKind::BangBang if v < 0.0 => Mode::Upper,
+                LawKind::BangBang => before,
+                LawKind::Clamped if v < lo => Mode::Lower,
+                LawKind::Clamped if v > hi => Mode::Upper,
+                _ => Mode::Free,
+            };
+            at.push(mode);
+            before = mode;
         }
-    };
-    if w.iter().flatten().any(|v| v.is_infinite()) {
-        return Err("a switching function is not finite on the solution".into());
+        if d.controls[j].kind == LawKind::BangBang {
+            for (a, b) in singular_runs(tr, j, lo, hi) {
+                at[a..=b].fill(Mode::Free);
+            }
+        }
+        modes.push(at);
     }
-    let first: Vec<Mode> = (0..m).map(|j| mode(j, w[0][j], Mode::Upper)).collect();
     // (time, control, new mode), from every change between consecutive nodes.
     let mut events: Vec<(f64, usize, Mode)> = Vec::new();
-    let mut at = first.clone();
-    for i in 1..tr.t.len() {
-        let (ta, tb) = (tr.t[i - 1], tr.t[i]);
-        for j in 0..m {
-            let (va, vb) = (w[i - 1][j], w[i][j]);
-            let now = mode(j, vb, at[j]);
-            if now == at[j] || tb <= ta {
-                at[j] = now;
+    for (j, at) in modes.iter().enumerate() {
+        let (lo, hi) = bounds[j];
+        for i in 1..nodes {
+            let (was, now) = (at[i - 1], at[i]);
+            let (ta, tb) = (tr.t[i - 1], tr.t[i]);
+            if was == now || tb <= ta {
                 continue;
             }
             // Where the indicator crosses `level` between the two nodes.
+            let (va, vb) = (w[i - 1][j], w[i][j]);
             let cross = |level: f64| {
                 let s = if vb != va { ((level - va) / (vb - va)).clamp(0.0, 1.0) } else { 0.5 };
                 ta + s * (tb - ta)
             };
-            let (lo, hi) = bounds[j];
-            match (d.controls[j].kind, at[j], now) {
+            match (d.controls[j].kind, was, now) {
+                (LawKind::BangBang, Mode::Free, _) | (LawKind::BangBang, _, Mode::Free) => {
+                    events.push((0.5 * (ta + tb), j, now))
+                }
                 (LawKind::BangBang, _, _) => events.push((cross(0.0), j, now)),
                 (_, Mode::Lower, Mode::Upper) => {
                     events.push((cross(lo), j, Mode::Free));
@@ -155,56 +175,56 @@ pub(crate) fn structure(
                 (_, Mode::Lower, _) | (_, _, Mode::Lower) => events.push((cross(lo), j, now)),
                 _ => events.push((cross(hi), j, now)),
             }
-            at[j] = now;
         }
     }
     if events.len() > MAX_SWITCHES {
         return Err(format!("{} switches: more than {MAX_SWITCHES} (chattering?)", events.len()));
     }
     events.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (t0, t_end) = (tr.t[0], *tr.t.last().unwrap_or(&tf));
+    let (t0, t_end) = (tr.t[0], tr.t[nodes - 1]);
     // Junctions strictly inside the horizon and apart: each arc needs a positive duration.
     let gap = 1e-6 * (t_end - t0);
-    let mut modes = vec![first];
+    let mut arcs = vec![modes.iter().map(|at| at[0]).collect::<Vec<Mode>>()];
     let mut times = vec![t0];
     for (t, j, to) in events {
-        let mut next = modes.last().cloned().unwrap_or_default();
+        let mut next = arcs.last().cloned().unwrap_or_default();
         next[j] = to;
         let earliest = times.last().copied().unwrap_or(t0) + gap;
         times.push(t.max(earliest));
-        modes.push(next);
+        arcs.push(next);
     }
     times.push(t_end);
     if times.windows(2).any(|w| w[1] <= w[0]) {
         return Err("the switches are too close to the ends of the horizon".into());
     }
-    Ok(Structure { modes, times })
+    Ok(Structure { modes: arcs, times })
 }
 
-/// Where a bang-bang control stays between its bounds (5% of its range from either) on
-/// consecutive nodes for more than 2% of the horizon: a singular arc, not the layer of a
-/// smoothed switch.
-fn singular_arc(p: &Ocp, d: &Derivation, tr: &Trajectory) -> Option<(f64, f64)> {
-    let n = tr.n_states;
-    let horizon = tr.t.last()? - tr.t.first()?;
-    for (j, c) in d.controls.iter().enumerate() {
-        let Some(b) = p.controls[j].bounds.as_ref().filter(|_| c.kind == LawKind::BangBang) else { continue };
-        let margin = 0.05 * (b.hi_value - b.lo_value);
-        let mut run: Option<(f64, f64)> = None;
-        for (t, r) in tr.t.iter().zip(&tr.rows) {
-            let u = r[n + j];
-            if u > b.lo_value + margin && u < b.hi_value - margin {
-                let (a, _) = run.unwrap_or((*t, *t));
-                run = Some((a, *t));
-                if t - a > 0.02 * horizon {
-                    return run;
-                }
-            } else {
-                run = None;
-            }
+/// The node ranges where bang-bang control `j` stays between its bounds (5% of its range
+/// from either) for more than 2% of the horizon: singular arcs, not the layer of a smoothed
+/// switch (or the few nodes an interior point leaves beside one).
+fn singular_runs(tr: &Trajectory, j: usize, lo: f64, hi: f64) -> Vec<(usize, usize)> {
+    let col = tr.n_states + j;
+    let horizon = tr.t[tr.t.len() - 1] - tr.t[0];
+    let margin = 0.05 * (hi - lo);
+    let inside = |i: usize| tr.rows[i][col] > lo + margin && tr.rows[i][col] < hi - margin;
+    let mut runs = Vec::new();
+    let mut i = 0;
+    while i < tr.t.len() {
+        if !inside(i) {
+            i += 1;
+            continue;
         }
+        let start = i;
+        while i + 1 < tr.t.len() && inside(i + 1) {
+            i += 1;
+        }
+        if tr.t[i] - tr.t[start] > 0.02 * horizon {
+            runs.push((start, i));
+        }
+        i += 1;
     }
-    None
+    runs
 }
 
 /// Values at time `t` interpolated linearly in `tr` (states, then costates).
@@ -276,6 +296,66 @@ impl ArcPoints {
     }
 }
 
+/// On each singular arc the singular control within its bounds and Kelley's condition
+/// (the coefficient of u in d²σ/dt² ≤ 0) at every node: the nodes checked, or the first
+/// failure in words.
+#[allow(clippy::too_many_arguments)]
+fn singular_checks(
+    arena: &Arena,
+    p: &Ocp,
+    ab: &ArcBvp,
+    values: &FxHashMap<Sym, f64>,
+    times: &[f64],
+    zs: &[Vec<f64>],
+    controls: &[Vec<f64>],
+    arc_of: &[usize],
+    tf: f64,
+) -> Result<Result<usize, String>, SolveError> {
+    let mut checked = 0;
+    let mut inputs = vec![p.time];
+    inputs.extend(p.states.iter().map(|s| s.sym));
+    inputs.extend(p.states.iter().map(|s| s.costate));
+    if let FinalTime::Free { sym, .. } = &p.tf {
+        inputs.push(*sym);
+    }
+    for &(k, j, a) in &ab.kelley {
+        let Some(b) = p.controls[j].bounds.as_ref() else { continue };
+        let name = &p.controls[j].name;
+        let slack = 1e-6 * (b.hi_value - b.lo_value);
+        let tape = Tape::compile(arena, &inputs, values, &[a])?;
+        let mut regs = vec![0.0; tape.n_registers()];
+        let (mut input, mut out) = (Vec::with_capacity(inputs.len()), [0.0]);
+        // The size of the coefficient over the arc, for a relative test of its sign.
+        let mut coefficients = Vec::new();
+        for i in (0..times.len()).filter(|&i| arc_of[i] == k) {
+            let u = controls[i][j];
+            if !(u >= b.lo_value - slack && u <= b.hi_value + slack) {
+                return Ok(Err(format!(
+                    "the singular control {name} = {u:.6} leaves [{}, {}] at t = {:.6}",
+                    b.lo_value, b.hi_value, times[i]
+                )));
+            }
+            input.clear();
+            input.push(times[i]);
+            input.extend_from_slice(&zs[i]);
+            if p.tf.is_free() {
+                input.push(tf);
+            }
+            tape.eval(&input, &mut regs, &mut out);
+            coefficients.push((times[i], out[0]));
+            checked += 1;
+        }
+        let size = coefficients.iter().fold(0.0f64, |m, (_, a)| m.max(a.abs()));
+        // NaN fails too.
+        if let Some((t, a)) = coefficients.iter().find(|(_, a)| a.is_nan() || *a > 1e-8 * size) {
+            return Ok(Err(format!(
+                "the singular arc of {name} fails Kelley's condition at t = {t:.6} (d/d{name} of d²S/dt² = {a:.3e} > 0)"
+            )));
+        }
+    }
+    Ok(Ok(checked))
+}
+
 /// The problem solved on the switching structure of `from`: `Ok(None)` with the reason when
 /// that structure cannot be formed or its BVP does not converge, else the checked solution
 /// (its status says whether it is certified).
@@ -287,9 +367,6 @@ pub(crate) fn exact(
     observer: &mut dyn Observer,
     from: &OcpSolution,
 ) -> Result<Result<OcpSolution, String>, SolveError> {
-    if let Some((a, b)) = singular_arc(p, d, &from.trajectory) {
-        return Ok(Err(format!("a singular arc is suspected on t in [{a:.6}, {b:.6}]")));
-    }
     if d.controls.iter().any(|c| c.kind == LawKind::Algebraic) {
         return Ok(Err("a control is an algebraic unknown of the BVP".into()));
     }
@@ -360,6 +437,7 @@ pub(crate) fn exact(
     let mut zs: Vec<Vec<f64>> = Vec::new();
     let mut controls: Vec<Vec<f64>> = Vec::new();
     let mut hs = Vec::new();
+    let mut arc_of = Vec::new();
     let mut running_cost = 0.0;
     let spline = sol.spline();
     let mut zbuf = vec![0.0; sol.n];
@@ -375,6 +453,7 @@ pub(crate) fn exact(
             hs.push(v[m + 1]);
             times.push(time(sol.s[i]));
             zs.push(z.to_vec());
+            arc_of.push(k);
         }
         // The running cost by Boole's rule on each interval, as for a one-arc solution.
         for i in 0..sol.nodes() - 1 {
@@ -455,11 +534,21 @@ pub(crate) fn exact(
         hamiltonian_drift,
         free_time_condition,
     };
+    let singular_nodes =
+        match singular_checks(&arena, p, &ab, &values, &times, &zs, &controls, &arc_of, final_time)? {
+            Ok(count) => count,
+            Err(why) => return Ok(Err(why)),
+        };
     let mut hamiltonian = Hamiltonian::new(&arena, p, d, &values)?;
     let z_at = |i: usize| zs[i].as_slice();
     let nodes =
         minimum::Nodes { t: &times, z: &z_at, controls: &controls, tf: p.tf.is_free().then_some(final_time) };
-    let minimum_principle = minimum::check(p, d, &mut hamiltonian, &nodes, None, None);
+    let mut minimum_principle = minimum::check(p, d, &mut hamiltonian, &nodes, None, None);
+    if singular_nodes > 0 {
+        minimum_principle.scan.push_str(&format!(
+            "; on the singular arcs (H the same for every control there) the singular control within its bounds and Kelley's condition d/du d²S/dt² ≤ 0 at {singular_nodes} nodes"
+        ));
+    }
     let status = if final_time.partial_cmp(&t0) != Some(std::cmp::Ordering::Greater) {
         SolveStatus::FinalTimeNotAfterStart
     } else if !minimum_principle.holds() {
@@ -502,7 +591,10 @@ pub(crate) fn exact(
                 .iter()
                 .zip(&st.modes[k])
                 .filter(|(c, _)| c.is_nonsmooth())
-                .map(|(c, md)| (c.name.clone(), md.name()))
+                .map(|(c, md)| match (c.kind, md) {
+                    (LawKind::BangBang, Mode::Free) => (c.name.clone(), "singular"),
+                    _ => (c.name.clone(), md.name()),
+                })
                 .collect(),
         })
         .collect();
@@ -569,6 +661,21 @@ mod tests {
         assert_eq!(st.modes, vec![vec![Mode::Lower], vec![Mode::Upper]]);
         assert_eq!(st.times.len(), 3);
         assert!((st.times[1] - 1.1).abs() < 1e-12 && st.times[2] == 2.0, "{:?}", st.times);
+    }
+
+    /// The direct solution's switching structure (costates from its multipliers) is enough
+    /// to start the exact solve: tf = 2 to roundoff, where the direct method has 2.0000003.
+    #[test]
+    fn the_exact_law_starts_from_a_direct_solution() {
+        let c = min_time();
+        let d = c.indirect.as_ref().unwrap();
+        let opts = SolveOptions::default();
+        let direct = super::super::direct::solve(&c.arena, &c.problem, Some(d), &opts, &mut ()).unwrap();
+        assert_eq!(direct.status, SolveStatus::Optimal);
+        let exact = exact(&c.arena, &c.problem, d, &opts, &mut (), &direct).unwrap().unwrap();
+        assert_eq!(exact.status, SolveStatus::Converged);
+        assert!((exact.final_time - 2.0).abs() < 1e-12, "tf = {}", exact.final_time);
+        assert!((exact.arcs[0].end - 1.0).abs() < 1e-12, "{:?}", exact.arcs);
     }
 
     #[test]

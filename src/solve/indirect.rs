@@ -6,7 +6,7 @@ use super::minimum::{self, Hamiltonian, MinimumPrinciple};
 use super::trajectory::{self, Clock, Pointwise, Solved, Trajectory};
 use super::verify::{self, Verification};
 use super::{SolveError, SolveOptions, SolveStatus, guess};
-use crate::derive::{BcKind, Bvp, Derivation, LawKind};
+use crate::derive::{BcKind, Bvp, ControlInfo, Derivation, LawKind};
 use crate::model::Ocp;
 use crate::numeric::CompiledBvp;
 use crate::solver::{self, Event, Observer, Options, Order, Report, Status};
@@ -171,7 +171,33 @@ pub(crate) fn polish(
     }
     q.resize(d.bvp.params.len(), 0.0);
     let algebraic: Vec<f64> = tr.rows.first().map(|r| r[n..n + m].to_vec()).unwrap_or_default();
-    solve_from(arena, p, d, opts, observer, Begin { s, y, q }, &algebraic, tf, false)
+    let polished = solve_from(arena, p, d, opts, observer, Begin { s, y, q }, &algebraic, tf, false)?;
+    if polished.succeeded() || !d.controls.iter().any(ControlInfo::is_nonsmooth) {
+        return Ok(polished);
+    }
+    // No smoothed solution to take the switching structure from: the direct solution's.
+    let mut polished = polished;
+    let outcome = super::arcs::exact(arena, p, d, opts, observer, from)?;
+    let line = match outcome {
+        Ok(mut exact) if exact.status == SolveStatus::Converged => {
+            exact.solve_seconds += polished.solve_seconds;
+            if let (SolverRun::Collocation(r), SolverRun::Collocation(before)) =
+                (&mut exact.report, &mut polished.report)
+            {
+                let mut log = std::mem::take(&mut before.log);
+                log.push("the exact law on the direct solution's switching structure:".into());
+                log.append(&mut r.log);
+                r.log = log;
+            }
+            return Ok(exact);
+        }
+        Ok(exact) => exact.status.name().to_string(),
+        Err(why) => format!("not solved ({why})"),
+    };
+    if let SolverRun::Collocation(r) = &mut polished.report {
+        r.log.push(format!("the exact law on the direct solution's switching structure: {line}"));
+    }
+    Ok(polished)
 }
 
 #[allow(clippy::too_many_arguments)]
