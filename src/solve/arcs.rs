@@ -540,9 +540,33 @@ pub(crate) fn exact(
             Err(why) => return Ok(Err(why)),
         };
     let mut hamiltonian = Hamiltonian::new(&arena, p, d, &values)?;
-    let z_at = |i: usize| zs[i].as_slice();
-    let nodes =
-        minimum::Nodes { t: &times, z: &z_at, controls: &controls, tf: p.tf.is_free().then_some(final_time) };
+    // The minimum principle at the nodes and at every interval's midpoint: a switching
+    // function that changed sign and back between two nodes would be a switch missed.
+    let (mut check_t, mut check_z, mut check_u) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..k_arcs {
+        let time = |tau: f64| starts[k] + tau * durations[k];
+        for i in 0..sol.nodes() {
+            let node = k * sol.nodes() + i;
+            check_t.push(times[node]);
+            check_z.push(zs[node].clone());
+            check_u.push(controls[node].clone());
+            if i + 1 < sol.nodes() {
+                let tau = 0.5 * (sol.s[i] + sol.s[i + 1]);
+                spline.eval(tau, &mut zbuf, None);
+                let z = zbuf[k * block..(k + 1) * block].to_vec();
+                check_u.push(points.eval(k, time(tau), &z, final_time)[..m].to_vec());
+                check_t.push(time(tau));
+                check_z.push(z);
+            }
+        }
+    }
+    let z_at = |i: usize| check_z[i].as_slice();
+    let nodes = minimum::Nodes {
+        t: &check_t,
+        z: &z_at,
+        controls: &check_u,
+        tf: p.tf.is_free().then_some(final_time),
+    };
     let mut minimum_principle = minimum::check(p, d, &mut hamiltonian, &nodes, None, None);
     if singular_nodes > 0 {
         minimum_principle.scan.push_str(&format!(
