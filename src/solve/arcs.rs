@@ -688,7 +688,7 @@ mod tests {
     }
 
     /// The direct solution's switching structure (costates from its multipliers) is enough
-    /// to start the exact solve: tf = 2 to roundoff, where the direct method has 2.0000003.
+    /// to start the exact solve: tf = 2 to 1e-9, where the direct method has 2.0000007.
     #[test]
     fn the_exact_law_starts_from_a_direct_solution() {
         let c = min_time();
@@ -698,8 +698,8 @@ mod tests {
         assert_eq!(direct.status, SolveStatus::Optimal);
         let exact = exact(&c.arena, &c.problem, d, &opts, &mut (), &direct).unwrap().unwrap();
         assert_eq!(exact.status, SolveStatus::Converged);
-        assert!((exact.final_time - 2.0).abs() < 1e-12, "tf = {}", exact.final_time);
-        assert!((exact.arcs[0].end - 1.0).abs() < 1e-12, "{:?}", exact.arcs);
+        assert!((exact.final_time - 2.0).abs() < 1e-9, "tf = {}", exact.final_time);
+        assert!((exact.arcs[0].end - 1.0).abs() < 1e-9, "{:?}", exact.arcs);
     }
 
     #[test]

@@ -213,18 +213,110 @@ fn resample(t: &Transcription, d: &DirectDerivation, x: &[f64], tau: &[f64]) -> 
     let points = 2 * intervals + 1;
     let mut out = vec![0.0; points * width + usize::from(d.free_tf)];
     for p in 0..points {
-        let s = if p % 2 == 0 { tau[p / 2] } else { 0.5 * (tau[p / 2] + tau[p / 2 + 1]) };
-        let k = old.partition_point(|&v| v <= s).saturating_sub(1).min(old.len() - 2);
-        let f = ((s - old[k]) / (old[k + 1] - old[k])).clamp(0.0, 1.0);
-        for c in 0..width {
-            let (a, m, b) = (x[2 * k * width + c], x[(2 * k + 1) * width + c], x[(2 * k + 2) * width + c]);
-            out[p * width + c] = quadratic(a, m, b, f);
-        }
+        at_tau(old, x, width, mesh_point(tau, p), &mut out[p * width..(p + 1) * width]);
     }
     if d.free_tf {
         out[points * width] = x[t.duration_index()];
     }
     out
+}
+
+/// τ of point `p` on the mesh `tau`: node `p/2`, or the midpoint of an interval.
+fn mesh_point(tau: &[f64], p: usize) -> f64 {
+    if p.is_multiple_of(2) { tau[p / 2] } else { 0.5 * (tau[p / 2] + tau[p / 2 + 1]) }
+}
+
+/// Simpson weight of point `p` on the mesh `tau` (as `Transcription::weight`).
+fn simpson_weight(tau: &[f64], p: usize) -> f64 {
+    let k = p / 2;
+    if p % 2 == 1 {
+        return 4.0 * (tau[k + 1] - tau[k]) / 6.0;
+    }
+    let left = if k > 0 { (tau[k] - tau[k - 1]) / 6.0 } else { 0.0 };
+    let right = if k + 1 < tau.len() { (tau[k + 1] - tau[k]) / 6.0 } else { 0.0 };
+    left + right
+}
+
+/// Per-point values `v` (point by point, `width` each) on `old` interpolated at τ = `s` by
+/// the quadratic of the interval holding it.
+fn at_tau(old: &[f64], v: &[f64], width: usize, s: f64, out: &mut [f64]) {
+    let k = old.partition_point(|&u| u <= s).saturating_sub(1).min(old.len() - 2);
+    let f = ((s - old[k]) / (old[k + 1] - old[k])).clamp(0.0, 1.0);
+    for (c, o) in out.iter_mut().enumerate() {
+        *o = quadratic(v[2 * k * width + c], v[(2 * k + 1) * width + c], v[(2 * k + 2) * width + c], f);
+    }
+}
+
+/// A solution's multipliers carried to the mesh `tau`, as a warm start: the defect
+/// multipliers through the costates they estimate (interpolated, then mapped back), the
+/// path-constraint and bound multipliers as densities (each over its point's quadrature
+/// weight, which they scale with), the manifolds' and tf's as they are.
+fn resample_multipliers(
+    t: &Transcription,
+    d: &DirectDerivation,
+    r: &nlp::Report,
+    tau: &[f64],
+) -> nlp::Multipliers {
+    let (n, width, np) = (d.n, d.n + d.m, d.n_path);
+    let old = t.mesh();
+    let old_points = t.points();
+    let intervals = tau.len() - 1;
+    let points = 2 * intervals + 1;
+    let (lambda, _) = costates(&r.multipliers.y, n, old.len() - 1);
+    let lambda: Vec<f64> = lambda.into_iter().flatten().collect();
+    let mut y = vec![0.0; 2 * n * intervals + np * points + (r.multipliers.y.len() - t.path_row(old_points))];
+    let at = |s: f64| {
+        let mut v = vec![0.0; n];
+        at_tau(old, &lambda, n, s, &mut v);
+        v
+    };
+    for k in 0..intervals {
+        let (a, b) = (at(tau[k]), at(tau[k + 1]));
+        for i in 0..n {
+            y[2 * n * k + i] = (b[i] - a[i]) / 1.5;
+            y[2 * n * k + n + i] = -0.5 * (a[i] + b[i]);
+        }
+    }
+    // Densities per old point, of the path multipliers and of the bound multipliers.
+    let density = |values: &[f64], per: usize, offset: usize| -> Vec<f64> {
+        (0..old_points)
+            .flat_map(|p| {
+                let w = t.weight(p).max(1e-300);
+                (0..per).map(move |c| values[offset + p * per + c] / w)
+            })
+            .collect()
+    };
+    let mut buf = vec![0.0; width.max(np)];
+    if np > 0 {
+        let dens = density(&r.multipliers.y, np, t.path_row(0));
+        for p in 0..points {
+            at_tau(old, &dens, np, mesh_point(tau, p), &mut buf[..np]);
+            let w = simpson_weight(tau, p);
+            for c in 0..np {
+                y[2 * n * intervals + p * np + c] = buf[c] * w;
+            }
+        }
+    }
+    let tail = t.path_row(old_points);
+    let new_tail = 2 * n * intervals + np * points;
+    y[new_tail..].copy_from_slice(&r.multipliers.y[tail..]);
+    let mut bound = |z: &[f64]| -> Vec<f64> {
+        let dens = density(z, width, 0);
+        let mut out = vec![0.0; points * width + usize::from(d.free_tf)];
+        for p in 0..points {
+            at_tau(old, &dens, width, mesh_point(tau, p), &mut buf[..width]);
+            let w = simpson_weight(tau, p);
+            for c in 0..width {
+                out[p * width + c] = (buf[c] * w).max(0.0);
+            }
+        }
+        if d.free_tf {
+            out[points * width] = z[t.duration_index()];
+        }
+        out
+    };
+    let (z_l, z_u) = (bound(&r.multipliers.z_l), bound(&r.multipliers.z_u));
+    nlp::Multipliers { y, z_l, z_u }
 }
 
 /// `indirect`: the indirect derivation when it exists, for the minimum-principle check with
@@ -246,6 +338,7 @@ pub(crate) fn solve(
     let options = nlp::Options::default();
     let mut log = Vec::new();
     let mut warm: Option<Vec<f64>> = None;
+    let mut warm_multipliers: Option<(nlp::Multipliers, f64)> = None;
     let mut iterations = 0;
     let mut passes = 0;
     let mut finer = 0;
@@ -289,10 +382,21 @@ pub(crate) fn solve(
                 x0
             }
         };
-        let start = Start { x: x0, multipliers: None };
+        // A refined mesh starts from the last solution with its multipliers and a small μ
+        // (a thousand times its final one, about IPOPT's advice for warm starts): the
+        // default μ = 0.1 pushes the controls off their bounds and away from the solution
+        // (minimum time took 74 iterations over 7 passes, the harmonic oscillator ended in
+        // a failed restoration; 21 and 524 now).
+        let (multipliers, pass_options) = match warm_multipliers.take() {
+            Some((m, mu)) if analysed.is_none() => {
+                (Some(m), nlp::Options { mu_init: (1e3 * mu).clamp(1e-9, 0.1), ..options.clone() })
+            }
+            _ => (None, options.clone()),
+        };
+        let start = Start { x: x0, multipliers };
         let mut report = match analysed.as_mut() {
             Some(projector) => nlp::solve_projected(&mut t, &start, &options, projector, observer),
-            None => nlp::solve(&mut t, &start, &options, observer),
+            None => nlp::solve(&mut t, &start, &pass_options, observer),
         }
         .map_err(|e| SolveError::Evaluation(e.0))?;
         iterations += report.iterations;
@@ -359,6 +463,7 @@ pub(crate) fn solve(
             break (report, Mesh::Nodes(worst));
         }
         warm = Some(resample(&t, &d, &report.x, &refined));
+        warm_multipliers = Some((resample_multipliers(&t, &d, &report, &refined), report.mu));
         tau = refined;
     };
     let intervals = t.intervals();
