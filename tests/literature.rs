@@ -77,8 +77,7 @@ fn goddard_rocket() {
 /// (arcs about (±1, 0)) gives tf = 7.937411720585, first switch at 0.166860173.
 #[test]
 fn harmonic_oscillator_in_minimum_time() {
-    let src = "time t in [0, tf]\nstate x, v\ncontrol u in [-1, 1]\nx' = v\nv' = -x + u\nminimize tf\nx(0) = 5, v(0) = 0\nx(tf) = 0, v(tf) = 0\n";
-    let s = solve_source(src, 1e-8);
+    let s = solve_file("oscillator_min_time", 1e-8, str::to_string);
     assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
     assert!((s.final_time - 7.937411720585).abs() < 1e-8, "tf = {}", s.final_time);
     let switches: Vec<f64> = s.arcs.iter().skip(1).map(|a| a.start).collect();
@@ -95,8 +94,7 @@ fn harmonic_oscillator_in_minimum_time() {
 /// its own switch.
 #[test]
 fn minimum_fuel_double_integrator() {
-    let src = "time t in [0, 3]\nstate x, v\ncontrol a in [0, 1]\ncontrol b in [0, 1]\nx' = v\nv' = a - b\nminimize integral(a + b)\nx(0) = 0, v(0) = 0\nx(3) = 1, v(3) = 0\n";
-    let s = solve_source(src, 1e-8);
+    let s = solve_file("min_fuel", 1e-8, str::to_string);
     assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
     let root5 = 5f64.sqrt();
     assert!((s.cost - (3.0 - root5)).abs() < 1e-9, "J = {}", s.cost);
