@@ -4,7 +4,7 @@
 use super::options::OptionError;
 use serde_json::Value;
 
-/// Columns by name over increasing times.
+/// Columns by name over non-decreasing times (a repeated time is a jump).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Initial {
     pub t: Vec<f64>,
@@ -29,8 +29,10 @@ impl Initial {
                 .collect()
         };
         let t = column("t", map.get("t").ok_or_else(|| bad("no `t` column".into()))?)?;
-        if t.len() < 2 || t.windows(2).any(|w| w[1] <= w[0]) {
-            return Err(bad("`t` needs at least two increasing times".into()));
+        // A time given twice is a jump (a switch of a bang-bang control: its values on
+        // either side, as the solutions on arcs write it).
+        if t.len() < 2 || t.windows(2).any(|w| w[1] < w[0]) || t[t.len() - 1] <= t[0] {
+            return Err(bad("`t` needs at least two increasing times (a time may repeat at a jump)".into()));
         }
         let mut columns = Vec::new();
         for (name, v) in map.iter().filter(|(k, _)| k.as_str() != "t") {
@@ -73,10 +75,14 @@ mod tests {
         assert_eq!(i.at("x", 3.0), Some(20.0));
         assert_eq!(i.at("y", 0.5), None);
         assert_eq!(i.final_time(), 2.0);
+        // A jump at t = 1 (the time written twice): each side keeps its own value.
+        let j = Initial::from_json(r#"{"t": [0, 1, 1, 2], "u": [-1, -1, 1, 1]}"#).unwrap();
+        assert_eq!((j.at("u", 0.5), j.at("u", 1.0), j.at("u", 1.5)), (Some(-1.0), Some(1.0), Some(1.0)));
         for bad in [
             r#"[1, 2]"#,
             r#"{"x": [1]}"#,
             r#"{"t": [0, 0], "x": [1, 2]}"#,
+            r#"{"t": [0, 2, 1], "x": [1, 2, 3]}"#,
             r#"{"t": [0, 1], "x": [1]}"#,
             r#"{"t": [0, 1], "x": [1, "a"]}"#,
             "nope",
