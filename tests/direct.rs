@@ -455,7 +455,8 @@ fn a_bang_bang_mesh_is_never_coarsened() {
 /// intervals the junction falls inside one, where the control's quadratic leaves its bounds
 /// and the dynamics hold only with that inadmissible control: the error estimate (with the
 /// control clamped) refines there, after which the re-integration agrees and J = 1/3 to the
-/// discretisation error. `auto` (the indirect method, smoothed) gives J* = 1/3 too.
+/// discretisation error. `auto` (the indirect method on the exact arcs: u = −1, then the
+/// singular u = 0) gives J* = 1/3 too.
 #[test]
 fn a_singular_arc_by_collocation_is_refined_at_its_junction() {
     let src = "time t in [0, 3]\nstate x\ncontrol u in [-1, 1]\nx' = u\nminimize integral(x^2)\nx(0) = 1\n";

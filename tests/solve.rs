@@ -224,15 +224,15 @@ fn an_unreachable_target_gets_an_honest_status() {
 }
 
 /// Minimum time from no guess at all: the cold start (a control penalty, tf pinned at
-/// growing horizons, then freed) reaches the bang-bang answer tf = 2, reported as the
-/// smoothed approximation it is.
+/// growing horizons, then freed) reaches the smoothed bang-bang solution, whose switching
+/// structure then gives tf = 2 exactly.
 #[test]
 fn minimum_time_from_no_guess() {
     let s = solve_source(
         "time t in [0, tf]\nstate x, v\ncontrol a in [-1, 1]\nx' = v\nv' = a\nminimize tf\nx(0) = 1, v(0) = 0\nx(tf) = 0, v(tf) = 0\n",
     );
-    assert!(s.succeeded(), "{} {:?}", s.status.name(), s.report.log());
-    assert!((s.final_time - 2.0).abs() < 1e-5, "tf = {}", s.final_time);
+    assert_eq!(s.status, SolveStatus::Converged, "{:?}", s.report.log());
+    assert!((s.final_time - 2.0).abs() < 1e-9, "tf = {}", s.final_time);
 }
 
 fn solve_source(src: &str) -> OcpSolution {
