@@ -340,3 +340,77 @@ pub fn arc_bvp(p: &Ocp, d: &Derivation, modes: &[Vec<Mode>], arena: &mut Arena) 
     };
     Ok(ArcBvp { bvp, laws, first_duration, free_time_row, kelley })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::symbolic::eval;
+    use crate::{Compiled, compile};
+
+    /// Goddard's singular thrust against finite differences: along the extremal flow with
+    /// T = T_sing(x, p), the switching function's second difference vanishes (to the
+    /// difference's own error), where full thrust gives a clearly non-zero one.
+    #[test]
+    fn the_singular_control_holds_the_switching_function_still() {
+        let src =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/goddard.ocp")).unwrap();
+        let Some(Compiled::Ocp(c)) = compile(&src).0 else { panic!() };
+        let (p, d) = (&c.problem, c.indirect.as_ref().unwrap());
+        let mut arena = c.arena.clone();
+        let (law, a) = singular_law(p, d, 0, &FxHashMap::default(), &mut arena).unwrap();
+        let values: FxHashMap<Sym, f64> = d.bvp.constants.iter().copied().collect();
+        let n = p.states.len();
+        // z = (h, v, m, p_h, p_v, p_m): a point near Goddard's singular arc.
+        let z0 = [1.002, 0.09, 0.75, -3.0, -0.12, -0.09];
+        let value = |e: ExprId, z: &[f64], u: Option<f64>| {
+            let env = |s: Sym| {
+                if let Some(i) = p.states.iter().position(|st| st.sym == s) {
+                    return Some(z[i]);
+                }
+                if let Some(i) = p.states.iter().position(|st| st.costate == s) {
+                    return Some(z[n + i]);
+                }
+                if s == p.controls[0].sym {
+                    return u;
+                }
+                if s == p.time {
+                    return Some(0.0);
+                }
+                values.get(&s).copied()
+            };
+            eval(&arena, e, &env).unwrap()
+        };
+        let field = |z: &[f64], control: &dyn Fn(&[f64]) -> f64| -> Vec<f64> {
+            let u = control(z);
+            p.dynamics.iter().chain(&d.costate_equations).map(|&e| value(e, z, Some(u))).collect()
+        };
+        // σ after a classical RK4 step of ±h from z0 under `control`.
+        let sigma_after = |h: f64, control: &dyn Fn(&[f64]) -> f64| {
+            let add = |z: &[f64], k: &[f64], s: f64| -> Vec<f64> {
+                z.iter().zip(k).map(|(a, b)| a + s * b).collect()
+            };
+            let k1 = field(&z0, control);
+            let k2 = field(&add(&z0, &k1, h / 2.0), control);
+            let k3 = field(&add(&z0, &k2, h / 2.0), control);
+            let k4 = field(&add(&z0, &k3, h), control);
+            let z: Vec<f64> =
+                (0..2 * n).map(|i| z0[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect();
+            value(d.controls[0].dh_du, &z, None)
+        };
+        let second = |control: &dyn Fn(&[f64]) -> f64| {
+            let h = 1e-4;
+            (sigma_after(h, control) - 2.0 * value(d.controls[0].dh_du, &z0, None) + sigma_after(-h, control))
+                / (h * h)
+        };
+        let singular = |z: &[f64]| value(law, z, None);
+        let full = |_: &[f64]| 3.5;
+        let (at_singular, at_full) = (second(&singular), second(&full));
+        assert!(at_full.abs() > 1e-2, "full thrust: {at_full}");
+        assert!(at_singular.abs() < 1e-5 * at_full.abs(), "singular: {at_singular} (full thrust {at_full})");
+        // And a, the coefficient of T in d²S/dt², is the slope between the two.
+        let t_sing = singular(&z0);
+        let slope = (at_full - at_singular) / (3.5 - t_sing);
+        let a_value = value(a, &z0, None);
+        assert!((slope - a_value).abs() < 1e-4 * a_value.abs(), "{slope} vs {a_value}");
+    }
+}
