@@ -53,12 +53,6 @@ fn indicators(
     tr: &Trajectory,
     tf: f64,
 ) -> Result<Vec<Vec<f64>>, SolveError> {
-    let mut inputs = vec![p.time];
-    inputs.extend(p.states.iter().map(|s| s.sym));
-    inputs.extend(p.states.iter().map(|s| s.costate));
-    if let FinalTime::Free { sym, .. } = &p.tf {
-        inputs.push(*sym);
-    }
     let mut arena = arena.clone();
     let nan = arena.num(f64::NAN);
     let outs: Vec<ExprId> = d
@@ -70,25 +64,18 @@ fn indicators(
             _ => nan,
         })
         .collect();
-    let tape = Tape::compile(&arena, &inputs, values, &outs)?;
+    let mut at = AtPoint::new(&arena, p, values, &outs)?;
     let (n, m) = (tr.n_states, tr.n_controls);
-    let mut regs = vec![0.0; tape.n_registers()];
-    let mut input = Vec::with_capacity(inputs.len());
+    let mut z = Vec::with_capacity(2 * n);
     Ok(tr
         .t
         .iter()
         .zip(&tr.rows)
         .map(|(&t, r)| {
-            input.clear();
-            input.push(t);
-            input.extend_from_slice(&r[..n]);
-            input.extend_from_slice(&r[n + m..n + m + n]);
-            if p.tf.is_free() {
-                input.push(tf);
-            }
-            let mut out = vec![0.0; outs.len()];
-            tape.eval(&input, &mut regs, &mut out);
-            out
+            z.clear();
+            z.extend_from_slice(&r[..n]);
+            z.extend_from_slice(&r[n + m..n + m + n]);
+            at.eval(t, &z, tf).to_vec()
         })
         .collect())
 }
@@ -240,14 +227,52 @@ fn interpolate(tr: &Trajectory, t: f64, out: &mut Vec<f64>) {
     out.extend(idx.map(|c| a[c] + s * (b[c] - a[c])));
 }
 
-/// Per arc, its controls, running cost and H as functions of (t, x, p, tf).
-struct ArcPoints {
-    tapes: Vec<Tape>,
+/// Expressions of (t, x, p, tf) evaluated at solution points: `z = [x, p]`.
+struct AtPoint {
+    tape: Tape,
     regs: Vec<f64>,
     input: Vec<f64>,
     out: Vec<f64>,
     tf_free: bool,
 }
+
+impl AtPoint {
+    fn new(
+        arena: &Arena,
+        p: &Ocp,
+        values: &FxHashMap<Sym, f64>,
+        outs: &[ExprId],
+    ) -> Result<Self, SolveError> {
+        let mut inputs = vec![p.time];
+        inputs.extend(p.states.iter().map(|s| s.sym));
+        inputs.extend(p.states.iter().map(|s| s.costate));
+        if let FinalTime::Free { sym, .. } = &p.tf {
+            inputs.push(*sym);
+        }
+        let tape = Tape::compile(arena, &inputs, values, outs)?;
+        Ok(AtPoint {
+            regs: vec![0.0; tape.n_registers()],
+            out: vec![0.0; outs.len()],
+            input: Vec::with_capacity(inputs.len()),
+            tape,
+            tf_free: p.tf.is_free(),
+        })
+    }
+
+    fn eval(&mut self, t: f64, z: &[f64], tf: f64) -> &[f64] {
+        self.input.clear();
+        self.input.push(t);
+        self.input.extend_from_slice(z);
+        if self.tf_free {
+            self.input.push(tf);
+        }
+        self.tape.eval(&self.input, &mut self.regs, &mut self.out);
+        &self.out
+    }
+}
+
+/// Per arc, its controls, running cost and H.
+struct ArcPoints(Vec<AtPoint>);
 
 impl ArcPoints {
     fn new(
@@ -258,41 +283,21 @@ impl ArcPoints {
         values: &FxHashMap<Sym, f64>,
     ) -> Result<Self, SolveError> {
         let mut arena = arena.clone();
-        let mut inputs = vec![p.time];
-        inputs.extend(p.states.iter().map(|s| s.sym));
-        inputs.extend(p.states.iter().map(|s| s.costate));
-        if let FinalTime::Free { sym, .. } = &p.tf {
-            inputs.push(*sym);
-        }
-        let mut tapes = Vec::with_capacity(ab.laws.len());
+        let mut arcs = Vec::with_capacity(ab.laws.len());
         for laws in &ab.laws {
             let map: FxHashMap<Sym, ExprId> =
                 p.controls.iter().map(|c| c.sym).zip(laws.iter().copied()).collect();
             let mut outs = laws.clone();
             outs.push(arena.subs(p.running, &map));
             outs.push(arena.subs(d.hamiltonian, &map));
-            tapes.push(Tape::compile(&arena, &inputs, values, &outs)?);
+            arcs.push(AtPoint::new(&arena, p, values, &outs)?);
         }
-        let regs = tapes.iter().map(Tape::n_registers).max().unwrap_or(0);
-        Ok(ArcPoints {
-            regs: vec![0.0; regs],
-            out: vec![0.0; p.controls.len() + 2],
-            input: Vec::with_capacity(inputs.len()),
-            tapes,
-            tf_free: p.tf.is_free(),
-        })
+        Ok(ArcPoints(arcs))
     }
 
     /// Controls, then the running cost, then H, on arc `k` at time `t` with `z = [x, p]`.
     fn eval(&mut self, k: usize, t: f64, z: &[f64], tf: f64) -> &[f64] {
-        self.input.clear();
-        self.input.push(t);
-        self.input.extend_from_slice(z);
-        if self.tf_free {
-            self.input.push(tf);
-        }
-        self.tapes[k].eval(&self.input, &mut self.regs, &mut self.out);
-        &self.out
+        self.0[k].eval(t, z, tf)
     }
 }
 
@@ -312,19 +317,11 @@ fn singular_checks(
     tf: f64,
 ) -> Result<Result<usize, String>, SolveError> {
     let mut checked = 0;
-    let mut inputs = vec![p.time];
-    inputs.extend(p.states.iter().map(|s| s.sym));
-    inputs.extend(p.states.iter().map(|s| s.costate));
-    if let FinalTime::Free { sym, .. } = &p.tf {
-        inputs.push(*sym);
-    }
     for &(k, j, a) in &ab.kelley {
         let Some(b) = p.controls[j].bounds.as_ref() else { continue };
         let name = &p.controls[j].name;
         let slack = 1e-6 * (b.hi_value - b.lo_value);
-        let tape = Tape::compile(arena, &inputs, values, &[a])?;
-        let mut regs = vec![0.0; tape.n_registers()];
-        let (mut input, mut out) = (Vec::with_capacity(inputs.len()), [0.0]);
+        let mut coefficient = AtPoint::new(arena, p, values, &[a])?;
         // The size of the coefficient over the arc, for a relative test of its sign.
         let mut coefficients = Vec::new();
         for i in (0..times.len()).filter(|&i| arc_of[i] == k) {
@@ -335,14 +332,7 @@ fn singular_checks(
                     b.lo_value, b.hi_value, times[i]
                 )));
             }
-            input.clear();
-            input.push(times[i]);
-            input.extend_from_slice(&zs[i]);
-            if p.tf.is_free() {
-                input.push(tf);
-            }
-            tape.eval(&input, &mut regs, &mut out);
-            coefficients.push((times[i], out[0]));
+            coefficients.push((times[i], coefficient.eval(times[i], &zs[i], tf)[0]));
             checked += 1;
         }
         let size = coefficients.iter().fold(0.0f64, |m, (_, a)| m.max(a.abs()));
