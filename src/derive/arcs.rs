@@ -1,10 +1,11 @@
 //! The necessary conditions on a known switching structure (multi-arc form).
 //!
 //! A nonsmooth law (bang-bang, clamped) is smooth between its switches. Given the sequence
-//! of arcs, each control's law on each is a smooth expression (a bound, or the stationary
-//! point); the switching times become unknowns, fixed by the switching conditions (the
-//! switching function, or the stationary point's distance to the bound, zero at the
-//! junction). Each arc is rescaled to τ ∈ [0, 1] with its duration `T_k` a parameter, and
+//! of arcs, each control's law on each is a smooth expression (a bound, the stationary
+//! point, or on a singular arc of a bang-bang control the control that keeps its switching
+//! function at zero); the switching times become unknowns, fixed by the switching
+//! conditions (the switching function, or the stationary point's distance to the bound,
+//! zero at the junction). Each arc is rescaled to τ ∈ [0, 1] with its duration `T_k` a parameter, and
 //! the arcs are stacked into one BVP: `z = [x¹, p¹, …, x^K, p^K]`, continuity of `x` and
 //! `p` at each junction as boundary conditions. Its solution is the exact nonsmooth
 //! solution, with the switches where the conditions put them, not where a mesh does.
@@ -22,7 +23,8 @@ pub enum Mode {
     Lower,
     /// At its upper bound.
     Upper,
-    /// The stationary point (a clamped law between its bounds, or a smooth law).
+    /// Between the bounds: the stationary point (a clamped law, or a smooth law), or for a
+    /// bang-bang control the singular control.
     Free,
 }
 
