@@ -16,7 +16,8 @@ fn status_text(s: &OcpSolution) -> String {
     }
 }
 
-fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple) {
+/// `solved_singular`: the solution's arcs include a singular one (not merely suspected).
+fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple, solved_singular: bool) {
     if mp.checked + mp.not_checked == 0 {
         return;
     }
@@ -31,10 +32,8 @@ fn minimum_principle_text(o: &mut String, mp: &MinimumPrinciple) {
         let _ = write!(o, " ({} not checked", mp.not_checked);
         match mp.singular_span {
             Some((a, b)) if mp.singular_arc => {
-                let _ = write!(
-                    o,
-                    ": switching function ≈ 0 on t in [{a:.6}, {b:.6}], a singular arc is suspected"
-                );
+                let what = if solved_singular { "the singular arc" } else { "a singular arc is suspected" };
+                let _ = write!(o, ": switching function ≈ 0 on t in [{a:.6}, {b:.6}], {what}");
             }
             Some((a, b)) if mp.singular_runs <= 1 => {
                 let _ = write!(o, ": switching function ≈ 0 at a switch, t in [{a:.6}, {b:.6}]");
@@ -169,7 +168,8 @@ pub fn summary_text(s: &OcpSolution) -> String {
         if let Some(c) = v.free_time_condition {
             let _ = writeln!(o, "                 free-time condition H(tf) + dh/dtf = {c:.3e}");
         }
-        minimum_principle_text(&mut o, &s.minimum_principle);
+        let solved_singular = s.arcs.iter().any(|a| a.controls.iter().any(|(_, m)| *m == "singular"));
+        minimum_principle_text(&mut o, &s.minimum_principle, solved_singular);
         constraints_text(&mut o, s);
     }
     if let Some(eps) = s.smoothing {
