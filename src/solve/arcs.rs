@@ -301,9 +301,9 @@ impl ArcPoints {
     }
 }
 
-/// On each singular arc the singular control within its bounds and Kelley's condition
-/// (the coefficient of u in d²σ/dt² ≤ 0) at every node: the nodes checked, or the first
-/// failure in words.
+/// On each singular arc Kelley's condition (the coefficient of u in d²σ/dt² ≤ 0) at every
+/// node: the nodes checked, or the first failure in words. (That the singular control stays
+/// within its bounds is checked with every arc's control.)
 #[allow(clippy::too_many_arguments)]
 fn singular_checks(
     arena: &Arena,
@@ -312,26 +312,16 @@ fn singular_checks(
     values: &FxHashMap<Sym, f64>,
     times: &[f64],
     zs: &[Vec<f64>],
-    controls: &[Vec<f64>],
     arc_of: &[usize],
     tf: f64,
 ) -> Result<Result<usize, String>, SolveError> {
     let mut checked = 0;
     for &(k, j, a) in &ab.kelley {
-        let Some(b) = p.controls[j].bounds.as_ref() else { continue };
         let name = &p.controls[j].name;
-        let slack = 1e-6 * (b.hi_value - b.lo_value);
         let mut coefficient = AtPoint::new(arena, p, values, &[a])?;
         // The size of the coefficient over the arc, for a relative test of its sign.
         let mut coefficients = Vec::new();
         for i in (0..times.len()).filter(|&i| arc_of[i] == k) {
-            let u = controls[i][j];
-            if !(u >= b.lo_value - slack && u <= b.hi_value + slack) {
-                return Ok(Err(format!(
-                    "the singular control {name} = {u:.6} leaves [{}, {}] at t = {:.6}",
-                    b.lo_value, b.hi_value, times[i]
-                )));
-            }
             coefficients.push((times[i], coefficient.eval(times[i], &zs[i], tf)[0]));
             checked += 1;
         }
@@ -524,11 +514,10 @@ pub(crate) fn exact(
         hamiltonian_drift,
         free_time_condition,
     };
-    let singular_nodes =
-        match singular_checks(&arena, p, &ab, &values, &times, &zs, &controls, &arc_of, final_time)? {
-            Ok(count) => count,
-            Err(why) => return Ok(Err(why)),
-        };
+    let singular_nodes = match singular_checks(&arena, p, &ab, &values, &times, &zs, &arc_of, final_time)? {
+        Ok(count) => count,
+        Err(why) => return Ok(Err(why)),
+    };
     let mut hamiltonian = Hamiltonian::new(&arena, p, d, &values)?;
     // The minimum principle at the nodes and at every interval's midpoint: a switching
     // function that changed sign and back between two nodes would be a switch missed.
@@ -557,6 +546,21 @@ pub(crate) fn exact(
         controls: &check_u,
         tf: p.tf.is_free().then_some(final_time),
     };
+    // Every arc's control admissible (a stationary point that leaves its bounds inside an
+    // arc is a missed junction: the scan of H below would not see it, since H can be lower
+    // outside the bounds).
+    for (i, u) in check_u.iter().enumerate() {
+        for (c, &v) in p.controls.iter().zip(u) {
+            let Some(b) = c.bounds.as_ref() else { continue };
+            let slack = 1e-6 * (b.hi_value - b.lo_value);
+            if !(v >= b.lo_value - slack && v <= b.hi_value + slack) {
+                return Ok(Err(format!(
+                    "the control {} = {v:.6} leaves [{}, {}] at t = {:.6}",
+                    c.name, b.lo_value, b.hi_value, check_t[i]
+                )));
+            }
+        }
+    }
     let mut minimum_principle = minimum::check(p, d, &mut hamiltonian, &nodes, None, None);
     if singular_nodes > 0 {
         minimum_principle.scan.push_str(&format!(
@@ -690,6 +694,29 @@ mod tests {
         assert_eq!(exact.status, SolveStatus::Converged);
         assert!((exact.final_time - 2.0).abs() < 1e-9, "tf = {}", exact.final_time);
         assert!((exact.arcs[0].end - 1.0).abs() < 1e-9, "{:?}", exact.arcs);
+    }
+
+    /// A structure that misses the saturated arcs: the clamped control's stationary point
+    /// leaves its bounds inside the one interior arc. The BVP converges (the unconstrained
+    /// problem's solution), but its control is inadmissible, which the scan of H alone would
+    /// not see (H is lower outside the bounds): refused.
+    #[test]
+    fn an_arc_whose_control_leaves_its_bounds_is_refused() {
+        let src =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/bounded_energy.ocp"))
+                .unwrap();
+        let Some(Compiled::Ocp(c)) = compile(&src).0 else { panic!() };
+        let d = c.indirect.as_ref().unwrap();
+        let opts = SolveOptions::default();
+        let mut from = super::super::indirect::solve(&c.arena, &c.problem, d, &opts, &mut ()).unwrap();
+        assert_eq!(from.status, SolveStatus::Converged);
+        // Costates shrunk: the stationary point -p_v then stays inside [-5, 5] everywhere.
+        let p_v = from.trajectory.names.iter().position(|n| n == "p_v").unwrap();
+        for r in &mut from.trajectory.rows {
+            r[p_v] *= 0.4;
+        }
+        let why = exact(&c.arena, &c.problem, d, &opts, &mut (), &from).unwrap().unwrap_err();
+        assert!(why.contains("leaves [-5, 5]"), "{why}");
     }
 
     #[test]
