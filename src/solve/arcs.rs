@@ -336,7 +336,7 @@ fn singular_checks(
     Ok(Ok(checked))
 }
 
-/// The problem solved on the switching structure of `from`: `Ok(None)` with the reason when
+/// The problem solved on the switching structure of `from`: `Ok(Err(reason))` when
 /// that structure cannot be formed or its BVP does not converge, else the checked solution
 /// (its status says whether it is certified).
 pub(crate) fn exact(
