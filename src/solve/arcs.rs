@@ -9,15 +9,15 @@
 
 use super::indirect::{OcpSolution, SolverRun};
 use super::minimum::{self, Hamiltonian};
-use super::trajectory::Trajectory;
-use super::verify::{self, Dynamics, Integrator, Verification};
+use super::trajectory::{self, Trajectory};
+use super::verify::{self, Dynamics, Verification};
 use super::{SolveError, SolveOptions, SolveStatus};
 use crate::derive::arcs::{ArcBvp, Mode, arc_bvp};
 use crate::derive::{Derivation, LawKind};
 use crate::model::{FinalTime, Ocp};
 use crate::numeric::{CompiledBvp, Tape};
 use crate::solver::{self, Functions, Observer, Options, Status};
-use crate::symbolic::{Arena, ExprId, Sym, eval};
+use crate::symbolic::{Arena, ExprId, Sym};
 use rustc_hash::FxHashMap;
 use serde::Serialize;
 use std::time::Instant;
@@ -444,32 +444,21 @@ pub(crate) fn exact(
                 g[c] = points.eval(k, time(si), &zbuf[k * block..(k + 1) * block], final_time)[m];
             }
             let dt = (sol.s[i + 1] - sol.s[i]) * durations[k];
-            running_cost += dt / 90.0
-                * (7.0 * g_nodes[i] + 32.0 * g[0] + 12.0 * g[1] + 32.0 * g[2] + 7.0 * g_nodes[i + 1]);
+            running_cost += trajectory::boole(dt, g_nodes[i], g, g_nodes[i + 1]);
         }
     }
-    let mut at_ends = values.clone();
     let last = sol.at(sol.nodes() - 1);
-    for (i, stt) in p.states.iter().enumerate() {
-        at_ends.insert(stt.at_t0, sol.at(0)[i]);
-        at_ends.insert(stt.at_tf, last[(k_arcs - 1) * block + i]);
-    }
-    if let FinalTime::Free { sym, .. } = &p.tf {
-        at_ends.insert(*sym, final_time);
-    }
-    let terminal = eval(&arena, p.terminal, &|s| at_ends.get(&s).copied()).unwrap_or(f64::NAN);
-    let cost = if p.maximize { -1.0 } else { 1.0 } * (terminal + running_cost);
+    let ends = (sol.at(0), &last[(k_arcs - 1) * block..]);
+    let cost = trajectory::objective(&arena, p, &values, ends, final_time, running_cost);
 
     // The dynamics re-integrated on each arc under its own (smooth) control.
     let scale = zs.iter().flat_map(|z| z[..n].iter()).fold(0.0f64, |a, v| a.max(v.abs()));
     let allowed_miss = verify::allowed_miss(opts.tol(), scale);
     let mut dynamics = Dynamics::new(&arena, p, &values)?;
     let (miss, integrator, rtol) = verify::reintegrated(opts.tol(), allowed_miss, |rtol| {
-        let mut worst = 0.0f64;
-        let mut used = Integrator::Tsit45;
-        for k in 0..k_arcs {
+        let per_arc = (0..k_arcs).map(|k| {
             let time = |tau: f64| starts[k] + tau * durations[k];
-            let (miss, int) = verify::over_segments(sol.nodes(), |a, b| {
+            verify::over_segments(sol.nodes(), |a, b| {
                 let mut z = vec![0.0; sol.n];
                 let mut control = |t: f64, u: &mut [f64]| {
                     let tau = ((t - starts[k]) / durations[k]).clamp(sol.s[a], sol.s[b]);
@@ -486,18 +475,9 @@ pub(crate) fn exact(
                     rtol,
                     &mut control,
                 )
-            });
-            match int {
-                Some(i) if miss.is_finite() => {
-                    worst = worst.max(miss);
-                    if i == Integrator::TrBdf2 {
-                        used = i;
-                    }
-                }
-                _ => return (f64::NAN, None),
-            }
-        }
-        (worst, Some(used))
+            })
+        });
+        verify::worst(per_arc)
     });
     let autonomous = !arena.depends_on(d.hamiltonian, &[p.time]);
     let hamiltonian_drift = autonomous.then(|| hs.iter().map(|v| (v - hs[0]).abs()).fold(0.0, f64::max));

@@ -217,18 +217,35 @@ pub(crate) fn cost(solved: &Solved<'_>, point: &mut Pointwise, nodes: &NodeValue
             spline.eval(si, &mut z, None);
             g[j] = point.eval(clock, si, &z, &sol.q).running;
         }
-        let (ga, gb) = (nodes.running[i], nodes.running[i + 1]);
-        running += (nodes.t[i + 1] - nodes.t[i]) / 90.0
-            * (7.0 * ga + 32.0 * g[0] + 12.0 * g[1] + 32.0 * g[2] + 7.0 * gb);
+        running += boole(nodes.t[i + 1] - nodes.t[i], nodes.running[i], g, nodes.running[i + 1]);
     }
-    let mut at_ends = values.clone();
     let last = sol.nodes() - 1;
+    objective(arena, p, values, (sol.at(0), sol.at(last)), clock.tf, running)
+}
+
+/// Boole's rule on an interval of length `dt`: the ends' values and those at 1/4, 1/2, 3/4.
+pub(crate) fn boole(dt: f64, ga: f64, g: [f64; 3], gb: f64) -> f64 {
+    dt / 90.0 * (7.0 * ga + 32.0 * g[0] + 12.0 * g[1] + 32.0 * g[2] + 7.0 * gb)
+}
+
+/// The objective as the user wrote it (maximised: its sign turned back) from the running
+/// cost's integral and the terminal cost at the end states `(x(t0), x(tf))` (each slice
+/// starting with the states) and tf.
+pub(crate) fn objective(
+    arena: &Arena,
+    p: &Ocp,
+    values: &FxHashMap<Sym, f64>,
+    (first, last): (&[f64], &[f64]),
+    tf: f64,
+    running: f64,
+) -> f64 {
+    let mut at_ends = values.clone();
     for (k, st) in p.states.iter().enumerate() {
-        at_ends.insert(st.at_t0, sol.at(0)[k]);
-        at_ends.insert(st.at_tf, sol.at(last)[k]);
+        at_ends.insert(st.at_t0, first[k]);
+        at_ends.insert(st.at_tf, last[k]);
     }
     if let FinalTime::Free { sym, .. } = &p.tf {
-        at_ends.insert(*sym, clock.tf);
+        at_ends.insert(*sym, tf);
     }
     let terminal = eval(arena, p.terminal, &|s| at_ends.get(&s).copied()).unwrap_or(f64::NAN);
     let sign = if p.maximize { -1.0 } else { 1.0 };

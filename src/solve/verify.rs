@@ -206,14 +206,20 @@ pub(crate) fn over_segments(
     mut segment: impl FnMut(usize, usize) -> (f64, Option<Integrator>),
 ) -> (f64, Option<Integrator>) {
     let k = SEGMENTS.min(nodes - 1).max(1);
+    let pieces = (0..k)
+        .map(|j| (j * (nodes - 1) / k, (j + 1) * (nodes - 1) / k))
+        .filter(|(a, b)| a != b)
+        .map(|(a, b)| segment(a, b));
+    worst(pieces)
+}
+
+/// The largest of several re-integrations' misses, and the implicit integrator if any of
+/// them needed it; NaN (and no integrator) as soon as one did not finish.
+pub(crate) fn worst(runs: impl Iterator<Item = (f64, Option<Integrator>)>) -> (f64, Option<Integrator>) {
     let mut worst = 0.0f64;
     let mut used = Integrator::Tsit45;
-    for j in 0..k {
-        let (a, b) = (j * (nodes - 1) / k, (j + 1) * (nodes - 1) / k);
-        if a == b {
-            continue;
-        }
-        match segment(a, b) {
+    for run in runs {
+        match run {
             (miss, Some(i)) if miss.is_finite() => {
                 worst = worst.max(miss);
                 if i == Integrator::TrBdf2 {
