@@ -158,11 +158,22 @@ impl Hamiltonian {
         out.clear();
         out.resize(count, 0.0);
         let live = &self.live;
-        let input = |c: usize, buf: &mut [f64]| {
-            buf[..m].copy_from_slice(&us[c * m..(c + 1) * m]);
-            buf[m..].copy_from_slice(live);
-        };
-        self.scan.rest.eval_points(count, &mut self.lanes, input, out);
+        // By blocks of lanes: the controls differ per lane, the fixed part is the same in all.
+        self.scan.rest.eval_blocks(
+            count,
+            &mut self.lanes,
+            |start, len, inputs| {
+                for (k, lanes) in inputs[..m].iter_mut().enumerate() {
+                    for (l, v) in lanes[..len].iter_mut().enumerate() {
+                        *v = us[(start + l) * m + k];
+                    }
+                }
+                for (lanes, &v) in inputs[m..].iter_mut().zip(live) {
+                    *lanes = [v; crate::numeric::LANES];
+                }
+            },
+            |start, len, lanes_out| out[start..start + len].copy_from_slice(&lanes_out[0][..len]),
+        );
     }
 
     /// ∂²H/∂u² at the last point evaluated (row-major m×m).
@@ -255,7 +266,7 @@ pub(crate) fn check(
         // say) does not excuse a lower H elsewhere.
         let mut lower = false;
         if i % stride == 0 || i == n - 1 {
-            let (best, h_best) = scan(h, u, &ranges);
+            let (best, h_best) = scan(h, u, h_star, &ranges);
             let tol = tol + estimated.as_mut().map_or(0.0, |a| a(i, &best));
             let margin = h_star - h_best;
             if out.worst_time.is_none() || margin > out.worst_margin {
@@ -345,8 +356,8 @@ fn grid(r: &Range, center: f64, k: usize, steps: usize) -> f64 {
     if r.bounded { r.lo + f * (r.hi - r.lo) } else { center + r.lo + f * (r.hi - r.lo) }
 }
 
-/// The lowest H found on the grid, and where.
-fn scan(h: &mut Hamiltonian, u: &[f64], ranges: &[Range]) -> (Vec<f64>, f64) {
+/// The lowest H found on the grid (or `h_star`, H at `u`), and where.
+fn scan(h: &mut Hamiltonian, u: &[f64], h_star: f64, ranges: &[Range]) -> (Vec<f64>, f64) {
     let m = u.len();
     // The candidates in scan order, evaluated together; the first strictly lowest wins.
     let mut cands = std::mem::take(&mut h.cands);
@@ -361,14 +372,15 @@ fn scan(h: &mut Hamiltonian, u: &[f64], ranges: &[Range]) -> (Vec<f64>, f64) {
     } else {
         for j in 0..m {
             for k in 0..GRID_1D {
-                let at = cands.len();
-                cands.extend_from_slice(u);
-                cands[at + j] = grid(&ranges[j], u[j], k, GRID_1D);
+                // By element: a copy call per candidate costs more than the 1–3 values.
+                for (i, &v) in u.iter().enumerate() {
+                    cands.push(if i == j { grid(&ranges[j], u[j], k, GRID_1D) } else { v });
+                }
             }
         }
     }
     let mut best = u.to_vec();
-    let mut h_best = h.h(u);
+    let mut h_best = h_star;
     let mut values = std::mem::take(&mut h.values);
     h.h_many(&cands, &mut values);
     for (c, &hv) in values.iter().enumerate() {
