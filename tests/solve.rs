@@ -438,7 +438,7 @@ fn the_reintegration_agrees_on_stiff_and_unstable_right_answers() {
     assert_eq!(stiff.verification.integrator, Some(ocp::solve::Integrator::TrBdf2));
     // Clearly within (below 1% of the allowed miss) at the re-integration's first tolerance.
     let clear = |v: &ocp::solve::Verification| {
-        v.agrees() && v.reintegration_miss < 1e-2 * v.allowed_miss && v.reintegration_rtol == 1e-8
+        v.agrees() && v.reintegration_miss < 1e-2 * v.allowed_miss && v.reintegration_rtol == 1e-9
     };
     assert!(clear(&stiff.verification), "{:?}", stiff.verification);
     // x' = 20x + u from 1 to 0 on [0, 1]: J = 40/(1 - exp(-40)).

@@ -66,11 +66,18 @@ pub(crate) fn verify(
 }
 
 /// What an independent re-integration may miss by on a solution computed to `tol`: the
-/// collocation error is about `tol` relative to the states' size; three orders of magnitude
-/// more leave room for the error control of either method, and anything beyond is a
-/// trajectory the dynamics do not produce.
+/// collocation error is about `tol` relative to the states' size; two orders of magnitude
+/// more leave room for the error control of either method (the largest seen over the
+/// examples and checks is 5·tol, Goddard's rocket by the direct method), and anything
+/// beyond is a trajectory the dynamics do not produce.
 pub(crate) fn allowed_miss(tol: f64, scale: f64) -> f64 {
-    (1e3 * tol).max(1e-6) * (1.0 + scale)
+    relative_allowance(tol) * (1.0 + scale)
+}
+
+/// [`allowed_miss`] relative to the states' size: 1e2·tol, at least 1e-6 (the
+/// re-integration's own accuracy bounds what can be told apart).
+fn relative_allowance(tol: f64) -> f64 {
+    (1e2 * tol).max(1e-6)
 }
 
 /// The re-integration at the tolerance a solve to `tol` needs, and again at the tightest
@@ -85,7 +92,7 @@ pub(crate) fn reintegrated(
     mut run: impl FnMut(f64) -> (f64, Option<Integrator>),
 ) -> (f64, Option<Integrator>, f64) {
     const TIGHTEST: f64 = 1e-10;
-    let rtol = (1e-5 * (1e3 * tol).max(1e-6)).clamp(TIGHTEST, 1e-7);
+    let rtol = (1e-5 * relative_allowance(tol)).clamp(TIGHTEST, 1e-7);
     let (miss, integrator) = run(rtol);
     if miss <= 1e-2 * allowed || rtol == TIGHTEST {
         return (miss, integrator, rtol);
@@ -363,15 +370,15 @@ mod tests {
 
     #[test]
     fn a_miss_not_clearly_within_is_measured_again_at_the_tightest_tolerance() {
-        // An integration error of 1e6·rtol: at tol 1e-6 (first rtol 1e-8) 1e-2, not clearly
-        // within 1e-3, so it runs again at 1e-10 and reports that run.
+        // An integration error of 1e6·rtol: at tol 1e-6 (first rtol 1e-9) 1e-3, not clearly
+        // within 1e-4, so it runs again at 1e-10 and reports that run.
         let mut runs = Vec::new();
         let mut run = |rtol: f64| {
             runs.push(rtol);
             (1e6 * rtol, Some(Integrator::Tsit45))
         };
-        assert_eq!(reintegrated(1e-6, 1e-3, &mut run), (1e-4, Some(Integrator::Tsit45), 1e-10));
-        assert_eq!(runs, [1e-8, 1e-10]);
+        assert_eq!(reintegrated(1e-6, 1e-4, &mut run), (1e-4, Some(Integrator::Tsit45), 1e-10));
+        assert_eq!(runs, [1e-9, 1e-10]);
         // Clearly within: one run, at the first tolerance (1e-7 at most, for tol 1e-3).
         runs.clear();
         let mut run = |rtol: f64| {
