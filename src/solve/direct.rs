@@ -1217,8 +1217,31 @@ fn start(
 
 #[cfg(test)]
 mod tests {
-    use super::{may_coarsen, refine};
+    use super::{interpolate, may_coarsen, quadratic, refine};
     use crate::{Compiled, compile, direct::derive_direct};
+
+    #[test]
+    fn interpolation_finds_the_interval_of_any_time() {
+        // An uneven mesh of 3 intervals (nodes at even indices, midpoints between); the
+        // values are the point index, so each interval's quadratic is known.
+        let times = [0.0, 0.05, 0.1, 0.3, 0.5, 0.55, 0.6];
+        let v: Vec<Vec<f64>> = (0..times.len()).map(|i| vec![i as f64]).collect();
+        let expect = |t: f64| {
+            // The interval by a linear search, the ends extended by the first and last.
+            let k = (0..3).find(|&k| t < times[2 * k + 2]).unwrap_or(2);
+            let (a, b) = (times[2 * k], times[2 * k + 2]);
+            quadratic(v[2 * k][0], v[2 * k + 1][0], v[2 * k + 2][0], ((t - a) / (b - a)).clamp(0.0, 1.0))
+        };
+        for t in [-1.0, 0.0, 0.03, 0.1, 0.2, 0.5, 0.52, 0.6, 2.0] {
+            let mut out = [f64::NAN];
+            interpolate(&times, &v, t, &mut out);
+            assert_eq!(out[0], expect(t), "t = {t}");
+        }
+        // At a node the value is the node's, from either side.
+        let mut out = [0.0];
+        interpolate(&times, &v, 0.1, &mut out);
+        assert!((out[0] - 2.0).abs() < 1e-12);
+    }
 
     #[test]
     fn only_controls_with_curvature_allow_coarsening() {
