@@ -633,7 +633,9 @@ fn nlp_hint(status: &crate::solver::nlp::Status) -> &'static str {
         N::RestorationFailed => {
             "the NLP solver could not reduce the constraint violation from this guess: give `guess` lines (tf, states, controls) nearer a feasible trajectory"
         }
-        N::NotMinimum => "the NLP stopped at a saddle point: give `guess` lines nearer the solution",
+        N::NotMinimum => {
+            "the NLP stopped where its second-order test finds negative curvature (a saddle or a maximum) twice after perturbed restarts: give `guess` lines nearer the solution; on a singular arc (H linear in a control) that curvature is zero and roundoff can decide the test, and `--method auto` solves such arcs exactly"
+        }
     }
 }
 
