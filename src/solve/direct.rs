@@ -814,13 +814,9 @@ fn quadratic(a: f64, m: f64, b: f64, s: f64) -> f64 {
 /// Values at time `t` from point values `v` (quadratic on each interval).
 fn interpolate(times: &[f64], v: &[Vec<f64>], t: f64, out: &mut [f64]) {
     let intervals = (times.len() - 1) / 2;
-    // The first node after t, by bisection: the integrator asks at every stage of every step.
-    let (mut lo, mut hi) = (0, intervals + 1);
-    while lo < hi {
-        let mid = (lo + hi) / 2;
-        if times[2 * mid] > t { hi = mid } else { lo = mid + 1 }
-    }
-    let k = lo.saturating_sub(1).min(intervals - 1);
+    // By bisection over all points (nodes and midpoints are sorted together), as the
+    // integrator asks at every stage of every step: the point before t lies in interval k.
+    let k = (times.partition_point(|&s| s <= t).saturating_sub(1) / 2).min(intervals - 1);
     let (ta, tb) = (times[2 * k], times[2 * k + 2]);
     let s = if tb > ta { ((t - ta) / (tb - ta)).clamp(0.0, 1.0) } else { 0.0 };
     for (i, o) in out.iter_mut().enumerate() {

@@ -224,6 +224,7 @@ pub(crate) fn check(
     let mut run: Option<(f64, f64)> = None;
     let mut longest = run;
     let length = |r: Option<(f64, f64)>| r.map_or(-1.0, |(a, b)| b - a);
+    let horizon = nodes.t[n - 1] - nodes.t[0];
     for i in 0..n {
         let t = nodes.t[i];
         let u = &nodes.controls[i];
@@ -246,7 +247,6 @@ pub(crate) fn check(
         // A run is also broken by a long interval after short ones: two switches an interval
         // apart (a coast between them resolved by one interval, the switches by the refined
         // ones around them) are no singular arc. On a uniform mesh a run goes on.
-        let horizon = nodes.t[n - 1] - nodes.t[0];
         let before = if i >= 2 { nodes.t[i - 1] - nodes.t[i - 2] } else { f64::INFINITY };
         if run.is_some_and(|(_, b)| t - b > 0.01 * horizon && t - b > 4.0 * before) {
             run = None;
